@@ -1,0 +1,1 @@
+//! Shared-memory IPC helpers over iceoryx2.
