@@ -1,3 +1,19 @@
 //! Estimation core of the dual rotating-IMU attitude system.
+//!
+//! Functional core: scenario and units ([`scenario`], [`units`]), frames ([`frames`]), the
+//! truth model ([`motion`], [`sensors`], [`simulator`]), the 27-state filter ([`state`],
+//! [`filter`]), attitude integration ([`attitude`]), offline analysis ([`analysis`]), and the
+//! IPC helpers for the multiprocess pipeline ([`ipc`]).
+pub mod analysis;
+pub mod attitude;
+pub mod filter;
+pub mod frames;
 pub mod ipc;
+pub mod motion;
+pub mod offline;
+pub mod regressor;
+pub mod scenario;
+pub mod sensors;
+pub mod simulator;
+pub mod state;
 pub mod units;

@@ -1,1 +1,43 @@
 //! Shared-memory IPC helpers over iceoryx2.
+//!
+//! The pipeline processes exchange fixed-size `#[repr(C)]` messages, each starting with a
+//! [`Header`], through iceoryx2 shared memory:
+//!
+//! * [`IpcNode`]: a process's (or thread's) membership, with the run's [`ServiceNames`]
+//!   (every service is `"{prefix}/{topic}"`, so runs and tests never see each other).
+//! * [`TopicPublisher`] / [`TopicSubscriber`]: the two ends of one typed topic, with the
+//!   [`TopicQos`] every participant of the topic shares.
+//! * [`Waiter`]: sleeps until any of several subscribers has data ([`WakeMode::Event`]) or spins
+//!   on them ([`WakeMode::BusyPoll`]), and reports SIGINT/SIGTERM as [`WaitOutcome::Terminate`].
+//! * [`cleanup_dead_nodes`]: removes what killed processes left in `/dev/shm` and
+//!   `/tmp/iceoryx2`.
+//!
+//! Messages implement [`Message`]; derive [`ZeroCopySend`] (re-exported here, so processes need
+//! no direct iceoryx2 dependency) with `#[repr(C)]` and a versioned `#[type_name("...")]`.
+
+mod cleanup;
+mod error;
+mod header;
+mod message;
+mod naming;
+mod node;
+mod qos;
+mod termination;
+mod topic;
+mod wait;
+
+pub use cleanup::{CleanupReport, cleanup_dead_nodes};
+pub use error::{BoxError, IpcError};
+pub use header::{Header, monotonic_now_ns};
+pub use message::Message;
+pub use naming::ServiceNames;
+pub use node::IpcNode;
+pub use qos::TopicQos;
+pub use topic::{TopicPublisher, TopicSubscriber};
+pub use wait::{Attached, WaitOutcome, Waiter, WakeMode, WakeSource};
+
+/// Derive macro and trait for types that may live in shared memory.
+pub use iceoryx2::prelude::ZeroCopySend;
+
+/// The iceoryx2 service flavour used throughout: inter-process, single-threaded ports.
+type Svc = iceoryx2::service::ipc::Service;
