@@ -9,8 +9,8 @@ use std::thread;
 use std::time::{Duration, Instant};
 
 use dual_imu::ipc::{
-    Header, IpcNode, Message, ServiceNames, TopicPublisher, TopicQos, TopicSubscriber, WaitOutcome,
-    Waiter, WakeMode, ZeroCopySend, monotonic_now_ns,
+    Header, IpcNode, Message, RunFiles, ServiceNames, TopicPublisher, TopicQos, TopicSubscriber,
+    WaitOutcome, Waiter, WakeMode, ZeroCopySend, monotonic_now_ns,
 };
 
 #[repr(C)]
@@ -65,6 +65,7 @@ fn assert_intact(received: &TestSample, expected_sequence: u64) {
 /// [`Waiter`] in `mode` and checks order and content.
 fn roundtrip(mode: WakeMode) {
     let names = ServiceNames::unique("dimu_test").unwrap();
+    let _files = RunFiles::new(&names);
     let (ready_tx, ready_rx) = mpsc::channel();
 
     let receiver = {
@@ -117,8 +118,12 @@ fn busy_poll_mode_delivers_every_sample_in_order() {
 
 #[test]
 fn different_prefixes_do_not_see_each_other() {
-    let node_a = IpcNode::new("run_a", ServiceNames::unique("dimu_test").unwrap()).unwrap();
-    let node_b = IpcNode::new("run_b", ServiceNames::unique("dimu_test").unwrap()).unwrap();
+    let names_node_a = ServiceNames::unique("dimu_test").unwrap();
+    let _files_node_a = RunFiles::new(&names_node_a);
+    let node_a = IpcNode::new("run_a", names_node_a).unwrap();
+    let names_node_b = ServiceNames::unique("dimu_test").unwrap();
+    let _files_node_b = RunFiles::new(&names_node_b);
+    let node_b = IpcNode::new("run_b", names_node_b).unwrap();
     let qos = TopicQos::default();
     let sub_a = TopicSubscriber::<TestSample>::new(&node_a, TOPIC, &qos).unwrap();
     let sub_b = TopicSubscriber::<TestSample>::new(&node_b, TOPIC, &qos).unwrap();
@@ -158,7 +163,9 @@ fn different_prefixes_do_not_see_each_other() {
 
 #[test]
 fn full_queue_drops_oldest_without_blocking_and_counts_the_loss() {
-    let node = IpcNode::new("overflow", ServiceNames::unique("dimu_test").unwrap()).unwrap();
+    let names_node = ServiceNames::unique("dimu_test").unwrap();
+    let _files_node = RunFiles::new(&names_node);
+    let node = IpcNode::new("overflow", names_node).unwrap();
     let qos = TopicQos {
         subscriber_buffer: 4,
         ..TopicQos::default()
@@ -183,7 +190,9 @@ fn full_queue_drops_oldest_without_blocking_and_counts_the_loss() {
 
 #[test]
 fn qos_mismatch_is_reported_with_the_service_name() {
-    let node = IpcNode::new("mismatch", ServiceNames::unique("dimu_test").unwrap()).unwrap();
+    let names_node = ServiceNames::unique("dimu_test").unwrap();
+    let _files_node = RunFiles::new(&names_node);
+    let node = IpcNode::new("mismatch", names_node).unwrap();
     let _publisher = TopicPublisher::<TestSample>::new(&node, TOPIC, &TopicQos::default()).unwrap();
     let bigger = TopicQos {
         max_subscribers: TopicQos::default().max_subscribers + 1,
@@ -228,7 +237,9 @@ fn termination_child() {
     if std::env::var_os(CHILD_ENV).is_none() {
         return;
     }
-    let node = IpcNode::new("terminated", ServiceNames::unique("dimu_test").unwrap()).unwrap();
+    let names_node = ServiceNames::unique("dimu_test").unwrap();
+    let _files_node = RunFiles::new(&names_node);
+    let node = IpcNode::new("terminated", names_node).unwrap();
     let subscriber =
         TopicSubscriber::<TestSample>::new(&node, TOPIC, &TopicQos::default()).unwrap();
     let event = Waiter::new(&node, WakeMode::Event).unwrap();

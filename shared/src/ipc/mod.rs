@@ -26,7 +26,9 @@ mod termination;
 mod topic;
 mod wait;
 
-pub use cleanup::{CleanupReport, cleanup_dead_nodes};
+pub use cleanup::{
+    CleanupReport, RunFiles, cleanup_dead_nodes, leftover_run_files, remove_run_files,
+};
 pub use error::{BoxError, IpcError};
 pub use header::{Header, monotonic_now_ns};
 pub use message::Message;

@@ -6,7 +6,7 @@
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use iceoryx2::prelude::ServiceName;
+use iceoryx2::prelude::{Config, FileName, SemanticString, ServiceName};
 
 use super::{IpcError, monotonic_now_ns};
 
@@ -46,6 +46,29 @@ impl ServiceNames {
     /// `"{prefix}/{topic}"`.
     pub fn full_name(&self, topic: &str) -> String {
         format!("{}/{topic}", self.prefix)
+    }
+
+    /// The file-name prefix of everything iceoryx2 creates for this run in `/dev/shm` and
+    /// under its root folder: `dimu<hash of the prefix>_`. A run with its own prefix owns its
+    /// files, so the launcher can remove them all after the run, including the node counter
+    /// that iceoryx2 itself never deletes.
+    pub fn file_prefix(&self) -> String {
+        // FNV-1a: stable across processes and builds, unlike std's hasher.
+        let hash = self.prefix.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+            (h ^ b as u64).wrapping_mul(0x100_0000_01b3)
+        });
+        format!("dimu{:012x}_", hash & 0xffff_ffff_ffff)
+    }
+
+    /// The iceoryx2 configuration of this run: the default one with [`Self::file_prefix`].
+    pub fn iceoryx_config(&self) -> Result<Config, IpcError> {
+        let mut config = Config::default();
+        config.global.prefix =
+            FileName::new(self.file_prefix().as_bytes()).map_err(|e| IpcError::InvalidName {
+                name: self.file_prefix(),
+                reason: format!("{e:?}"),
+            })?;
+        Ok(config)
     }
 
     /// The iceoryx2 service name of `topic`.

@@ -33,8 +33,10 @@ impl IpcNode {
             name: name.to_owned(),
             reason: e.to_string(),
         })?;
+        let config = names.iceoryx_config()?;
         let node = NodeBuilder::new()
             .name(&node_name)
+            .config(&config)
             .create::<Svc>()
             .map_err(|e| IpcError::Node {
                 node: name.to_owned(),
