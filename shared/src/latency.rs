@@ -1,0 +1,1 @@
+//! Latency accounting (being written).

@@ -1,0 +1,1 @@
+//! Real-time setup (being written).
