@@ -10,6 +10,7 @@ pub mod filter;
 pub mod frames;
 pub mod ipc;
 pub mod motion;
+pub mod motor;
 pub mod latency;
 pub mod offline;
 pub mod regressor;

@@ -3,6 +3,8 @@
 
 use crate::attitude::{AttitudeIntegrator, attitude_error_rad, body_increment_from_b};
 use crate::filter::{FilterSettings, ModulationFilter, Refusal, StepReport};
+use crate::motion::ModulationProfile;
+use crate::motor::MotorController;
 use crate::scenario::Scenario;
 use crate::simulator::{SensorSample, Simulator, TruthSample};
 use crate::state::{GyroErrors, STATE_COUNT, StateVector};
@@ -85,6 +87,7 @@ impl AttitudeTracks {
 /// The whole chain for one scenario, stepped one sample at a time.
 pub struct OfflineRun {
     simulator: Simulator,
+    motor: MotorController,
     filter: ModulationFilter,
     dt_s: f64,
     previous: Option<SensorSample>,
@@ -96,6 +99,7 @@ impl OfflineRun {
     pub fn new(scenario: &Scenario) -> OfflineRun {
         OfflineRun {
             simulator: Simulator::new(scenario),
+            motor: MotorController::new(ModulationProfile::from_scenario(scenario), scenario.sample_period_s()),
             filter: ModulationFilter::new(FilterSettings::from_scenario(scenario)),
             dt_s: scenario.sample_period_s(),
             previous: None,
@@ -117,6 +121,8 @@ impl OfflineRun {
     /// Advances one sample; None at the end of the run.
     pub fn next_step(&mut self) -> Option<StepView<'_>> {
         let (sample, truth) = self.simulator.next_sample()?;
+        let command = self.motor.command(sample.index, sample.encoder_a_rad, sample.encoder_b_rad);
+        self.simulator.submit_command(command);
         let report = self.filter.process(&sample);
         let tracks = self
             .attitude

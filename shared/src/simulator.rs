@@ -2,7 +2,8 @@
 //! exact, each sample the mean rate over its interval) and both encoders.
 
 use crate::frames::{Mat3, Vec3, body_to_platform_a, mounting_delta, rotation_x};
-use crate::motion::{BodyMotion, ModulationProfile, PlatformKinematics};
+use crate::motion::{BodyMotion, ModulationProfile};
+use crate::motor::{MotorCommand, PlatformState};
 use crate::scenario::Scenario;
 use crate::sensors::{BiasDrift, EncoderModel, Stream, draw_gyro_errors, normal, rng};
 use crate::state::GyroErrors;
@@ -56,7 +57,6 @@ pub struct Simulator {
     dt_s: f64,
     sample_count: usize,
     motion: BodyMotion,
-    profile: ModulationProfile,
     errors: GyroErrors,
     transfer_a: Mat3,
     transfer_b: Mat3,
@@ -71,6 +71,12 @@ pub struct Simulator {
     encoder_noise: ChaCha8Rng,
     next_index: u64,
     attitude: UnitQuaternion<f64>,
+    platform_a: PlatformState,
+    platform_b: PlatformState,
+    /// Commands by `from_sample % 4`.
+    commands: [Option<MotorCommand>; 4],
+    in_force: MotorCommand,
+    late_commands: u64,
 }
 
 impl Simulator {
@@ -81,7 +87,6 @@ impl Simulator {
             dt_s: s.sample_period_s(),
             sample_count: s.sample_count(),
             motion: BodyMotion::from_scenario(s),
-            profile: ModulationProfile::from_scenario(s),
             transfer_a: errors.a.transfer_matrix(),
             transfer_b: errors.b.transfer_matrix(),
             mounting: mounting_delta(errors.delta_rad),
@@ -99,7 +104,42 @@ impl Simulator {
             encoder_noise: rng(s.run.seed, Stream::EncoderNoise),
             next_index: 0,
             attitude: UnitQuaternion::from_euler_angles(x, y, z),
+            platform_a: Self::initial_platform(s),
+            platform_b: Self::initial_platform(s),
+            commands: [None; 4],
+            in_force: MotorCommand::default(),
+            late_commands: 0,
         }
+    }
+
+    /// Both platforms start on the profile, already turning at its rate.
+    fn initial_platform(s: &Scenario) -> PlatformState {
+        let start = ModulationProfile::from_scenario(s).at(0.0);
+        PlatformState { angle_rad: start.angle_rad, rate_rad_s: start.rate_rad_s }
+    }
+
+    /// Hands the sim a motor command; the command from sample `k` drives the interval that
+    /// ends at sample `k + 2`.
+    pub fn submit_command(&mut self, command: MotorCommand) {
+        self.commands[(command.from_sample % 4) as usize] = Some(command);
+    }
+
+    /// Intervals for which the due motor command had not arrived (the last one was held).
+    pub fn late_commands(&self) -> u64 {
+        self.late_commands
+    }
+
+    /// The command for the interval that ends at sample `index`.
+    fn command_for(&mut self, index: u64) -> MotorCommand {
+        if index < 2 {
+            return self.in_force;
+        }
+        let due = index - 2;
+        match self.commands[(due % 4) as usize] {
+            Some(c) if c.from_sample == due => self.in_force = c,
+            _ => self.late_commands += 1,
+        }
+        self.in_force
     }
 
     /// The constant errors this run drew.
@@ -116,26 +156,24 @@ impl Simulator {
         index as f64 * self.dt_s
     }
 
-    /// True rate of platform A's frame and of platform B's frame, each in its own frame.
-    fn platform_rates(&self, t: f64) -> (Vec3, Vec3) {
-        let w = self.motion.body_rate_rad_s(t);
-        let PlatformKinematics {
-            angle_rad: phi,
-            rate_rad_s: phid,
-            ..
-        } = self.profile.at(t);
-        let rate_a = body_to_platform_a(phi) * (w + Vec3::new(0.0, phid, 0.0));
-        let rate_b = rotation_x(phi) * (self.mounting * w + Vec3::new(phid, 0.0, 0.0));
+    /// True rate of platform A's frame and of platform B's frame, each in its own frame,
+    /// `tau` into the interval that starts at `t0`.
+    fn platform_rates(&self, t0: f64, tau: f64, command: &MotorCommand) -> (Vec3, Vec3) {
+        let w = self.motion.body_rate_rad_s(t0 + tau);
+        let a = self.platform_a.at(command.accel_a_rad_s2, tau);
+        let b = self.platform_b.at(command.accel_b_rad_s2, tau);
+        let rate_a = body_to_platform_a(a.angle_rad) * (w + Vec3::new(0.0, a.rate_rad_s, 0.0));
+        let rate_b = rotation_x(b.angle_rad) * (self.mounting * w + Vec3::new(b.rate_rad_s, 0.0, 0.0));
         (rate_a, rate_b)
     }
 
     /// Mean platform rates over `[t0, t0 + dt]`.
-    fn mean_platform_rates(&self, t0: f64) -> (Vec3, Vec3) {
+    fn mean_platform_rates(&self, t0: f64, command: &MotorCommand) -> (Vec3, Vec3) {
         let half = self.dt_s / 2.0;
         let mut sum_a = Vec3::zeros();
         let mut sum_b = Vec3::zeros();
         for (node, weight) in GAUSS_NODES.iter().zip(GAUSS_WEIGHTS) {
-            let (a, b) = self.platform_rates(t0 + half * (1.0 + node));
+            let (a, b) = self.platform_rates(t0, half * (1.0 + node), command);
             sum_a += a * weight;
             sum_b += b * weight;
         }
@@ -177,7 +215,10 @@ impl Simulator {
         };
         if index > 0 {
             let t0 = self.time_of(index - 1);
-            let (mean_a, mean_b) = self.mean_platform_rates(t0);
+            let command = self.command_for(index);
+            let (mean_a, mean_b) = self.mean_platform_rates(t0, &command);
+            self.platform_a.advance(command.accel_a_rad_s2, self.dt_s);
+            self.platform_b.advance(command.accel_b_rad_s2, self.dt_s);
             if let Some(drift) = self.drift {
                 drift.step(&mut self.drift_a, &mut self.gyro_noise);
                 drift.step(&mut self.drift_b, &mut self.gyro_noise);
@@ -191,13 +232,9 @@ impl Simulator {
                 self.transfer_b * mean_b + self.errors.b.bias_rad_s + self.drift_b + noise_b;
             self.integrate_attitude(t0);
         }
-        let platform = self.profile.at(t);
-        sample.encoder_a_rad = self
-            .encoder_a
-            .measure(platform.angle_rad, normal(&mut self.encoder_noise));
-        sample.encoder_b_rad = self
-            .encoder_b
-            .measure(platform.angle_rad, normal(&mut self.encoder_noise));
+        let (phi_a_rad, phi_b_rad) = (self.platform_a.angle_rad, self.platform_b.angle_rad);
+        sample.encoder_a_rad = self.encoder_a.measure(phi_a_rad, normal(&mut self.encoder_noise));
+        sample.encoder_b_rad = self.encoder_b.measure(phi_b_rad, normal(&mut self.encoder_noise));
         let mut errors = self.errors;
         errors.a.bias_rad_s += self.drift_a;
         errors.b.bias_rad_s += self.drift_b;
@@ -206,8 +243,8 @@ impl Simulator {
             time_s: t,
             attitude: self.attitude,
             body_rate_rad_s: self.motion.body_rate_rad_s(t),
-            phi_a_rad: platform.angle_rad,
-            phi_b_rad: platform.angle_rad,
+            phi_a_rad,
+            phi_b_rad,
             errors,
         };
         Some((sample, truth))

@@ -1,0 +1,123 @@
+//! Platform position loops: the motor controller that makes both platforms track the
+//! modulation profile from the encoder angles, and the platform dynamics it drives.
+//!
+//! A command computed from sample `k` acts over the interval `[t_(k+1), t_(k+2)]`: one sample
+//! of actuation delay, which also gives the motor process a whole period to answer in the
+//! real-time pipeline.
+
+use crate::motion::{ModulationProfile, PlatformKinematics};
+
+/// Commanded angular acceleration of both platforms, held over one interval.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MotorCommand {
+    /// The sample whose encoder angles produced this command.
+    pub from_sample: u64,
+    pub accel_a_rad_s2: f64,
+    pub accel_b_rad_s2: f64,
+}
+
+/// Closed bandwidth of the position loops, Hz, and their damping.
+const LOOP_BANDWIDTH_HZ: f64 = 2.0;
+const LOOP_DAMPING: f64 = 0.7;
+/// Low-pass weight of the encoder-difference rate estimate.
+const RATE_SMOOTHING: f64 = 0.05;
+
+/// PD position loop with profile feedforward, one per platform.
+#[derive(Debug, Clone)]
+pub struct MotorController {
+    profile: ModulationProfile,
+    dt_s: f64,
+    kp: f64,
+    kd: f64,
+    last: Option<(u64, [f64; 2])>,
+    rate_estimate: [f64; 2],
+    /// The reference rate through the same low-pass, so that the filter's lag cancels.
+    reference_rate_estimate: f64,
+}
+
+impl MotorController {
+    pub fn new(profile: ModulationProfile, sample_period_s: f64) -> MotorController {
+        let wn = std::f64::consts::TAU * LOOP_BANDWIDTH_HZ;
+        let start = profile.at(0.0).rate_rad_s;
+        MotorController {
+            profile,
+            dt_s: sample_period_s,
+            kp: wn * wn,
+            kd: 2.0 * LOOP_DAMPING * wn,
+            last: None,
+            rate_estimate: [start; 2],
+            reference_rate_estimate: start,
+        }
+    }
+
+    /// The command answering the encoder angles of sample `index` (at `index * dt`).
+    pub fn command(&mut self, index: u64, encoder_a_rad: f64, encoder_b_rad: f64) -> MotorCommand {
+        let t = index as f64 * self.dt_s;
+        let reference = self.profile.at(t);
+        let feedforward = self.profile.at(t + 1.5 * self.dt_s).acceleration_rad_s2;
+        let angles = [encoder_a_rad, encoder_b_rad];
+        if let Some((last_index, last_angles)) = self.last
+            && index == last_index + 1
+        {
+            for i in 0..2 {
+                let raw = (angles[i] - last_angles[i]) / self.dt_s;
+                self.rate_estimate[i] += RATE_SMOOTHING * (raw - self.rate_estimate[i]);
+            }
+            let reference_raw = (reference.angle_rad - self.profile.at(t - self.dt_s).angle_rad) / self.dt_s;
+            self.reference_rate_estimate += RATE_SMOOTHING * (reference_raw - self.reference_rate_estimate);
+        }
+        self.last = Some((index, angles));
+        let accel = |i: usize| {
+            feedforward + self.kp * (reference.angle_rad - angles[i]) + self.kd * (self.reference_rate_estimate - self.rate_estimate[i])
+        };
+        MotorCommand { from_sample: index, accel_a_rad_s2: accel(0), accel_b_rad_s2: accel(1) }
+    }
+}
+
+/// A platform's true angle and rate; the motor's acceleration is held over each interval, so
+/// within it the angle is an exact quadratic in time.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PlatformState {
+    pub angle_rad: f64,
+    pub rate_rad_s: f64,
+}
+
+impl PlatformState {
+    /// Angle and rate `tau` seconds into an interval at constant acceleration.
+    pub fn at(&self, accel_rad_s2: f64, tau_s: f64) -> PlatformKinematics {
+        PlatformKinematics {
+            angle_rad: self.angle_rad + self.rate_rad_s * tau_s + 0.5 * accel_rad_s2 * tau_s * tau_s,
+            rate_rad_s: self.rate_rad_s + accel_rad_s2 * tau_s,
+            acceleration_rad_s2: accel_rad_s2,
+        }
+    }
+
+    pub fn advance(&mut self, accel_rad_s2: f64, dt_s: f64) {
+        let end = self.at(accel_rad_s2, dt_s);
+        self.angle_rad = end.angle_rad;
+        self.rate_rad_s = end.rate_rad_s;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tracks_the_profile_in_closed_loop() {
+        let profile = ModulationProfile { amplitude_rad: std::f64::consts::FRAC_PI_2, period_s: 15.0 };
+        let dt = 1e-3;
+        let mut controller = MotorController::new(profile, dt);
+        let mut platform = PlatformState { angle_rad: 0.0, rate_rad_s: profile.at(0.0).rate_rad_s };
+        let mut queue = [MotorCommand::default(); 2];
+        let mut worst: f64 = 0.0;
+        for k in 1..=30_000u64 {
+            // Interval [t_(k-1), t_k] uses the command from sample k - 2.
+            let command = queue[(k % 2) as usize];
+            platform.advance(command.accel_a_rad_s2, dt);
+            worst = worst.max((platform.angle_rad - profile.at(k as f64 * dt).angle_rad).abs());
+            queue[(k % 2) as usize] = controller.command(k, platform.angle_rad, platform.angle_rad);
+        }
+        assert!(worst < 1e-7, "tracking error {worst} rad");
+    }
+}
