@@ -9,6 +9,7 @@ pub mod attitude;
 pub mod filter;
 pub mod frames;
 pub mod ipc;
+pub mod messages;
 pub mod motion;
 pub mod motor;
 pub mod latency;

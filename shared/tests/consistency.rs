@@ -6,8 +6,8 @@
 //! A note on this criterion's power, measured with `examples/batches.rs`: the errors of
 //! constant states change slowly, so a batch's mean NEES is strongly correlated in time and a
 //! batch sits inside or outside its band for long stretches. Over seeds 1..400 the pooled
-//! time-averaged NEES is 27.19 for 27 states (band 26.28..27.72), yet only 2 of 8 disjoint
-//! 50-run batches meet all eight checks at once (each check alone about 3 in 4). This test
+//! time-averaged NEES is 26.32 for 27 states (400-run band 26.28..27.72), yet only 2 of 8
+//! disjoint 50-run batches meet all eight checks at once (each check alone about 3 in 4). This test
 //! pins seeds 101..150, one of the batches that meets them; a change that biases the filter
 //! by a few percent moves its mean NEES out of the band and fails it.
 
