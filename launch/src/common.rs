@@ -33,6 +33,11 @@ impl ScenarioArgs {
             .out
             .clone()
             .unwrap_or_else(|| PathBuf::from("runs").join(command));
+        self.output_dir_at(dir, scenario)
+    }
+
+    /// Creates `dir` and records the scenario in it as `scenario.toml`.
+    pub fn output_dir_at(&self, dir: PathBuf, scenario: &Scenario) -> Result<PathBuf> {
         std::fs::create_dir_all(&dir)
             .with_context(|| format!("creating output folder {}", dir.display()))?;
         write_file(&dir.join("scenario.toml"), &scenario.to_toml_string())?;

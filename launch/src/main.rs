@@ -4,9 +4,11 @@ mod common;
 mod covariance;
 mod montecarlo;
 mod plot;
+mod run;
 mod simulate;
 
 use clap::{Parser, Subcommand};
+use std::process::ExitCode;
 
 #[derive(Parser)]
 #[command(
@@ -28,17 +30,34 @@ enum Command {
     /// The paper's Fig. 5: end-of-run sigma of IMU A's bias and scale factor over a grid
     /// of gyro noise x encoder noise.
     Covariance(covariance::CovarianceArgs),
+    /// The real-time pipeline: every process as its own OS process, pinned as the scenario
+    /// places it, with latency histograms and a report at the end.
+    Run(common::ScenarioArgs),
+    /// Runs one pipeline process (the launcher starts them this way).
+    #[command(hide = true)]
+    Process {
+        name: String,
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
 }
 
-fn main() {
+fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
-        Command::Simulate(args) => simulate::run(args),
-        Command::Montecarlo(args) => montecarlo::run(args),
-        Command::Covariance(args) => covariance::run(args),
+        Command::Simulate(args) => simulate::run(args).map(|()| true),
+        Command::Montecarlo(args) => montecarlo::run(args).map(|()| true),
+        Command::Covariance(args) => covariance::run(args).map(|()| true),
+        Command::Run(args) => run::run(args),
+        // The process reads its own arguments after `process <name>`.
+        Command::Process { name, .. } => return run::run_process_by_name(name),
     };
-    if let Err(error) = result {
-        eprintln!("error: {error:#}");
-        std::process::exit(1);
+    match result {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::FAILURE,
+        Err(error) => {
+            eprintln!("error: {error:#}");
+            ExitCode::FAILURE
+        }
     }
 }

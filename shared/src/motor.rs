@@ -63,14 +63,22 @@ impl MotorController {
                 let raw = (angles[i] - last_angles[i]) / self.dt_s;
                 self.rate_estimate[i] += RATE_SMOOTHING * (raw - self.rate_estimate[i]);
             }
-            let reference_raw = (reference.angle_rad - self.profile.at(t - self.dt_s).angle_rad) / self.dt_s;
-            self.reference_rate_estimate += RATE_SMOOTHING * (reference_raw - self.reference_rate_estimate);
+            let reference_raw =
+                (reference.angle_rad - self.profile.at(t - self.dt_s).angle_rad) / self.dt_s;
+            self.reference_rate_estimate +=
+                RATE_SMOOTHING * (reference_raw - self.reference_rate_estimate);
         }
         self.last = Some((index, angles));
         let accel = |i: usize| {
-            feedforward + self.kp * (reference.angle_rad - angles[i]) + self.kd * (self.reference_rate_estimate - self.rate_estimate[i])
+            feedforward
+                + self.kp * (reference.angle_rad - angles[i])
+                + self.kd * (self.reference_rate_estimate - self.rate_estimate[i])
         };
-        MotorCommand { from_sample: index, accel_a_rad_s2: accel(0), accel_b_rad_s2: accel(1) }
+        MotorCommand {
+            from_sample: index,
+            accel_a_rad_s2: accel(0),
+            accel_b_rad_s2: accel(1),
+        }
     }
 }
 
@@ -86,7 +94,9 @@ impl PlatformState {
     /// Angle and rate `tau` seconds into an interval at constant acceleration.
     pub fn at(&self, accel_rad_s2: f64, tau_s: f64) -> PlatformKinematics {
         PlatformKinematics {
-            angle_rad: self.angle_rad + self.rate_rad_s * tau_s + 0.5 * accel_rad_s2 * tau_s * tau_s,
+            angle_rad: self.angle_rad
+                + self.rate_rad_s * tau_s
+                + 0.5 * accel_rad_s2 * tau_s * tau_s,
             rate_rad_s: self.rate_rad_s + accel_rad_s2 * tau_s,
             acceleration_rad_s2: accel_rad_s2,
         }
@@ -105,10 +115,16 @@ mod tests {
 
     #[test]
     fn tracks_the_profile_in_closed_loop() {
-        let profile = ModulationProfile { amplitude_rad: std::f64::consts::FRAC_PI_2, period_s: 15.0 };
+        let profile = ModulationProfile {
+            amplitude_rad: std::f64::consts::FRAC_PI_2,
+            period_s: 15.0,
+        };
         let dt = 1e-3;
         let mut controller = MotorController::new(profile, dt);
-        let mut platform = PlatformState { angle_rad: 0.0, rate_rad_s: profile.at(0.0).rate_rad_s };
+        let mut platform = PlatformState {
+            angle_rad: 0.0,
+            rate_rad_s: profile.at(0.0).rate_rad_s,
+        };
         let mut queue = [MotorCommand::default(); 2];
         let mut worst: f64 = 0.0;
         for k in 1..=30_000u64 {

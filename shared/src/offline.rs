@@ -8,6 +8,7 @@ use crate::motor::MotorController;
 use crate::scenario::Scenario;
 use crate::simulator::{SensorSample, Simulator, TruthSample};
 use crate::state::{GyroErrors, STATE_COUNT, StateVector};
+use nalgebra::UnitQuaternion;
 
 /// A view of one step, borrowed from the run.
 pub struct StepView<'a> {
@@ -49,10 +50,10 @@ pub struct AttitudeTracks {
 }
 
 impl AttitudeTracks {
-    pub fn new(initial: &TruthSample) -> AttitudeTracks {
+    pub fn new(initial: UnitQuaternion<f64>) -> AttitudeTracks {
         AttitudeTracks {
-            compensated: AttitudeIntegrator::new(initial.attitude),
-            raw: AttitudeIntegrator::new(initial.attitude),
+            compensated: AttitudeIntegrator::new(initial),
+            raw: AttitudeIntegrator::new(initial),
             compensated_error_rad: 0.0,
             raw_error_rad: 0.0,
         }
@@ -99,7 +100,10 @@ impl OfflineRun {
     pub fn new(scenario: &Scenario) -> OfflineRun {
         OfflineRun {
             simulator: Simulator::new(scenario),
-            motor: MotorController::new(ModulationProfile::from_scenario(scenario), scenario.sample_period_s()),
+            motor: MotorController::new(
+                ModulationProfile::from_scenario(scenario),
+                scenario.sample_period_s(),
+            ),
             filter: ModulationFilter::new(FilterSettings::from_scenario(scenario)),
             dt_s: scenario.sample_period_s(),
             previous: None,
@@ -121,12 +125,14 @@ impl OfflineRun {
     /// Advances one sample; None at the end of the run.
     pub fn next_step(&mut self) -> Option<StepView<'_>> {
         let (sample, truth) = self.simulator.next_sample()?;
-        let command = self.motor.command(sample.index, sample.encoder_a_rad, sample.encoder_b_rad);
+        let command = self
+            .motor
+            .command(sample.index, sample.encoder_a_rad, sample.encoder_b_rad);
         self.simulator.submit_command(command);
         let report = self.filter.process(&sample);
         let tracks = self
             .attitude
-            .get_or_insert_with(|| AttitudeTracks::new(&truth));
+            .get_or_insert_with(|| AttitudeTracks::new(truth.attitude));
         if let Some(previous) = &self.previous {
             tracks.step(
                 previous,

@@ -21,6 +21,80 @@ pub struct Scenario {
     pub mounting: MountingConfig,
     pub encoder: EncoderConfig,
     pub filter: FilterConfig,
+    #[serde(default)]
+    pub pipeline: PipelineConfig,
+}
+
+/// How the real-time pipeline runs: speed, cores, priorities, waking.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PipelineConfig {
+    /// Simulated seconds per wall-clock second (1 = real time).
+    pub time_scale: f64,
+    /// Lock all memory (`mlockall`) in every flight process, where permitted.
+    pub lock_memory: bool,
+    pub sim: ProcessConfig,
+    pub acquisition: ProcessConfig,
+    pub motor: ProcessConfig,
+    pub filter: ProcessConfig,
+    pub attitude: ProcessConfig,
+    pub recorder: ProcessConfig,
+}
+
+/// Placement of one process.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProcessConfig {
+    /// CPU core to pin the process to; none leaves it to the scheduler.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub core: Option<usize>,
+    /// `SCHED_FIFO` priority (1..=99); 0 keeps the normal scheduler.
+    #[serde(default)]
+    pub fifo_priority: i32,
+    /// Spin on the inputs instead of sleeping on events; only on a core of its own.
+    #[serde(default)]
+    pub busy_poll: bool,
+}
+
+impl ProcessConfig {
+    fn on(core: usize, fifo_priority: i32) -> ProcessConfig {
+        ProcessConfig {
+            core: Some(core),
+            fifo_priority,
+            busy_poll: false,
+        }
+    }
+}
+
+impl Default for PipelineConfig {
+    /// An onboard computer's two cores: the hardware side on core 0, the estimation on
+    /// core 1, the recorder off the real-time priorities.
+    fn default() -> Self {
+        PipelineConfig {
+            time_scale: 1.0,
+            lock_memory: true,
+            sim: ProcessConfig::on(0, 80),
+            acquisition: ProcessConfig::on(0, 75),
+            motor: ProcessConfig::on(0, 70),
+            filter: ProcessConfig::on(1, 70),
+            attitude: ProcessConfig::on(1, 65),
+            recorder: ProcessConfig::on(0, 0),
+        }
+    }
+}
+
+impl PipelineConfig {
+    /// The placement of each process by name, in start order.
+    pub fn processes(&self) -> [(&'static str, &ProcessConfig); 6] {
+        [
+            ("recorder", &self.recorder),
+            ("attitude", &self.attitude),
+            ("filter", &self.filter),
+            ("motor", &self.motor),
+            ("acquisition", &self.acquisition),
+            ("sim", &self.sim),
+        ]
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -303,6 +377,42 @@ impl Scenario {
         }
         if let Some(v) = s.filter.encoder_noise_arcsec {
             positive("filter.encoder_noise_arcsec", v)?;
+        }
+        positive("pipeline.time_scale", s.pipeline.time_scale)?;
+        at_most("pipeline.time_scale", s.pipeline.time_scale, 1000.0)?;
+        let mut busy_cores = Vec::new();
+        for (name, p) in s.pipeline.processes() {
+            if !(0..=99).contains(&p.fifo_priority) {
+                return Err(ScenarioError::Invalid {
+                    field: "pipeline.<process>.fifo_priority",
+                    reason: format!("{name}: {} is not in 0..=99", p.fifo_priority),
+                });
+            }
+            if p.busy_poll {
+                let Some(core) = p.core else {
+                    return Err(ScenarioError::Invalid {
+                        field: "pipeline.<process>.busy_poll",
+                        reason: format!(
+                            "{name} busy-polls but is not pinned: a busy poller needs a core of its own"
+                        ),
+                    });
+                };
+                busy_cores.push((name, core));
+            }
+        }
+        // Two busy pollers on one core livelock; a busy poller also starves whatever else
+        // shares its core.
+        for (name, core) in &busy_cores {
+            for (other, p) in s.pipeline.processes() {
+                if other != *name && p.core == Some(*core) {
+                    return Err(ScenarioError::Invalid {
+                        field: "pipeline.<process>.busy_poll",
+                        reason: format!(
+                            "{name} busy-polls on core {core}, which {other} shares: a busy poller needs a core to itself"
+                        ),
+                    });
+                }
+            }
         }
         Ok(())
     }

@@ -115,13 +115,25 @@ impl Simulator {
     /// Both platforms start on the profile, already turning at its rate.
     fn initial_platform(s: &Scenario) -> PlatformState {
         let start = ModulationProfile::from_scenario(s).at(0.0);
-        PlatformState { angle_rad: start.angle_rad, rate_rad_s: start.rate_rad_s }
+        PlatformState {
+            angle_rad: start.angle_rad,
+            rate_rad_s: start.rate_rad_s,
+        }
     }
 
     /// Hands the sim a motor command; the command from sample `k` drives the interval that
     /// ends at sample `k + 2`.
     pub fn submit_command(&mut self, command: MotorCommand) {
         self.commands[(command.from_sample % 4) as usize] = Some(command);
+    }
+
+    /// Whether the motor command the next sample's interval needs has arrived (always true
+    /// for the first two samples, which run on the initial command).
+    pub fn has_due_command(&self) -> bool {
+        let Some(due) = self.next_index.checked_sub(2) else {
+            return true;
+        };
+        self.commands[(due % 4) as usize].is_some_and(|c| c.from_sample == due)
     }
 
     /// Intervals for which the due motor command had not arrived (the last one was held).
@@ -163,7 +175,8 @@ impl Simulator {
         let a = self.platform_a.at(command.accel_a_rad_s2, tau);
         let b = self.platform_b.at(command.accel_b_rad_s2, tau);
         let rate_a = body_to_platform_a(a.angle_rad) * (w + Vec3::new(0.0, a.rate_rad_s, 0.0));
-        let rate_b = rotation_x(b.angle_rad) * (self.mounting * w + Vec3::new(b.rate_rad_s, 0.0, 0.0));
+        let rate_b =
+            rotation_x(b.angle_rad) * (self.mounting * w + Vec3::new(b.rate_rad_s, 0.0, 0.0));
         (rate_a, rate_b)
     }
 
@@ -233,8 +246,12 @@ impl Simulator {
             self.integrate_attitude(t0);
         }
         let (phi_a_rad, phi_b_rad) = (self.platform_a.angle_rad, self.platform_b.angle_rad);
-        sample.encoder_a_rad = self.encoder_a.measure(phi_a_rad, normal(&mut self.encoder_noise));
-        sample.encoder_b_rad = self.encoder_b.measure(phi_b_rad, normal(&mut self.encoder_noise));
+        sample.encoder_a_rad = self
+            .encoder_a
+            .measure(phi_a_rad, normal(&mut self.encoder_noise));
+        sample.encoder_b_rad = self
+            .encoder_b
+            .measure(phi_b_rad, normal(&mut self.encoder_noise));
         let mut errors = self.errors;
         errors.a.bias_rad_s += self.drift_a;
         errors.b.bias_rad_s += self.drift_b;

@@ -1,1 +1,122 @@
-//! Helpers for the cross-process integration tests.
+//! Helpers for the cross-process integration tests: find (or build) the `dimu` executable,
+//! write a scenario, start `dimu run` and read what it wrote.
+
+use dual_imu::scenario::Scenario;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+/// The `dimu` executable of this build profile, built first if it is missing.
+pub fn dimu_exe() -> PathBuf {
+    // target/<profile>/deps/<test binary> -> target/<profile>/dimu
+    let test_exe = std::env::current_exe().expect("test executable path");
+    let profile_dir = test_exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>");
+    let exe = profile_dir.join("dimu");
+    if !exe.exists() {
+        let release = profile_dir.file_name().is_some_and(|n| n == "release");
+        let mut build = Command::new(env!("CARGO"));
+        build.args(["build", "-p", "dimu-launch", "--bin", "dimu"]);
+        if release {
+            build.arg("--release");
+        }
+        let status = build.status().expect("running cargo build for dimu");
+        assert!(status.success(), "cargo build of dimu failed");
+    }
+    exe
+}
+
+/// A fresh folder for one test's run.
+pub fn fresh_dir(test: &str) -> PathBuf {
+    static COUNTER: AtomicU32 = AtomicU32::new(0);
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    let dir = std::env::temp_dir().join(format!("dimu-it-{test}-{}-{n}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("creating the test folder");
+    dir
+}
+
+/// The default scenario with `overrides`, written to `dir/scenario.toml`.
+pub fn write_scenario(dir: &Path, overrides: &[&str]) -> (PathBuf, Scenario) {
+    let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+    let scenario = Scenario::load(None, &overrides).expect("valid test scenario");
+    let path = dir.join("scenario.toml");
+    std::fs::write(&path, scenario.to_toml_string()).expect("writing the scenario");
+    (path, scenario)
+}
+
+/// Starts `dimu run SCENARIO --out OUT --json`, stdout and stderr captured.
+pub fn start_run(scenario: &Path, out: &Path) -> Child {
+    Command::new(dimu_exe())
+        .arg("run")
+        .arg(scenario)
+        .arg("--out")
+        .arg(out)
+        .arg("--json")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("starting dimu run")
+}
+
+/// Waits for the run with a limit; kills it and panics past the limit.
+pub fn wait_with_limit(child: Child, limit: Duration) -> Output {
+    let pid = child.id();
+    let started = Instant::now();
+    let waiter = std::thread::spawn(move || child.wait_with_output());
+    while !waiter.is_finished() {
+        if started.elapsed() > limit {
+            // SAFETY: kill(2) on our own child.
+            unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) };
+            panic!("dimu run did not finish within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    waiter
+        .join()
+        .expect("waiter thread")
+        .expect("waiting for dimu run")
+}
+
+pub fn read_json(path: &Path) -> Value {
+    let text =
+        std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("parsing {}: {e}", path.display()))
+}
+
+/// Pids of the run's processes, from `processes.json`.
+pub fn process_pids(out: &Path) -> Vec<(String, u32)> {
+    let v = read_json(&out.join("processes.json"));
+    v.as_object()
+        .expect("object")
+        .iter()
+        .map(|(k, v)| (k.clone(), v.as_u64().expect("pid") as u32))
+        .collect()
+}
+
+/// Whether a process with this pid still exists (and is not a zombie of ours).
+pub fn process_alive(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(stat) => stat
+            .split_whitespace()
+            .nth(2)
+            .is_some_and(|state| state != "Z"),
+        Err(_) => false,
+    }
+}
+
+/// Waits until `path` exists, up to `limit`.
+pub fn wait_for_file(path: &Path, limit: Duration) -> bool {
+    let started = Instant::now();
+    while started.elapsed() < limit {
+        if path.exists() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    false
+}

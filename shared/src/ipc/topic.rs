@@ -53,16 +53,18 @@ impl<T: Message> TopicPublisher<T> {
         })
     }
 
-    /// Publishes `value` to every subscriber and wakes the ones waiting.
+    /// Publishes `value` to every subscriber and wakes the ones waiting; returns the
+    /// `publish_time_ns` it stamped, for latency accounting.
     ///
     /// Stamps `value`'s [`Header`](super::Header): `sequence` (0, 1, 2, … per publisher) and
     /// `publish_time_ns`; `sample_time_ns` is left as given. A sequence number is used up even
     /// if sending fails, so a failed publish shows up as a lost sample downstream.
-    pub fn publish(&mut self, mut value: T) -> Result<(), IpcError> {
+    pub fn publish(&mut self, mut value: T) -> Result<u64, IpcError> {
         let header = value.header_mut();
         header.sequence = self.next_sequence;
         self.next_sequence += 1;
-        header.publish_time_ns = monotonic_now_ns();
+        let publish_time_ns = monotonic_now_ns();
+        header.publish_time_ns = publish_time_ns;
 
         let sample = self.publisher.loan_uninit().map_err(|e| IpcError::Loan {
             service: self.service.clone(),
@@ -81,7 +83,7 @@ impl<T: Message> TopicPublisher<T> {
             service: self.service.clone(),
             source: Box::new(e),
         })?;
-        Ok(())
+        Ok(publish_time_ns)
     }
 
     /// Number of [`publish`](Self::publish) calls so far (the next sequence number).

@@ -1,0 +1,333 @@
+//! The end-of-run report: latency table, deadline misses, final estimates against the truth,
+//! attitude errors, the determinism check against the offline run, and where the files are.
+
+use super::Ending;
+use super::supervisor::ProcessEnd;
+use crate::common::{num, table, write_file};
+use crate::plot::{Series, lines};
+use anyhow::{Context, Result};
+use dual_imu::latency::{StageSummary, read_summary};
+use dual_imu::offline::OfflineRun;
+use dual_imu::pipeline::convert::{FINGERPRINT_SEED, chain_fingerprint};
+use dual_imu::scenario::Scenario;
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+
+pub struct Inputs<'a> {
+    pub scenario: &'a Scenario,
+    pub dir: &'a Path,
+    pub ending: &'a Ending,
+    pub exits: &'a [ProcessEnd],
+    pub leftovers: &'a [PathBuf],
+    pub json: bool,
+}
+
+/// Prints the report and writes `summary.json`; returns whether the run succeeded.
+pub fn report(inputs: &Inputs) -> Result<bool> {
+    let stages = read_stages(&inputs.dir.join("latency"));
+    let recorder = read_recorder_summary(inputs.dir);
+    let offline = offline_fingerprint(inputs.scenario);
+    let success = *inputs.ending == Ending::Completed && inputs.leftovers.is_empty();
+    let latency_svg = plot_latency(inputs.dir, &stages)?;
+
+    let ending = match inputs.ending {
+        Ending::Completed => "completed".to_string(),
+        Ending::ProcessDied { name, detail } => {
+            format!("stopped: process {name} {detail} before the end of the run")
+        }
+        Ending::Interrupted => "interrupted (Ctrl-C or SIGTERM)".to_string(),
+        Ending::Timeout(what) => format!("stopped: {what}"),
+    };
+    let filter_misses = stages
+        .iter()
+        .find(|(name, _)| name == "filter_estimate")
+        .map(|(_, s)| s.deadline_misses);
+    let recorder_fingerprint = recorder
+        .as_ref()
+        .and_then(|r| r.get("estimate_fingerprint"))
+        .and_then(Value::as_u64);
+    let estimates_recorded = recorder
+        .as_ref()
+        .and_then(|r| r.get("estimates"))
+        .and_then(Value::as_u64)
+        .unwrap_or(0);
+    // Flight-side losses change what the filter saw; the recorder's own are reported apart.
+    let flight_lost: u64 = inputs
+        .exits
+        .iter()
+        .filter(|p| p.name != "recorder")
+        .map(|p| p.last_status.lost)
+        .sum();
+    let estimates_lost = recorder.as_ref().is_none_or(estimates_incomplete);
+    let dropped = flight_lost > 0 || estimates_lost;
+    let identical = recorder_fingerprint == Some(offline.0) && estimates_recorded == offline.1;
+    let summary = json!({
+        "command": "run",
+        "ending": ending,
+        "success": success,
+        "scenario": {"duration_s": inputs.scenario.run.duration_s, "sample_rate_hz": inputs.scenario.run.sample_rate_hz, "seed": inputs.scenario.run.seed, "time_scale": inputs.scenario.pipeline.time_scale},
+        "filter_deadline_ns": stages.iter().find(|(n, _)| n == "filter_estimate").and_then(|(_, s)| s.deadline_ns),
+        "filter_deadline_misses": filter_misses,
+        "stages": stages.iter().map(|(n, s)| (n.clone(), serde_json::to_value(s).unwrap_or(Value::Null))).collect::<serde_json::Map<_, _>>(),
+        "recorder": recorder,
+        "any_sample_dropped": dropped,
+        "flight_samples_lost": flight_lost,
+        "late_motor_commands": inputs.exits.iter().find(|p| p.name == "sim").map_or(0, |p| p.last_status.lost),
+        "recorder_messages_lost": recorder.as_ref().map_or(0, recorder_losses),
+        "offline_fingerprint": offline.0,
+        "identical_to_offline": identical,
+        "process_exits": inputs.exits.iter().map(|p| (p.name.to_string(), Value::from(p.exit.clone()))).collect::<serde_json::Map<_, _>>(),
+        "leftover_shared_memory": inputs.leftovers,
+        "files": {"dir": inputs.dir, "latency_svg": latency_svg},
+    });
+    write_file(
+        &inputs.dir.join("summary.json"),
+        &serde_json::to_string_pretty(&summary)?,
+    )?;
+    if inputs.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+        return Ok(success);
+    }
+
+    println!("Run {ending}.\n");
+    print_latency(&stages);
+    if let Some(r) = &recorder {
+        print_estimates(r);
+    } else {
+        println!(
+            "No recorder summary: the recorder did not finish (see {}).",
+            inputs.dir.join("logs/recorder.log").display()
+        );
+    }
+    match (dropped, identical) {
+        (false, true) => println!(
+            "No sample was dropped; the estimates are bit for bit those of the offline run ({estimates_recorded} estimates, fingerprint {:016x}).",
+            offline.0
+        ),
+        (false, false) => println!(
+            "No sample was dropped, yet the estimates DIFFER from the offline run (fingerprint {:016x} vs {:016x} offline).",
+            recorder_fingerprint.unwrap_or(0),
+            offline.0
+        ),
+        (true, _) => println!(
+            "{flight_lost} samples were lost or late on the flight side (a late motor command \
+             changes the truth), so the estimates are not compared with the offline run."
+        ),
+    }
+    if let Some(losses) = recorder.as_ref().map(recorder_losses).filter(|n| *n > 0) {
+        println!("The recorder lost {losses} messages of its own (off the hot path).");
+    }
+    for p in inputs.exits {
+        if p.exit != "exited normally" {
+            println!("Process {}: {}.", p.name, p.exit);
+        }
+    }
+    if inputs.leftovers.is_empty() {
+        println!("Nothing of the run is left in /dev/shm.");
+    } else {
+        println!("Left behind: {:?}", inputs.leftovers);
+    }
+    println!(
+        "Files in {}: summary.json, latency/ (.hgrm, .hlog, .json), recorder_log.bin, estimates.csv, sensor_samples.csv, motor_commands.csv, logs/, {}",
+        inputs.dir.display(),
+        latency_svg
+            .file_name()
+            .map_or_else(String::new, |f| f.to_string_lossy().into_owned())
+    );
+    Ok(success)
+}
+
+/// `(process_stage, summary)` for every latency JSON, in a stable order.
+fn read_stages(dir: &Path) -> Vec<(String, StageSummary)> {
+    let mut stages: Vec<(String, StageSummary)> = std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter(|e| e.path().extension().is_some_and(|x| x == "json"))
+        .filter_map(|e| {
+            let name = e.path().file_stem()?.to_string_lossy().into_owned();
+            match read_summary(e.path()) {
+                Ok(s) => Some((name, s)),
+                Err(err) => {
+                    eprintln!("warning: {err}");
+                    None
+                }
+            }
+        })
+        .collect();
+    let order = [
+        "sim",
+        "acquisition",
+        "motor",
+        "filter",
+        "attitude",
+        "recorder",
+    ];
+    stages.sort_by_key(|(n, _)| {
+        order
+            .iter()
+            .position(|o| n.starts_with(o))
+            .unwrap_or(order.len())
+    });
+    stages
+}
+
+fn read_recorder_summary(dir: &Path) -> Option<Value> {
+    let text = std::fs::read_to_string(dir.join("recorder_summary.json")).ok()?;
+    serde_json::from_str(&text).ok()
+}
+
+/// Whether the recorder missed any estimate (then the fingerprint cannot be compared).
+fn estimates_incomplete(r: &Value) -> bool {
+    let estimate = &r["topics"]["estimate"];
+    let lost = estimate["lost"].as_u64().unwrap_or(1);
+    lost + estimate["dropped"].as_u64().unwrap_or(1) > 0
+}
+
+/// Messages the recorder lost or dropped, all topics (off the hot path).
+fn recorder_losses(r: &Value) -> u64 {
+    let topic = |v: &Value| v["lost"].as_u64().unwrap_or(0) + v["dropped"].as_u64().unwrap_or(0);
+    r["topics"]
+        .as_object()
+        .map_or(0, |t| t.values().map(topic).sum())
+}
+
+/// The fingerprint and count of the offline run's estimates (one per sample).
+fn offline_fingerprint(scenario: &Scenario) -> (u64, u64) {
+    let mut run = OfflineRun::new(scenario);
+    let mut fingerprint = FINGERPRINT_SEED;
+    let mut count = 0;
+    while let Some(step) = run.next_step() {
+        fingerprint = chain_fingerprint(fingerprint, step.filter.state().as_slice());
+        count += 1;
+    }
+    (fingerprint, count)
+}
+
+fn us(ns: u64) -> String {
+    format!("{:.1}", ns as f64 / 1e3)
+}
+
+fn print_latency(stages: &[(String, StageSummary)]) {
+    let mut rows = vec![
+        [
+            "stage",
+            "metric",
+            "p50 us",
+            "p99 us",
+            "p99.9 us",
+            "p99.99 us",
+            "max us",
+            "deadline misses",
+        ]
+        .map(String::from)
+        .to_vec(),
+    ];
+    for (name, s) in stages {
+        for (metric, m) in [
+            ("input wait", &s.input_wait),
+            ("work", &s.work),
+            ("end to end", &s.end_to_end),
+        ] {
+            if m.count == 0 {
+                continue;
+            }
+            let misses = if metric == "end to end" {
+                s.deadline_ns.map_or("-".into(), |d| {
+                    format!("{} (deadline {} us)", s.deadline_misses, us(d))
+                })
+            } else {
+                String::new()
+            };
+            rows.push(vec![
+                name.clone(),
+                metric.into(),
+                us(m.p50_ns),
+                us(m.p99_ns),
+                us(m.p999_ns),
+                us(m.p9999_ns),
+                us(m.exact_max_ns),
+                misses,
+            ]);
+        }
+    }
+    println!("Latency per process and stage (end to end: sample time to publish):");
+    print!("{}", table(&rows));
+    println!();
+}
+
+fn print_estimates(r: &Value) {
+    if let Some(states) = r.get("final_states").and_then(Value::as_object) {
+        let mut rows = vec![
+            ["state", "estimate", "truth", "3 sigma", "inside"]
+                .map(String::from)
+                .to_vec(),
+        ];
+        for (name, v) in states {
+            let get = |k: &str| v.get(k).and_then(Value::as_f64).unwrap_or(f64::NAN);
+            let (e, t, s) = (get("estimate"), get("truth"), get("sigma"));
+            if name.starts_with("phi_") {
+                continue;
+            }
+            rows.push(vec![
+                name.clone(),
+                num(e),
+                num(t),
+                num(3.0 * s),
+                if (e - t).abs() <= 3.0 * s {
+                    "yes".into()
+                } else {
+                    "NO".into()
+                },
+            ]);
+        }
+        println!("Final estimates against the truth:");
+        print!("{}", table(&rows));
+    }
+    let get = |k: &str| r.get(k).and_then(Value::as_f64);
+    if let (Some(c), Some(raw)) = (
+        get("attitude_error_compensated_mrad"),
+        get("attitude_error_raw_mrad"),
+    ) {
+        println!("\nAttitude error at the end: {c:.4} mrad compensated, {raw:.4} mrad raw.");
+    }
+}
+
+/// End-to-end percentile curves of every stage, from the `.hgrm` files.
+fn plot_latency(dir: &Path, stages: &[(String, StageSummary)]) -> Result<PathBuf> {
+    let mut curves: Vec<(String, Vec<f64>, Vec<f64>)> = Vec::new();
+    for (name, _) in stages {
+        let path = dir.join("latency").join(format!("{name}_end_to_end.hgrm"));
+        let Ok(text) = std::fs::read_to_string(&path) else {
+            continue;
+        };
+        let (mut x, mut y) = (Vec::new(), Vec::new());
+        for line in text.lines().filter(|l| !l.trim_start().starts_with('#')) {
+            let cols: Vec<f64> = line
+                .split_whitespace()
+                .filter_map(|c| c.parse().ok())
+                .collect();
+            if cols.len() == 4 && cols[1] < 1.0 {
+                x.push(-(1.0 - cols[1]).log10());
+                y.push(cols[0]);
+            }
+        }
+        curves.push((name.clone(), x, y));
+    }
+    let series: Vec<Series> = curves
+        .iter()
+        .map(|(n, x, y)| Series { name: n, x, y })
+        .collect();
+    let path = dir.join("latency_percentiles.svg");
+    lines(
+        &path,
+        "End-to-end latency percentiles (x: number of nines, 1 = p90, 4 = p99.99)",
+        "percentile [nines]",
+        "latency [us]",
+        &series,
+        None,
+        true,
+    )
+    .with_context(|| format!("plotting {}", path.display()))?;
+    Ok(path)
+}

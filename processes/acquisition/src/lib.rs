@@ -1,0 +1,67 @@
+//! `acquisition`: the device driver. Reads device frames, checks them, and publishes
+//! synchronised sensor samples (both triads and both encoders at one sample time).
+
+use dual_imu::ipc::monotonic_now_ns;
+use dual_imu::latency::StageTimes;
+use dual_imu::messages::{DeviceFrame, SensorSampleMsg, flags, topic};
+use dual_imu::pipeline::{Flow, Progress, run_process, serve};
+use std::process::ExitCode;
+
+/// The process body; `main` of the `dimu-acquisition` binary and of `dimu process acquisition`.
+pub fn run() -> ExitCode {
+    run_process("acquisition", |ctx| {
+        let frames = ctx.subscriber::<DeviceFrame>(topic::DEVICE_FRAME)?;
+        let mut samples = ctx.publisher::<SensorSampleMsg>(topic::SENSOR_SAMPLE)?;
+        let mut latency = ctx.stage_latency(None);
+        let mut progress = Progress::default();
+        ctx.ready();
+        serve(ctx, &[&frames], |ctx| {
+            while let Some(frame) = frames.try_take()? {
+                let receive_ns = monotonic_now_ns();
+                let sample = to_sample(&frame);
+                let work_done_ns = monotonic_now_ns();
+                let published_ns = samples.publish(sample)?;
+                let times = StageTimes {
+                    input_publish_ns: Some(frame.header.publish_time_ns),
+                    receive_ns,
+                    work_done_ns,
+                    sample_time_ns: frame.header.sample_time_ns,
+                    output_publish_ns: published_ns,
+                };
+                latency.record(times);
+                latency.end_interval_if_due(published_ns);
+                progress = Progress {
+                    samples: progress.samples + 1,
+                    last_sample_index: frame.sample_index,
+                    lost: frames.lost_samples(),
+                    deadline_misses: 0,
+                };
+                ctx.heartbeat(progress);
+                if frame.flags & flags::END_OF_RUN != 0 {
+                    return Ok(Flow::Finished);
+                }
+            }
+            Ok(Flow::Continue)
+        })?;
+        ctx.write_latency(&latency, "sample");
+        ctx.finish(progress);
+        Ok(())
+    })
+}
+
+/// A device frame as a sensor sample; values pass through bit for bit (the filter does the
+/// plausibility checks, so that refused data is counted where it would do harm).
+fn to_sample(frame: &DeviceFrame) -> SensorSampleMsg {
+    let mut sample = SensorSampleMsg {
+        sample_index: frame.sample_index,
+        time_s: frame.time_s,
+        gyro_a_rad_s: frame.gyro_a_rad_s,
+        gyro_b_rad_s: frame.gyro_b_rad_s,
+        encoder_a_rad: frame.encoder_a_rad,
+        encoder_b_rad: frame.encoder_b_rad,
+        flags: frame.flags,
+        ..Default::default()
+    };
+    sample.header.sample_time_ns = frame.header.sample_time_ns;
+    sample
+}

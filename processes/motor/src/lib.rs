@@ -1,0 +1,67 @@
+//! `motor`: closes both platforms' position loops on the encoder angles and tracks the
+//! modulation profile.
+
+use dual_imu::ipc::monotonic_now_ns;
+use dual_imu::latency::StageTimes;
+use dual_imu::messages::{MotorCommandMsg, SensorSampleMsg, flags, topic};
+use dual_imu::motion::ModulationProfile;
+use dual_imu::motor::MotorController;
+use dual_imu::pipeline::{Flow, Progress, run_process, serve};
+use std::process::ExitCode;
+
+/// The process body; `main` of the `dimu-motor` binary and of `dimu process motor`.
+pub fn run() -> ExitCode {
+    run_process("motor", |ctx| {
+        let samples = ctx.subscriber::<SensorSampleMsg>(topic::SENSOR_SAMPLE)?;
+        let mut commands = ctx.publisher::<MotorCommandMsg>(topic::MOTOR_COMMAND)?;
+        let mut controller = MotorController::new(
+            ModulationProfile::from_scenario(&ctx.scenario),
+            ctx.scenario.sample_period_s(),
+        );
+        let mut latency = ctx.stage_latency(None);
+        let mut progress = Progress::default();
+        ctx.ready();
+        serve(ctx, &[&samples], |ctx| {
+            while let Some(sample) = samples.try_take()? {
+                let receive_ns = monotonic_now_ns();
+                let c = controller.command(
+                    sample.sample_index,
+                    sample.encoder_a_rad,
+                    sample.encoder_b_rad,
+                );
+                let mut command = MotorCommandMsg {
+                    from_sample: c.from_sample,
+                    accel_a_rad_s2: c.accel_a_rad_s2,
+                    accel_b_rad_s2: c.accel_b_rad_s2,
+                    flags: sample.flags & flags::END_OF_RUN,
+                    ..Default::default()
+                };
+                command.header.sample_time_ns = sample.header.sample_time_ns;
+                let work_done_ns = monotonic_now_ns();
+                let published_ns = commands.publish(command)?;
+                latency.record(StageTimes {
+                    input_publish_ns: Some(sample.header.publish_time_ns),
+                    receive_ns,
+                    work_done_ns,
+                    sample_time_ns: sample.header.sample_time_ns,
+                    output_publish_ns: published_ns,
+                });
+                latency.end_interval_if_due(published_ns);
+                progress = Progress {
+                    samples: progress.samples + 1,
+                    last_sample_index: sample.sample_index,
+                    lost: samples.lost_samples(),
+                    deadline_misses: 0,
+                };
+                ctx.heartbeat(progress);
+                if sample.flags & flags::END_OF_RUN != 0 {
+                    return Ok(Flow::Finished);
+                }
+            }
+            Ok(Flow::Continue)
+        })?;
+        ctx.write_latency(&latency, "command");
+        ctx.finish(progress);
+        Ok(())
+    })
+}

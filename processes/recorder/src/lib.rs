@@ -1,0 +1,216 @@
+//! `dimu-recorder`: records every data topic of a run into its folder: `recorder_log.bin`
+//! (every message), `estimates.csv`, `sensor_samples.csv`, `motor_commands.csv` and
+//! `recorder_summary.json`.
+//!
+//! This thread only receives: each message is copied into a bounded queue (a full queue drops
+//! it and counts the drop, it never blocks) and a writer thread owns every file. The run ends
+//! when the attitude topic delivered END_OF_RUN and the other topics did too (or 2 s passed),
+//! on SIGINT/SIGTERM, or on the launcher's shutdown; in every case what is queued is written and
+//! the summary completed before the process reports FINISHED.
+
+use dual_imu::ipc::{IpcError, Message, TopicSubscriber, WaitOutcome, Waiter};
+use dual_imu::messages::{
+    AttitudeMsg, DeviceFrame, EstimateMsg, MotorCommandMsg, SensorSampleMsg, TruthMsg, topic,
+};
+use dual_imu::pipeline::{ProcessContext, Progress, run_process};
+use dual_imu::recorder::csv::{ESTIMATE_RATE_HZ, decimation};
+use dual_imu::recorder::{
+    EndOfRun, InputStats, PerTopic, Record, RecordKind, RecordQueue, RecorderOptions, RunRecorder,
+    StopReason, TopicInput,
+};
+use std::process::ExitCode;
+use std::rc::Rc;
+use std::time::{Duration, Instant};
+
+/// Records the writer may lag behind (about 11 s of the pipeline's six topics at 1 kHz).
+const QUEUE_CAPACITY: usize = 65_536;
+const WAIT_TIMEOUT: Duration = Duration::from_millis(100);
+
+/// The process body.
+/// The process body; `main` of the `dimu-recorder` binary and of `dimu process recorder`.
+pub fn run() -> ExitCode {
+    run_process("recorder", |ctx| {
+        let inputs = Inputs::subscribe(ctx)?;
+        let options = RecorderOptions {
+            decimation: decimation(ctx.scenario.run.sample_rate_hz, ESTIMATE_RATE_HZ),
+            ..Default::default()
+        };
+        let recorder = RunRecorder::create(&ctx.args.run_dir, options)?;
+        let mut intake = Intake::new(RecordQueue::start(recorder, QUEUE_CAPACITY)?);
+        // The waiter gets its own handle on the node, so that the context stays free for the
+        // heartbeats and control commands while it waits.
+        let node = Rc::clone(&ctx.node);
+        let waiter = Waiter::new(&node, ctx.wake_mode())?;
+        let attached = waiter.attach(&[
+            &inputs.device_frame,
+            &inputs.truth,
+            &inputs.sensor_sample,
+            &inputs.motor_command,
+            &inputs.estimate,
+            &inputs.attitude,
+        ])?;
+        ctx.ready();
+
+        let stop = loop {
+            match attached.wait(WAIT_TIMEOUT)? {
+                WaitOutcome::Terminate => break StopReason::Terminate,
+                WaitOutcome::Ready => _ = inputs.drain(&mut intake)?,
+                WaitOutcome::Timeout => ctx.poll_control(),
+            }
+            ctx.heartbeat(intake.progress(&inputs));
+            if let Some(stop) = intake.end.complete(Instant::now()) {
+                break stop;
+            }
+            if intake.queue.is_closed() {
+                break StopReason::WriterFailed;
+            }
+            if ctx.shutdown_requested() {
+                break if ctx.node.termination_requested() {
+                    StopReason::Terminate
+                } else {
+                    StopReason::Shutdown
+                };
+            }
+        };
+
+        // Whatever is still in the subscribers' queues, then everything queued for the writer.
+        inputs.drain(&mut intake)?;
+        let progress = intake.progress(&inputs);
+        let stats = intake.stats(&inputs, stop);
+        let summary = intake.queue.finish(stats)?;
+        eprintln!(
+            "recorder: {:?}: {} records, {} estimates (fingerprint {}), {} dropped by the recorder",
+            summary.stop_reason,
+            summary.files.log_records,
+            summary.estimates,
+            summary.estimate_fingerprint_hex,
+            summary.dropped_by_recorder
+        );
+        ctx.finish(progress);
+        Ok(())
+    })
+}
+
+/// The recorded topics.
+struct Inputs {
+    device_frame: TopicSubscriber<DeviceFrame>,
+    truth: TopicSubscriber<TruthMsg>,
+    sensor_sample: TopicSubscriber<SensorSampleMsg>,
+    motor_command: TopicSubscriber<MotorCommandMsg>,
+    estimate: TopicSubscriber<EstimateMsg>,
+    attitude: TopicSubscriber<AttitudeMsg>,
+}
+
+impl Inputs {
+    fn subscribe(ctx: &ProcessContext) -> Result<Inputs, IpcError> {
+        Ok(Inputs {
+            device_frame: ctx.subscriber(topic::DEVICE_FRAME)?,
+            truth: ctx.subscriber(topic::TRUTH)?,
+            sensor_sample: ctx.subscriber(topic::SENSOR_SAMPLE)?,
+            motor_command: ctx.subscriber(topic::MOTOR_COMMAND)?,
+            estimate: ctx.subscriber(topic::ESTIMATE)?,
+            attitude: ctx.subscriber(topic::ATTITUDE)?,
+        })
+    }
+
+    /// Takes every queued message of every topic; returns how many.
+    fn drain(&self, intake: &mut Intake) -> Result<u64, IpcError> {
+        Ok(take_all(&self.device_frame, intake)?
+            + take_all(&self.truth, intake)?
+            + take_all(&self.sensor_sample, intake)?
+            + take_all(&self.motor_command, intake)?
+            + take_all(&self.estimate, intake)?
+            + take_all(&self.attitude, intake)?)
+    }
+
+    /// Gaps in each topic's sequence numbers, as the subscribers count them.
+    fn sequence_gaps(&self) -> PerTopic<u64> {
+        PerTopic([
+            self.device_frame.lost_samples(),
+            self.truth.lost_samples(),
+            self.sensor_sample.lost_samples(),
+            self.motor_command.lost_samples(),
+            self.estimate.lost_samples(),
+            self.attitude.lost_samples(),
+        ])
+    }
+}
+
+fn take_all<T: Message + Into<Record>>(
+    subscriber: &TopicSubscriber<T>,
+    intake: &mut Intake,
+) -> Result<u64, IpcError> {
+    let mut taken = 0;
+    while let Some(message) = subscriber.try_take()? {
+        intake.take(message.into());
+        taken += 1;
+    }
+    Ok(taken)
+}
+
+/// The receiving side: the queue to the writer and what the heartbeat and the stop need.
+struct Intake {
+    queue: RecordQueue,
+    end: EndOfRun,
+    received: u64,
+    last_sample_index: u64,
+    /// Per topic, the sequence number of the first message received.
+    first_sequence: PerTopic<Option<u64>>,
+}
+
+impl Intake {
+    fn new(queue: RecordQueue) -> Intake {
+        Intake {
+            queue,
+            end: EndOfRun::default(),
+            received: 0,
+            last_sample_index: 0,
+            first_sequence: PerTopic::default(),
+        }
+    }
+
+    fn take(&mut self, record: Record) {
+        self.end.observe(&record, Instant::now());
+        self.received += 1;
+        self.last_sample_index = self.last_sample_index.max(record.sample_index());
+        self.first_sequence[record.kind()].get_or_insert(record.header().sequence);
+        self.queue.push(record);
+    }
+
+    /// Messages published but never received, per topic: the subscriber's sequence gaps, plus
+    /// the messages before the first one received (a publisher counts from 0, and this
+    /// process subscribes before the run starts, so those were lost too).
+    fn lost(&self, inputs: &Inputs) -> PerTopic<u64> {
+        let mut lost = inputs.sequence_gaps();
+        for kind in RecordKind::ALL {
+            lost[kind] += self.first_sequence[kind].unwrap_or(0);
+        }
+        lost
+    }
+
+    fn stats(&self, inputs: &Inputs, stop_reason: StopReason) -> InputStats {
+        let lost = self.lost(inputs);
+        let mut topics = PerTopic::<TopicInput>::default();
+        for kind in RecordKind::ALL {
+            topics[kind] = TopicInput {
+                lost: lost[kind],
+                dropped: 0,
+                end_of_run: self.end.seen(kind),
+            };
+        }
+        InputStats {
+            stop_reason,
+            topics,
+        }
+    }
+
+    fn progress(&self, inputs: &Inputs) -> Progress {
+        let dropped: u64 = self.queue.dropped().0.iter().sum();
+        Progress {
+            samples: self.received,
+            last_sample_index: self.last_sample_index,
+            lost: self.lost(inputs).0.iter().sum::<u64>() + dropped,
+            deadline_misses: 0,
+        }
+    }
+}

@@ -1,0 +1,213 @@
+//! The pipeline's messages: fixed-size `#[repr(C)]` samples with a [`Header`], zero-copy
+//! through iceoryx2 shared memory. Type names are versioned: change a layout, bump its name.
+
+use crate::ipc::{Header, Message, ZeroCopySend};
+use crate::state::STATE_COUNT;
+
+/// Topic names, under the run's prefix.
+pub mod topic {
+    pub const DEVICE_FRAME: &str = "device_frame";
+    pub const TRUTH: &str = "truth";
+    pub const SENSOR_SAMPLE: &str = "sensor_sample";
+    pub const MOTOR_COMMAND: &str = "motor_command";
+    pub const ESTIMATE: &str = "estimate";
+    pub const ATTITUDE: &str = "attitude";
+    pub const CONTROL: &str = "control";
+    /// `status/<process>`: one status topic per process.
+    pub const STATUS: &str = "status";
+}
+
+/// Flag bits shared by the sample messages.
+pub mod flags {
+    /// The last sample of the run: downstream processes finish after it.
+    pub const END_OF_RUN: u32 = 1;
+    /// The filter refused this sample (the estimate is the previous one, unchanged).
+    pub const REFUSED: u32 = 2;
+    /// The attitude process integrated with a stale estimate (the filter was away).
+    pub const DEGRADED: u32 = 4;
+}
+
+macro_rules! impl_message {
+    ($($t:ty),*) => {$(
+        impl Message for $t {
+            fn header(&self) -> &Header { &self.header }
+            fn header_mut(&mut self) -> &mut Header { &mut self.header }
+        }
+    )*};
+}
+
+/// What the hardware (or `sim`) delivers for one sample time.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("dimu_device_frame_v1")]
+pub struct DeviceFrame {
+    pub header: Header,
+    pub sample_index: u64,
+    /// `sample_index * dt`, s.
+    pub time_s: f64,
+    pub gyro_a_rad_s: [f64; 3],
+    pub gyro_b_rad_s: [f64; 3],
+    pub encoder_a_rad: f64,
+    pub encoder_b_rad: f64,
+    pub flags: u32,
+    pub _pad: u32,
+}
+
+/// A validated, synchronised sensor sample: both triads and both encoders at one time.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("dimu_sensor_sample_v1")]
+pub struct SensorSampleMsg {
+    pub header: Header,
+    pub sample_index: u64,
+    pub time_s: f64,
+    pub gyro_a_rad_s: [f64; 3],
+    pub gyro_b_rad_s: [f64; 3],
+    pub encoder_a_rad: f64,
+    pub encoder_b_rad: f64,
+    pub flags: u32,
+    pub _pad: u32,
+}
+
+/// The truth of one sample time; only the recorder and the report read it.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("dimu_truth_v1")]
+pub struct TruthMsg {
+    pub header: Header,
+    pub sample_index: u64,
+    pub time_s: f64,
+    /// Body to reference, `[w, x, y, z]`.
+    pub attitude_wxyz: [f64; 4],
+    /// The true state in the filter's order and units (SI).
+    pub state: [f64; STATE_COUNT],
+    pub late_motor_commands: u64,
+    pub flags: u32,
+    pub _pad: u32,
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("dimu_motor_command_v1")]
+pub struct MotorCommandMsg {
+    pub header: Header,
+    /// The sample whose encoder angles produced this command.
+    pub from_sample: u64,
+    pub accel_a_rad_s2: f64,
+    pub accel_b_rad_s2: f64,
+    pub flags: u32,
+    pub _pad: u32,
+}
+
+/// The filter's full estimate: state and covariance, so that a consumer or a restarted
+/// filter has everything.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("dimu_estimate_v1")]
+pub struct EstimateMsg {
+    pub header: Header,
+    pub sample_index: u64,
+    pub time_s: f64,
+    pub state: [f64; STATE_COUNT],
+    /// Row-major `P`.
+    pub covariance: [f64; STATE_COUNT * STATE_COUNT],
+    pub nis: f64,
+    /// `StepOutcome` as a number: 0 initialised, 1 updated, 2 gated, 3 re-anchored, 4 refused.
+    pub outcome: u32,
+    pub flags: u32,
+    pub updated: u64,
+    pub gated: u64,
+    pub reanchored: u64,
+    pub refused: u64,
+}
+
+impl Default for EstimateMsg {
+    fn default() -> Self {
+        EstimateMsg {
+            header: Header::default(),
+            sample_index: 0,
+            time_s: 0.0,
+            state: [0.0; STATE_COUNT],
+            covariance: [0.0; STATE_COUNT * STATE_COUNT],
+            nis: 0.0,
+            outcome: 0,
+            flags: 0,
+            updated: 0,
+            gated: 0,
+            reanchored: 0,
+            refused: 0,
+        }
+    }
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("dimu_attitude_v1")]
+pub struct AttitudeMsg {
+    pub header: Header,
+    pub sample_index: u64,
+    pub time_s: f64,
+    /// Integrated with the compensated IMU B rate, body to reference `[w, x, y, z]`.
+    pub compensated_wxyz: [f64; 4],
+    /// Integrated with the raw IMU B rate.
+    pub raw_wxyz: [f64; 4],
+    /// The estimate that compensated this sample.
+    pub estimate_index: u64,
+    pub flags: u32,
+    pub _pad: u32,
+}
+
+/// Launcher to processes.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("dimu_control_v1")]
+pub struct ControlMsg {
+    pub header: Header,
+    /// One of [`control`].
+    pub command: u32,
+    pub _pad: u32,
+    /// For `START`: monotonic ns of sample 0.
+    pub start_time_ns: u64,
+}
+
+/// Control commands.
+pub mod control {
+    pub const START: u32 = 1;
+    pub const SHUTDOWN: u32 = 2;
+}
+
+/// A process's heartbeat: its state and counters.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("dimu_status_v1")]
+pub struct StatusMsg {
+    pub header: Header,
+    /// One of [`process_state`].
+    pub state: u32,
+    pub _pad: u32,
+    pub pid: u64,
+    pub samples: u64,
+    pub last_sample_index: u64,
+    /// Input samples that never arrived (sequence gaps) or came late.
+    pub lost: u64,
+    pub deadline_misses: u64,
+}
+
+pub mod process_state {
+    pub const STARTING: u32 = 0;
+    pub const READY: u32 = 1;
+    pub const RUNNING: u32 = 2;
+    pub const FINISHED: u32 = 3;
+    pub const FAILED: u32 = 4;
+}
+
+impl_message!(
+    DeviceFrame,
+    SensorSampleMsg,
+    TruthMsg,
+    MotorCommandMsg,
+    EstimateMsg,
+    AttitudeMsg,
+    ControlMsg,
+    StatusMsg
+);

@@ -1,0 +1,282 @@
+//! A pipeline process's run context: its scenario, node, real-time setup, status heartbeats,
+//! and the launcher's start and shutdown commands.
+
+use super::ProcessArgs;
+use crate::ipc::{
+    BoxError, IpcError, IpcNode, Message, ServiceNames, TopicPublisher, TopicQos, TopicSubscriber,
+    WaitOutcome, Waiter, WakeMode, WakeSource, monotonic_now_ns,
+};
+use crate::latency::StageLatency;
+use crate::messages::{ControlMsg, StatusMsg, control, process_state, topic};
+use crate::rt::{RtRequest, apply};
+use crate::scenario::{ProcessConfig, Scenario};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::rc::Rc;
+use std::time::Duration;
+
+/// Heartbeats go out at most this often.
+const HEARTBEAT_PERIOD_NS: u64 = 100_000_000;
+/// After finishing, a process waits this long for the launcher's shutdown before leaving.
+const LINGER: Duration = Duration::from_secs(10);
+
+/// One QoS for every topic of the pipeline (every participant must agree on it): a queue of
+/// 256 samples absorbs a quarter second of stall at 1 kHz before the oldest are dropped.
+pub fn pipeline_qos() -> TopicQos {
+    TopicQos {
+        subscriber_buffer: 256,
+        max_subscriber_buffer: 256,
+        ..TopicQos::default()
+    }
+}
+
+/// What a process's counters report in its heartbeats.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Progress {
+    pub samples: u64,
+    pub last_sample_index: u64,
+    pub lost: u64,
+    pub deadline_misses: u64,
+}
+
+pub struct ProcessContext {
+    pub name: &'static str,
+    pub args: ProcessArgs,
+    pub scenario: Scenario,
+    pub placement: ProcessConfig,
+    pub node: Rc<IpcNode>,
+    status: TopicPublisher<StatusMsg>,
+    control: TopicSubscriber<ControlMsg>,
+    last_heartbeat_ns: u64,
+    start_time_ns: Option<u64>,
+    shutdown_requested: bool,
+}
+
+/// Runs a process body with its context; any error ends the process with a message naming
+/// it and exit status 1.
+pub fn run_process(
+    name: &'static str,
+    body: impl FnOnce(&mut ProcessContext) -> Result<(), BoxError>,
+) -> ExitCode {
+    let result = ProcessContext::new(name).and_then(|mut ctx| {
+        let outcome = body(&mut ctx);
+        if outcome.is_err() {
+            ctx.publish_state(process_state::FAILED, Progress::default());
+        }
+        outcome
+    });
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{name}: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+impl ProcessContext {
+    fn new(name: &'static str) -> Result<ProcessContext, BoxError> {
+        // Skip the program name and, under `dimu process <name>`, the subcommand words.
+        let args = ProcessArgs::parse(
+            std::env::args()
+                .skip(1)
+                .skip_while(|a| !a.starts_with("--")),
+        )?;
+        let scenario = Scenario::load(Some(&args.run_dir.join("scenario.toml")), &[])?;
+        let placement = placement_of(&scenario, name).clone();
+        let rt = apply(&RtRequest {
+            core: placement.core,
+            fifo_priority: (placement.fifo_priority > 0).then_some(placement.fifo_priority),
+            lock_memory: scenario.pipeline.lock_memory && placement.fifo_priority > 0,
+        });
+        for warning in &rt.warnings {
+            eprintln!("{name}: warning: {warning}");
+        }
+        let node = Rc::new(IpcNode::new(name, ServiceNames::new(&args.prefix)?)?);
+        let qos = pipeline_qos();
+        let control = TopicSubscriber::new(&node, topic::CONTROL, &qos)?;
+        let status = TopicPublisher::new(&node, &format!("{}/{name}", topic::STATUS), &qos)?;
+        Ok(ProcessContext {
+            name,
+            args,
+            scenario,
+            placement,
+            node,
+            status,
+            control,
+            last_heartbeat_ns: 0,
+            start_time_ns: None,
+            shutdown_requested: false,
+        })
+    }
+
+    pub fn publisher<T: Message>(&self, topic: &str) -> Result<TopicPublisher<T>, IpcError> {
+        TopicPublisher::new(&self.node, topic, &pipeline_qos())
+    }
+
+    pub fn subscriber<T: Message>(&self, topic: &str) -> Result<TopicSubscriber<T>, IpcError> {
+        TopicSubscriber::new(&self.node, topic, &pipeline_qos())
+    }
+
+    pub fn wake_mode(&self) -> WakeMode {
+        if self.placement.busy_poll {
+            WakeMode::BusyPoll
+        } else {
+            WakeMode::Event
+        }
+    }
+
+    /// One sample period in wall-clock time, ns (the filter's deadline).
+    pub fn wall_period_ns(&self) -> u64 {
+        (self.scenario.sample_period_s() / self.scenario.pipeline.time_scale * 1e9).round() as u64
+    }
+
+    /// Where latency files go.
+    pub fn latency_dir(&self) -> PathBuf {
+        self.args.run_dir.join("latency")
+    }
+
+    /// A latency recorder for one stage of this process, with 1 s intervals.
+    pub fn stage_latency(&self, deadline_ns: Option<u64>) -> StageLatency {
+        StageLatency::new(deadline_ns, Duration::from_secs(1))
+    }
+
+    /// Writes a stage's histograms (`.hgrm`, interval `.hlog`, `.json`) into the run folder.
+    pub fn write_latency(&self, latency: &StageLatency, stage: &str) {
+        let dir = self.latency_dir();
+        if let Err(e) =
+            std::fs::create_dir_all(&dir).and_then(|_| latency.write_files(&dir, self.name, stage))
+        {
+            eprintln!(
+                "{}: warning: latency files for stage {stage} not written to {}: {e}",
+                self.name,
+                dir.display()
+            );
+        }
+    }
+
+    /// Tells the launcher that every port exists: the run may start.
+    pub fn ready(&mut self) {
+        self.publish_state(process_state::READY, Progress::default());
+    }
+
+    /// Publishes a RUNNING heartbeat if the last one is older than 100 ms; also reads
+    /// control commands. Cheap to call every sample.
+    pub fn heartbeat(&mut self, progress: Progress) {
+        let now = monotonic_now_ns();
+        if now.saturating_sub(self.last_heartbeat_ns) >= HEARTBEAT_PERIOD_NS {
+            self.last_heartbeat_ns = now;
+            self.publish_state(process_state::RUNNING, progress);
+            self.poll_control();
+        }
+    }
+
+    /// Reads pending control commands.
+    pub fn poll_control(&mut self) {
+        while let Ok(Some(command)) = self.control.try_take() {
+            match command.command {
+                control::START => self.start_time_ns = Some(command.start_time_ns),
+                control::SHUTDOWN => self.shutdown_requested = true,
+                _ => {}
+            }
+        }
+    }
+
+    pub fn shutdown_requested(&self) -> bool {
+        self.shutdown_requested || self.node.termination_requested()
+    }
+
+    /// Blocks until the launcher's START (returns the monotonic time of sample 0) or a
+    /// termination request (returns None).
+    pub fn wait_for_start(&mut self) -> Option<u64> {
+        loop {
+            self.poll_control();
+            if let Some(start) = self.start_time_ns {
+                return Some(start);
+            }
+            if self.shutdown_requested() {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    /// Publishes FINISHED and waits (bounded) for the launcher's shutdown, so that nothing
+    /// downstream loses samples still in shared memory when this process's ports go away.
+    pub fn finish(&mut self, progress: Progress) {
+        self.publish_state(process_state::FINISHED, progress);
+        let deadline = monotonic_now_ns() + LINGER.as_nanos() as u64;
+        while !self.shutdown_requested() && monotonic_now_ns() < deadline {
+            self.poll_control();
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
+    fn publish_state(&mut self, state: u32, p: Progress) {
+        let status = StatusMsg {
+            state,
+            pid: std::process::id() as u64,
+            samples: p.samples,
+            last_sample_index: p.last_sample_index,
+            lost: p.lost,
+            deadline_misses: p.deadline_misses,
+            ..Default::default()
+        };
+        if let Err(e) = self.status.publish(status) {
+            eprintln!("{}: warning: status not published: {e}", self.name);
+        }
+    }
+}
+
+fn placement_of<'s>(scenario: &'s Scenario, name: &str) -> &'s ProcessConfig {
+    scenario
+        .pipeline
+        .processes()
+        .into_iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, p)| p)
+        .unwrap_or(&scenario.pipeline.recorder)
+}
+
+/// What a process's handler says after a wake-up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Flow {
+    Continue,
+    /// The run's last sample went through: leave the loop.
+    Finished,
+}
+
+/// The event loop every flight process shares: wait on `inputs` (event-driven or
+/// busy-polling, as placed), call `on_ready` whenever one has data and after every idle
+/// timeout, read the launcher's control commands when idle, and return on the end of the
+/// run, a shutdown command, or SIGINT/SIGTERM.
+pub fn serve(
+    ctx: &mut ProcessContext,
+    inputs: &[&dyn WakeSource],
+    mut on_ready: impl FnMut(&mut ProcessContext) -> Result<Flow, BoxError>,
+) -> Result<(), BoxError> {
+    let node = Rc::clone(&ctx.node);
+    let waiter = Waiter::new(&node, ctx.wake_mode())?;
+    let attached = waiter.attach(inputs)?;
+    loop {
+        match attached.wait(IDLE_TIMEOUT)? {
+            WaitOutcome::Terminate => return Ok(()),
+            WaitOutcome::Timeout => {
+                ctx.poll_control();
+                // Handlers also run when idle, so time-based decisions (a late input) are
+                // taken even when nothing arrives any more.
+                if ctx.shutdown_requested() || on_ready(ctx)? == Flow::Finished {
+                    return Ok(());
+                }
+            }
+            WaitOutcome::Ready => {
+                if on_ready(ctx)? == Flow::Finished || ctx.shutdown_requested() {
+                    return Ok(());
+                }
+            }
+        }
+    }
+}
+
+/// How long a process waits for input before it reads control commands.
+const IDLE_TIMEOUT: Duration = Duration::from_millis(100);

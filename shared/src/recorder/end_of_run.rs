@@ -1,0 +1,136 @@
+//! When the recording is complete: the attitude topic (the end of the pipeline) delivered
+//! END_OF_RUN, and every other topic did too or a grace time passed since.
+
+use super::record::{PerTopic, Record, RecordKind};
+use super::summary::StopReason;
+use std::time::{Duration, Instant};
+
+/// How long the other topics get after the attitude topic's END_OF_RUN.
+pub const DEFAULT_GRACE: Duration = Duration::from_secs(2);
+
+#[derive(Debug, Clone)]
+pub struct EndOfRun {
+    seen: PerTopic<bool>,
+    attitude_end: Option<Instant>,
+    grace: Duration,
+}
+
+impl Default for EndOfRun {
+    fn default() -> Self {
+        EndOfRun::new(DEFAULT_GRACE)
+    }
+}
+
+impl EndOfRun {
+    pub fn new(grace: Duration) -> EndOfRun {
+        EndOfRun {
+            seen: PerTopic::default(),
+            attitude_end: None,
+            grace,
+        }
+    }
+
+    /// Notes `record`'s END_OF_RUN flag; `now` is when it was received.
+    pub fn observe(&mut self, record: &Record, now: Instant) {
+        if !record.is_end_of_run() {
+            return;
+        }
+        let kind = record.kind();
+        self.seen[kind] = true;
+        if kind == RecordKind::Attitude && self.attitude_end.is_none() {
+            self.attitude_end = Some(now);
+        }
+    }
+
+    pub fn seen(&self, kind: RecordKind) -> bool {
+        self.seen[kind]
+    }
+
+    /// `Some` once the recording is complete: [`StopReason::EndOfRun`] if every topic ended,
+    /// [`StopReason::EndOfRunTimeout`] if the grace time ran out first.
+    pub fn complete(&self, now: Instant) -> Option<StopReason> {
+        let attitude_end = self.attitude_end?;
+        if self.seen.0.iter().all(|&s| s) {
+            Some(StopReason::EndOfRun)
+        } else if now.saturating_duration_since(attitude_end) >= self.grace {
+            Some(StopReason::EndOfRunTimeout)
+        } else {
+            None
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::messages::{
+        AttitudeMsg, DeviceFrame, EstimateMsg, MotorCommandMsg, SensorSampleMsg, TruthMsg,
+        flags::END_OF_RUN,
+    };
+
+    #[test]
+    fn needs_the_attitude_end_then_all_topics_or_the_grace_time() {
+        let t0 = Instant::now();
+        let mut end = EndOfRun::new(Duration::from_secs(2));
+        let others: [Record; 5] = [
+            DeviceFrame {
+                flags: END_OF_RUN,
+                ..Default::default()
+            }
+            .into(),
+            TruthMsg {
+                flags: END_OF_RUN,
+                ..Default::default()
+            }
+            .into(),
+            SensorSampleMsg {
+                flags: END_OF_RUN,
+                ..Default::default()
+            }
+            .into(),
+            EstimateMsg {
+                flags: END_OF_RUN,
+                ..Default::default()
+            }
+            .into(),
+            MotorCommandMsg {
+                flags: END_OF_RUN,
+                ..Default::default()
+            }
+            .into(),
+        ];
+        for r in &others[..4] {
+            end.observe(r, t0);
+        }
+        assert_eq!(
+            end.complete(t0 + Duration::from_secs(60)),
+            None,
+            "no attitude end yet"
+        );
+        end.observe(&AttitudeMsg::default().into(), t0);
+        assert_eq!(
+            end.complete(t0),
+            None,
+            "a sample without the flag changes nothing"
+        );
+        end.observe(
+            &AttitudeMsg {
+                flags: END_OF_RUN,
+                ..Default::default()
+            }
+            .into(),
+            t0,
+        );
+        assert!(end.seen(RecordKind::Attitude) && !end.seen(RecordKind::MotorCommand));
+        assert_eq!(end.complete(t0 + Duration::from_millis(1999)), None);
+        assert_eq!(
+            end.complete(t0 + Duration::from_secs(2)),
+            Some(StopReason::EndOfRunTimeout)
+        );
+        end.observe(&others[4], t0 + Duration::from_secs(1));
+        assert_eq!(
+            end.complete(t0 + Duration::from_secs(1)),
+            Some(StopReason::EndOfRun)
+        );
+    }
+}

@@ -1,0 +1,35 @@
+//! The recorder: every message of the pipeline's data topics into a binary log, the CSV files
+//! of the offline `simulate` command, and a JSON summary of the run.
+//!
+//! * [`log`]: the binary log format, [`LogWriter`] and [`LogReader`] (damage-tolerant).
+//! * [`codec`] and [`record`]: a message's bytes in the log, and [`Record`], one message of any
+//!   recorded topic.
+//! * [`join`]: truth, estimate and attitude of one sample arrive on different topics; the
+//!   bounded [`SampleJoin`] pairs them by `sample_index`.
+//! * [`csv`]: `estimates.csv` (decimated, the columns of `simulate`), `sensor_samples.csv`,
+//!   `motor_commands.csv`.
+//! * [`summary`]: `recorder_summary.json` ([`RunSummary`]).
+//! * [`sink`]: [`RunRecorder`], all of the above in one run folder; [`queue`]: [`RecordQueue`],
+//!   the non-blocking hand-over to the writer thread that owns it; [`end_of_run`]: when a run's
+//!   recording is complete.
+pub mod codec;
+pub mod crc;
+pub mod csv;
+pub mod end_of_run;
+pub mod error;
+pub mod join;
+pub mod log;
+pub mod queue;
+pub mod record;
+pub mod sink;
+pub mod summary;
+
+pub use codec::LogMessage;
+pub use end_of_run::EndOfRun;
+pub use error::RecorderError;
+pub use join::{Row, SampleJoin};
+pub use log::{LogError, LogProblem, LogReader, LogWriter, read_log};
+pub use queue::RecordQueue;
+pub use record::{PerTopic, Record, RecordKind};
+pub use sink::{RecorderOptions, RunRecorder};
+pub use summary::{InputStats, RunSummary, StopReason, TopicInput};

@@ -1,0 +1,229 @@
+//! Cross-process tests: the real `dimu run` with every process as its own OS process, on a
+//! short scenario sped up. Each run has its own service prefix and iceoryx2 file prefix
+//! (the launcher makes them from its pid and the time), so tests may run in parallel.
+
+use dimu_integration_tests::*;
+use serde_json::Value;
+use std::sync::{Mutex, MutexGuard};
+use std::time::Duration;
+
+const LIMIT: Duration = Duration::from_secs(120);
+
+/// 10 s of the paper's scenario at 1 kHz, twice as fast as real time (this 2-core machine
+/// sustains about four times with six processes and the recorder, without late commands).
+const SHORT_RUN: [&str; 2] = ["run.duration_s=10", "pipeline.time_scale=2"];
+
+/// The pipeline tests share two cores; run them one at a time so that none of them sees
+/// another's load (the twin test runs its two pipelines at once on purpose).
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn exclusive() -> MutexGuard<'static, ()> {
+    ONE_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+fn run_to_end(test: &str, extra: &[&str]) -> (std::path::PathBuf, Value, std::process::Output) {
+    let dir = fresh_dir(test);
+    let mut overrides: Vec<&str> = SHORT_RUN.to_vec();
+    overrides.extend_from_slice(extra);
+    let (scenario, _) = write_scenario(&dir, &overrides);
+    let out = dir.join("run");
+    let output = wait_with_limit(start_run(&scenario, &out), LIMIT);
+    let summary = read_json(&out.join("summary.json"));
+    (out, summary, output)
+}
+
+fn no_leftovers(out: &std::path::Path, summary: &Value) {
+    assert_eq!(
+        summary["leftover_shared_memory"],
+        Value::Array(vec![]),
+        "run files left in /dev/shm"
+    );
+    for (name, pid) in process_pids(out) {
+        assert!(
+            !process_alive(pid),
+            "process {name} (pid {pid}) is still running"
+        );
+    }
+}
+
+#[test]
+fn short_run_matches_the_offline_run_bit_for_bit() {
+    let _one = exclusive();
+    // A motor command that comes late on this shared machine changes the truth, and then
+    // there is nothing to compare; such a run is reported as dropped. Up to three attempts
+    // for a clean one (in practice the first).
+    let mut attempt = 0;
+    let (out, summary, output) = loop {
+        attempt += 1;
+        let run = run_to_end("bitwise", &[]);
+        if run.1["any_sample_dropped"] == false || attempt == 3 {
+            break run;
+        }
+        eprintln!(
+            "attempt {attempt}: {} late motor commands, retrying",
+            run.1["late_motor_commands"]
+        );
+    };
+    assert!(
+        output.status.success(),
+        "dimu run failed: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert_eq!(summary["ending"], "completed");
+    assert_eq!(
+        summary["any_sample_dropped"], false,
+        "this test needs a run without drops: {summary}"
+    );
+    assert_eq!(
+        summary["identical_to_offline"], true,
+        "estimates differ from the offline run"
+    );
+    assert_eq!(summary["recorder"]["estimates"].as_u64(), Some(10_001));
+    // Converges like the offline run: every error estimate inside its 3 sigma at the end.
+    let states = summary["recorder"]["final_states"]
+        .as_object()
+        .expect("final states");
+    assert_eq!(states.len(), 27);
+    for (name, v) in states {
+        let (e, t, s) = (
+            v["estimate"].as_f64().unwrap(),
+            v["truth"].as_f64().unwrap(),
+            v["sigma"].as_f64().unwrap(),
+        );
+        assert!(
+            (e - t).abs() <= 3.0 * s,
+            "{name}: estimate {e}, truth {t}, sigma {s}"
+        );
+    }
+    let compensated = summary["recorder"]["attitude_error_compensated_mrad"]
+        .as_f64()
+        .unwrap();
+    let raw = summary["recorder"]["attitude_error_raw_mrad"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        compensated < raw,
+        "compensated {compensated} mrad, raw {raw} mrad"
+    );
+    // Deadline misses are reported (the default real-time run is where they must be zero).
+    assert!(summary["filter_deadline_misses"].is_u64());
+    for file in [
+        "latency/filter_estimate_end_to_end.hgrm",
+        "latency/filter_estimate_end_to_end.hlog",
+        "latency/filter_estimate.json",
+        "recorder_log.bin",
+        "estimates.csv",
+        "latency_percentiles.svg",
+    ] {
+        assert!(out.join(file).exists(), "{file} missing");
+    }
+    no_leftovers(&out, &summary);
+}
+
+#[test]
+fn sigterm_mid_run_shuts_down_cleanly_and_keeps_the_record() {
+    let _one = exclusive();
+    let dir = fresh_dir("sigterm");
+    let (scenario, _) = write_scenario(&dir, &["run.duration_s=50", "pipeline.time_scale=5"]);
+    let out = dir.join("run");
+    let child = start_run(&scenario, &out);
+    assert!(
+        wait_for_file(&out.join("processes.json"), Duration::from_secs(30)),
+        "the run did not start"
+    );
+    std::thread::sleep(Duration::from_secs(2));
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+    let output = wait_with_limit(child, Duration::from_secs(30));
+    assert!(
+        !output.status.success(),
+        "an interrupted run reports failure"
+    );
+    let summary = read_json(&out.join("summary.json"));
+    assert_eq!(summary["ending"], "interrupted (Ctrl-C or SIGTERM)");
+    let recorded = summary["recorder"]["estimates"].as_u64().unwrap_or(0);
+    assert!(
+        recorded > 1000,
+        "the recorder kept only {recorded} estimates"
+    );
+    assert!(out.join("recorder_log.bin").exists());
+    no_leftovers(&out, &summary);
+}
+
+#[test]
+fn a_killed_process_stops_the_run_with_its_name() {
+    let _one = exclusive();
+    let dir = fresh_dir("killed");
+    let (scenario, _) = write_scenario(&dir, &["run.duration_s=50", "pipeline.time_scale=5"]);
+    let out = dir.join("run");
+    let child = start_run(&scenario, &out);
+    assert!(
+        wait_for_file(&out.join("processes.json"), Duration::from_secs(30)),
+        "the run did not start"
+    );
+    std::thread::sleep(Duration::from_secs(2));
+    let filter = process_pids(&out)
+        .into_iter()
+        .find(|(n, _)| n == "filter")
+        .expect("filter pid")
+        .1;
+    // SAFETY: kill(2) on the run's filter process.
+    unsafe { libc::kill(filter as libc::pid_t, libc::SIGKILL) };
+    let output = wait_with_limit(child, Duration::from_secs(30));
+    assert!(!output.status.success());
+    let summary = read_json(&out.join("summary.json"));
+    let ending = summary["ending"].as_str().unwrap();
+    assert!(
+        ending.contains("filter") && ending.contains("SIGKILL"),
+        "{ending}"
+    );
+    assert!(
+        summary["recorder"]["estimates"].as_u64().unwrap_or(0) > 1000,
+        "what was recorded is kept"
+    );
+    no_leftovers(&out, &summary);
+}
+
+#[test]
+fn two_runs_at_once_do_not_collide() {
+    let _one = exclusive();
+    let runs: Vec<_> = [("twin_a", "run.seed=11"), ("twin_b", "run.seed=12")]
+        .into_iter()
+        .map(|(test, seed)| {
+            let dir = fresh_dir(test);
+            let (scenario, _) =
+                write_scenario(&dir, &["run.duration_s=5", "pipeline.time_scale=5", seed]);
+            let out = dir.join("run");
+            (start_run(&scenario, &out), out)
+        })
+        .collect();
+    let mut fingerprints = Vec::new();
+    for (child, out) in runs {
+        let output = wait_with_limit(child, LIMIT);
+        assert!(
+            output.status.success(),
+            "{}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+        let summary = read_json(&out.join("summary.json"));
+        // Every estimate of this run, and none of the other's, reached this run's recorder.
+        let estimate = &summary["recorder"]["topics"]["estimate"];
+        let seen = estimate["recorded"].as_u64().unwrap() + estimate["lost"].as_u64().unwrap();
+        assert_eq!(seen, 5_001, "each run saw exactly its own samples");
+        assert_eq!(
+            summary["recorder"]["final_sample_index"].as_u64(),
+            Some(5_000)
+        );
+        if summary["any_sample_dropped"] == false {
+            assert_eq!(summary["identical_to_offline"], true);
+        }
+        fingerprints.push(summary["offline_fingerprint"].clone());
+        no_leftovers(&out, &summary);
+    }
+    assert_ne!(
+        fingerprints[0], fingerprints[1],
+        "different seeds, different runs"
+    );
+}
