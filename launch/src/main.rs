@@ -2,6 +2,7 @@
 
 mod common;
 mod covariance;
+mod estimates_plot;
 mod montecarlo;
 mod plot;
 mod run;

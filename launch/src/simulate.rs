@@ -2,7 +2,8 @@
 //! error compensated and raw, as CSV and SVG.
 
 use crate::common::{ScenarioArgs, num, progress, table};
-use crate::plot::{EnvelopePanel, Series, envelope_grid, lines};
+use crate::estimates_plot::plot_estimate_errors;
+use crate::plot::{Series, lines};
 use anyhow::{Context, Result};
 use dual_imu::offline::OfflineRun;
 use dual_imu::state::{STATE_COUNT, STATES};
@@ -33,8 +34,6 @@ pub fn run(args: &ScenarioArgs) -> Result<()> {
     writeln!(csv, "{header}")?;
 
     let mut time_s = Vec::new();
-    let mut errors: Vec<Vec<f64>> = vec![Vec::new(); STATE_COUNT];
-    let mut sigma3: Vec<Vec<f64>> = vec![Vec::new(); STATE_COUNT];
     let mut attitude_compensated_mrad = Vec::new();
     let mut attitude_raw_mrad = Vec::new();
     let mut final_estimate = [0.0; STATE_COUNT];
@@ -70,8 +69,6 @@ pub fn run(args: &ScenarioArgs) -> Result<()> {
             final_sigma[i] = sigma;
             final_truth[i] = truth[i] * k;
             write!(row, ",{},{},{}", x[i] * k, sigma, truth[i] * k).expect("write to String");
-            errors[i].push((x[i] - truth[i]) * k);
-            sigma3[i].push(3.0 * sigma);
         }
         let nis = step.report.as_ref().map_or(f64::NAN, |r| r.nis);
         write!(row, ",{},{},{}", final_attitude.0, final_attitude.1, nis).expect("write to String");
@@ -84,21 +81,9 @@ pub fn run(args: &ScenarioArgs) -> Result<()> {
     bar.finish_and_clear();
     csv.flush()?;
 
-    let panels: Vec<EnvelopePanel> = (2..STATE_COUNT)
-        .map(|i| EnvelopePanel {
-            name: STATES[i].name,
-            unit: STATES[i].unit,
-            error: &errors[i],
-            sigma3: &sigma3[i],
-        })
-        .collect();
     let envelope_path = dir.join("estimate_errors.svg");
-    envelope_grid(
-        &envelope_path,
-        "Estimate error (estimate - truth) inside +-3 sigma",
-        &time_s,
-        &panels,
-    )?;
+    let title = "Estimate error (estimate - truth) inside +-3 sigma";
+    plot_estimate_errors(&csv_path, &envelope_path, title)?;
     let attitude_path = dir.join("attitude_error.svg");
     lines(
         &attitude_path,

@@ -4,6 +4,7 @@
 use super::Ending;
 use super::supervisor::ProcessEnd;
 use crate::common::{num, table, write_file};
+use crate::estimates_plot::plot_estimate_errors;
 use crate::plot::{Series, lines};
 use anyhow::{Context, Result};
 use dual_imu::latency::{StageSummary, read_summary};
@@ -29,6 +30,15 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
     let offline = offline_fingerprint(inputs.scenario);
     let success = *inputs.ending == Ending::Completed && inputs.leftovers.is_empty();
     let latency_svg = plot_latency(inputs.dir, &stages)?;
+    let estimates_svg = inputs.dir.join("estimate_errors.svg");
+    let csv = inputs.dir.join("estimates.csv");
+    if let Err(e) = plot_estimate_errors(
+        &csv,
+        &estimates_svg,
+        "Pipeline: estimate error inside +-3 sigma",
+    ) {
+        eprintln!("warning: no estimate plot: {e:#}");
+    }
 
     let ending = match inputs.ending {
         Ending::Completed => "completed".to_string(),
@@ -78,7 +88,7 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         "identical_to_offline": identical,
         "process_exits": inputs.exits.iter().map(|p| (p.name.to_string(), Value::from(p.exit.clone()))).collect::<serde_json::Map<_, _>>(),
         "leftover_shared_memory": inputs.leftovers,
-        "files": {"dir": inputs.dir, "latency_svg": latency_svg},
+        "files": {"dir": inputs.dir, "latency_svg": latency_svg, "estimates_svg": estimates_svg},
     });
     write_file(
         &inputs.dir.join("summary.json"),
@@ -128,11 +138,10 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         println!("Left behind: {:?}", inputs.leftovers);
     }
     println!(
-        "Files in {}: summary.json, latency/ (.hgrm, .hlog, .json), recorder_log.bin, estimates.csv, sensor_samples.csv, motor_commands.csv, logs/, {}",
+        "Files in {}: summary.json, latency/ (.hgrm, .hlog, .json), latency_percentiles.svg, \
+         estimate_errors.svg, recorder_log.bin, estimates.csv, sensor_samples.csv, \
+         motor_commands.csv, logs/",
         inputs.dir.display(),
-        latency_svg
-            .file_name()
-            .map_or_else(String::new, |f| f.to_string_lossy().into_owned())
     );
     Ok(success)
 }
