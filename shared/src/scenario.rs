@@ -54,6 +54,36 @@ pub struct ProcessConfig {
     /// Spin on the inputs instead of sleeping on events; only on a core of its own.
     #[serde(default)]
     pub busy_poll: bool,
+    /// What the launcher does when the process ends before the run does.
+    #[serde(default)]
+    pub restart: RestartPolicy,
+    /// Restarts allowed in one run.
+    #[serde(default = "default_max_restarts")]
+    pub max_restarts: u32,
+    /// Wait before the first restart; it doubles with every further one.
+    #[serde(default = "default_restart_backoff_ms")]
+    pub restart_backoff_ms: u64,
+}
+
+/// Restart policy of a supervised process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartPolicy {
+    /// A process that ends early stops the run.
+    #[default]
+    Never,
+    /// Restart it if it failed (non-zero status or killed by a signal).
+    OnFailure,
+    /// Restart it whenever it ends before the run does.
+    Always,
+}
+
+fn default_max_restarts() -> u32 {
+    3
+}
+
+fn default_restart_backoff_ms() -> u64 {
+    100
 }
 
 impl ProcessConfig {
@@ -62,6 +92,9 @@ impl ProcessConfig {
             core: Some(core),
             fifo_priority,
             busy_poll: false,
+            restart: RestartPolicy::Never,
+            max_restarts: default_max_restarts(),
+            restart_backoff_ms: default_restart_backoff_ms(),
         }
     }
 }

@@ -227,3 +227,87 @@ fn two_runs_at_once_do_not_collide() {
         "different seeds, different runs"
     );
 }
+
+/// Rows of `estimates.csv`: time and one column's values.
+fn csv_column(path: &std::path::Path, column: &str) -> Vec<(f64, f64)> {
+    let text = std::fs::read_to_string(path).expect("estimates.csv");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let col = header.iter().position(|h| *h == column).expect("column");
+    lines
+        .map(|l| {
+            let cells: Vec<f64> = l
+                .split(',')
+                .map(|c| c.parse().unwrap_or(f64::NAN))
+                .collect();
+            (cells[0], cells[col])
+        })
+        .collect()
+}
+
+#[test]
+fn a_killed_filter_is_restarted_and_resumes_from_its_last_estimate() {
+    let _one = exclusive();
+    let dir = fresh_dir("restart");
+    let (scenario, _) = write_scenario(
+        &dir,
+        &[
+            "run.duration_s=30",
+            "pipeline.time_scale=2",
+            "pipeline.filter={ core = 1, fifo_priority = 70, restart = \"on-failure\" }",
+        ],
+    );
+    let out = dir.join("run");
+    let child = start_run(&scenario, &out);
+    assert!(wait_for_file(
+        &out.join("processes.json"),
+        Duration::from_secs(30)
+    ));
+    std::thread::sleep(Duration::from_secs(5));
+    let filter = process_pids(&out)
+        .into_iter()
+        .find(|(n, _)| n == "filter")
+        .expect("filter pid")
+        .1;
+    // SAFETY: kill(2) on the run's filter process.
+    unsafe { libc::kill(filter as libc::pid_t, libc::SIGKILL) };
+    let output = wait_with_limit(child, LIMIT);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let summary = read_json(&out.join("summary.json"));
+    assert_eq!(summary["ending"], "completed");
+    let restarts = summary["restarts"].as_array().expect("restarts");
+    assert_eq!(restarts.len(), 1, "{restarts:?}");
+    assert_eq!(restarts[0]["process"], "filter");
+    assert!(restarts[0]["exit"].as_str().unwrap().contains("SIGKILL"));
+    let resumed = restarts[0]["resumed_from_sample"]
+        .as_u64()
+        .expect("resumed from an estimate");
+    assert!(resumed > 1_000, "resumed from sample {resumed}");
+    // Covariance continuous: the first sigma after the gap is the last one before it, not
+    // the prior (100 deg/h) again.
+    let sigma = csv_column(&out.join("estimates.csv"), "bias_a_x_deg_h_sigma");
+    let gap = sigma
+        .windows(2)
+        .position(|w| w[1].0 - w[0].0 > 0.05)
+        .expect("a gap in the estimates");
+    let (before, after) = (sigma[gap].1, sigma[gap + 1].1);
+    assert!(
+        after <= 1.1 * before && after < 0.8 * 100.0,
+        "sigma {before} deg/h before the gap, {after} after"
+    );
+    let compensated = summary["recorder"]["attitude_error_compensated_mrad"]
+        .as_f64()
+        .unwrap();
+    let raw = summary["recorder"]["attitude_error_raw_mrad"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        compensated < raw,
+        "attitude error {compensated} mrad compensated, {raw} raw"
+    );
+    no_leftovers(&out, &summary);
+}

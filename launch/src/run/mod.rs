@@ -41,6 +41,7 @@ pub fn run(args: &ScenarioArgs) -> Result<bool> {
     let mut supervisor = supervisor::Supervisor::new(&node, &scenario, &dir, &names, args.json)?;
     let ending = supervisor.run();
     let exits = supervisor.shut_down();
+    let restarts = supervisor.restarts().to_vec();
     drop(supervisor);
     drop(node);
     drop(files);
@@ -50,6 +51,7 @@ pub fn run(args: &ScenarioArgs) -> Result<bool> {
         dir: &dir,
         ending: &ending,
         exits: &exits,
+        restarts: &restarts,
         leftovers: &leftovers,
         json: args.json,
     })

@@ -2,7 +2,7 @@
 //! attitude errors, the determinism check against the offline run, and where the files are.
 
 use super::Ending;
-use super::supervisor::ProcessEnd;
+use super::supervisor::{ProcessEnd, Restart};
 use crate::common::{num, table, write_file};
 use crate::estimates_plot::plot_estimate_errors;
 use crate::plot::{Series, lines};
@@ -19,6 +19,7 @@ pub struct Inputs<'a> {
     pub dir: &'a Path,
     pub ending: &'a Ending,
     pub exits: &'a [ProcessEnd],
+    pub restarts: &'a [Restart],
     pub leftovers: &'a [PathBuf],
     pub json: bool,
 }
@@ -69,7 +70,7 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         .map(|p| p.last_status.lost)
         .sum();
     let estimates_lost = recorder.as_ref().is_none_or(estimates_incomplete);
-    let dropped = flight_lost > 0 || estimates_lost;
+    let dropped = flight_lost > 0 || estimates_lost || !inputs.restarts.is_empty();
     let identical = recorder_fingerprint == Some(offline.0) && estimates_recorded == offline.1;
     let summary = json!({
         "command": "run",
@@ -80,6 +81,7 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         "filter_deadline_misses": filter_misses,
         "stages": stages.iter().map(|(n, s)| (n.clone(), serde_json::to_value(s).unwrap_or(Value::Null))).collect::<serde_json::Map<_, _>>(),
         "recorder": recorder,
+        "restarts": inputs.restarts,
         "any_sample_dropped": dropped,
         "flight_samples_lost": flight_lost,
         "late_motor_commands": inputs.exits.iter().find(|p| p.name == "sim").map_or(0, |p| p.last_status.lost),
@@ -126,6 +128,15 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
     }
     if let Some(losses) = recorder.as_ref().map(recorder_losses).filter(|n| *n > 0) {
         println!("The recorder lost {losses} messages of its own (off the hot path).");
+    }
+    for r in inputs.restarts {
+        let resumed = r.resumed_from_sample.map_or(String::new(), |k| {
+            format!(", resumed from the estimate of sample {k}")
+        });
+        println!(
+            "Process {} {} at {:.2} s and was restarted at {:.2} s{resumed}.",
+            r.process, r.exit, r.detected_s, r.restarted_s
+        );
     }
     for p in inputs.exits {
         if p.exit != "exited normally" {

@@ -4,12 +4,13 @@ use super::Ending;
 use super::processes::PROCESSES;
 use anyhow::{Context, Result};
 use dual_imu::ipc::{IpcNode, ServiceNames, TopicPublisher, TopicSubscriber, monotonic_now_ns};
-use dual_imu::messages::{ControlMsg, StatusMsg, control, process_state, topic};
+use dual_imu::messages::{ControlMsg, EstimateMsg, StatusMsg, control, process_state, topic};
+use dual_imu::pipeline::resume::ResumePoint;
 use dual_imu::pipeline::{ProcessArgs, pipeline_qos};
-use dual_imu::scenario::Scenario;
+use dual_imu::scenario::{ProcessConfig, RestartPolicy, Scenario};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::os::unix::process::CommandExt;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -34,12 +35,92 @@ struct Supervised {
     status: TopicSubscriber<StatusMsg>,
     last: StatusMsg,
     exit: Option<String>,
+    placement: ProcessConfig,
+    restarts: u32,
+    /// When a restart is due (after the backoff).
+    restart_at: Option<Instant>,
+}
+
+/// One restart of a process, for the report.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Restart {
+    pub process: &'static str,
+    pub exit: String,
+    /// Seconds into the run when the exit was seen, and when the new process started.
+    pub detected_s: f64,
+    pub restarted_s: f64,
+    /// The estimate a restarted filter resumed from.
+    pub resumed_from_sample: Option<u64>,
+}
+
+/// Starts one pipeline process: `dimu process <name> --prefix .. --run-dir ..`.
+struct Spawner {
+    exe: PathBuf,
+    args: ProcessArgs,
+}
+
+impl Spawner {
+    fn spawn(&self, name: &str, resume: Option<PathBuf>) -> Result<Child> {
+        let log_path = self.args.run_dir.join("logs").join(format!("{name}.log"));
+        let log = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&log_path)
+            .with_context(|| format!("opening {}", log_path.display()))?;
+        let args = ProcessArgs {
+            resume,
+            ..self.args.clone()
+        };
+        let mut command = Command::new(&self.exe);
+        // SAFETY: prctl only sets a flag of the new process; it is async-signal-safe.
+        // If the launcher dies, even by SIGKILL, its processes get SIGTERM: no orphans.
+        unsafe {
+            command.pre_exec(|| {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                Ok(())
+            });
+        }
+        command
+            .arg0(format!("dimu-{name}"))
+            .arg("process")
+            .arg(name)
+            .args(args.to_args())
+            .stdin(Stdio::null())
+            .process_group(0)
+            .stdout(log.try_clone()?)
+            .stderr(log)
+            .spawn()
+            .with_context(|| format!("starting process {name} ({})", self.exe.display()))
+    }
+}
+
+fn placement_of(scenario: &Scenario, name: &str) -> ProcessConfig {
+    let processes = scenario.pipeline.processes();
+    let found = processes.iter().find(|(n, _)| *n == name);
+    found.map_or_else(|| scenario.pipeline.recorder.clone(), |(_, p)| (*p).clone())
+}
+
+fn write_pids(dir: &Path, processes: &[Supervised]) -> Result<()> {
+    let pids: serde_json::Map<String, serde_json::Value> = processes
+        .iter()
+        .map(|p| (p.name.to_string(), p.child.id().into()))
+        .collect();
+    let path = dir.join("processes.json");
+    std::fs::write(&path, serde_json::Value::Object(pids).to_string())
+        .with_context(|| format!("writing {}", path.display()))
 }
 
 pub struct Supervisor<'n> {
     node: &'n IpcNode,
     processes: Vec<Supervised>,
     control: TopicPublisher<ControlMsg>,
+    spawner: Spawner,
+    dir: PathBuf,
+    /// The filter's estimates, the last one kept for a restarted filter to resume from.
+    estimates: TopicSubscriber<EstimateMsg>,
+    last_estimate: Option<Box<EstimateMsg>>,
+    restarts: Vec<Restart>,
+    run_started: Option<Instant>,
     last_sample_index: u64,
     time_scale: f64,
     /// Wall-clock time the run may take before it is declared stuck.
@@ -59,55 +140,33 @@ impl<'n> Supervisor<'n> {
     ) -> Result<Supervisor<'n>> {
         let qos = pipeline_qos();
         let control = TopicPublisher::new(node, topic::CONTROL, &qos)?;
-        let exe = std::env::current_exe()
-            .context("finding the dimu executable to start the processes")?;
-        let args = ProcessArgs {
-            prefix: names.prefix().to_string(),
-            run_dir: dir.to_path_buf(),
+        let spawner = Spawner {
+            exe: std::env::current_exe()
+                .context("finding the dimu executable to start the processes")?,
+            args: ProcessArgs {
+                prefix: names.prefix().to_string(),
+                run_dir: dir.to_path_buf(),
+                resume: None,
+            },
         };
-        let mut processes = Vec::new();
         std::fs::create_dir_all(dir.join("logs"))
             .with_context(|| format!("creating {}", dir.join("logs").display()))?;
+        let mut processes = Vec::new();
         for name in PROCESSES {
             let status = TopicSubscriber::new(node, &format!("{}/{name}", topic::STATUS), &qos)?;
-            let log_path = dir.join("logs").join(format!("{name}.log"));
-            let log = std::fs::File::create(&log_path)
-                .with_context(|| format!("creating {}", log_path.display()))?;
-            let mut command = Command::new(&exe);
-            // SAFETY: prctl only sets a flag of the new process; it is async-signal-safe.
-            // If the launcher dies, even by SIGKILL, its processes get SIGTERM: no orphans.
-            unsafe {
-                command.pre_exec(|| {
-                    libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
-                    Ok(())
-                });
-            }
-            let child = command
-                .arg0(format!("dimu-{name}"))
-                .arg("process")
-                .arg(name)
-                .args(args.to_args())
-                .stdin(Stdio::null())
-                .process_group(0)
-                .stdout(log.try_clone()?)
-                .stderr(log)
-                .spawn()
-                .with_context(|| format!("starting process {name} ({})", exe.display()))?;
             processes.push(Supervised {
                 name,
-                child,
+                child: spawner.spawn(name, None)?,
                 status,
                 last: StatusMsg::default(),
                 exit: None,
+                placement: placement_of(scenario, name),
+                restarts: 0,
+                restart_at: None,
             });
         }
-        let pids: serde_json::Map<String, serde_json::Value> = processes
-            .iter()
-            .map(|p| (p.name.to_string(), p.child.id().into()))
-            .collect();
-        let pids_path = dir.join("processes.json");
-        std::fs::write(&pids_path, serde_json::Value::Object(pids).to_string())
-            .with_context(|| format!("writing {}", pids_path.display()))?;
+        write_pids(dir, &processes)?;
+        let estimates = TopicSubscriber::new(node, topic::ESTIMATE, &qos)?;
         let bar = if quiet {
             ProgressBar::hidden()
         } else {
@@ -122,6 +181,12 @@ impl<'n> Supervisor<'n> {
             node,
             processes,
             control,
+            spawner,
+            dir: dir.to_path_buf(),
+            estimates,
+            last_estimate: None,
+            restarts: Vec::new(),
+            run_started: None,
             last_sample_index: 0,
             time_scale: scenario.pipeline.time_scale,
             run_limit: Duration::from_secs_f64(
@@ -169,6 +234,7 @@ impl<'n> Supervisor<'n> {
         self.bar
             .set_message(format!("running at {}x", self.time_scale));
         let run_started = Instant::now();
+        self.run_started = Some(run_started);
         loop {
             if run_started.elapsed() > self.run_limit {
                 self.bar.finish_and_clear();
@@ -220,7 +286,15 @@ impl<'n> Supervisor<'n> {
         if self.node.termination_requested() {
             return Some(Ending::Interrupted);
         }
-        for p in &mut self.processes {
+        while let Ok(Some(estimate)) = self.estimates.try_take() {
+            **self.last_estimate.get_or_insert_with(Box::default) = estimate;
+        }
+        let now = Instant::now();
+        let now_s = self
+            .run_started
+            .map_or(0.0, |s| now.duration_since(s).as_secs_f64());
+        for i in 0..self.processes.len() {
+            let p = &mut self.processes[i];
             while let Ok(Some(status)) = p.status.try_take() {
                 p.last = status;
                 if p.name == "sim" {
@@ -231,15 +305,82 @@ impl<'n> Supervisor<'n> {
                 && let Ok(Some(exit)) = p.child.try_wait()
             {
                 p.exit = Some(describe(exit));
-                if p.last.state != process_state::FINISHED {
+                if p.last.state == process_state::FINISHED {
+                    continue;
+                }
+                let wanted = match p.placement.restart {
+                    RestartPolicy::Never => false,
+                    RestartPolicy::OnFailure => !exit.success(),
+                    RestartPolicy::Always => true,
+                };
+                // The sim is the hardware: it cannot come back mid-run.
+                let allowed = wanted && p.name != "sim" && self.run_started.is_some();
+                if !allowed || p.restarts >= p.placement.max_restarts {
+                    let limit = if allowed {
+                        format!(" (after {} restarts)", p.restarts)
+                    } else {
+                        String::new()
+                    };
                     return Some(Ending::ProcessDied {
                         name: p.name,
-                        detail: describe(exit),
+                        detail: format!("{}{limit}", describe(exit)),
                     });
                 }
+                let backoff =
+                    Duration::from_millis(p.placement.restart_backoff_ms << p.restarts.min(16));
+                p.restart_at = Some(now + backoff);
+                self.restarts.push(Restart {
+                    process: p.name,
+                    exit: describe(exit),
+                    detected_s: now_s,
+                    restarted_s: f64::NAN,
+                    resumed_from_sample: None,
+                });
+            }
+            if self.processes[i].restart_at.is_some_and(|at| at <= now)
+                && let Err(e) = self.restart(i, now_s)
+            {
+                return Some(Ending::ProcessDied {
+                    name: self.processes[i].name,
+                    detail: format!("could not be restarted: {e:#}"),
+                });
             }
         }
         None
+    }
+
+    /// Starts process `i` again; a filter resumes from the last published estimate.
+    fn restart(&mut self, i: usize, run_s: f64) -> Result<()> {
+        let name = self.processes[i].name;
+        let mut resume = None;
+        let mut resumed_from_sample = None;
+        if name == "filter"
+            && let Some(estimate) = &self.last_estimate
+        {
+            let path = self
+                .dir
+                .join(format!("resume_{}.json", self.processes[i].restarts + 1));
+            ResumePoint::from_estimate(estimate)
+                .write(&path)
+                .with_context(|| format!("writing {}", path.display()))?;
+            resume = Some(path);
+            resumed_from_sample = Some(estimate.sample_index);
+        }
+        let p = &mut self.processes[i];
+        p.child = self.spawner.spawn(name, resume)?;
+        p.exit = None;
+        p.restart_at = None;
+        p.restarts += 1;
+        if let Some(event) = self.restarts.iter_mut().rev().find(|r| r.process == name) {
+            event.restarted_s = run_s;
+            event.resumed_from_sample = resumed_from_sample;
+        }
+        write_pids(&self.dir, &self.processes)
+    }
+
+    /// The restarts so far.
+    pub fn restarts(&self) -> &[Restart] {
+        &self.restarts
     }
 
     /// Sends SHUTDOWN, waits for every process to leave, and escalates to SIGTERM and

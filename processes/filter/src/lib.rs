@@ -6,6 +6,7 @@ use dual_imu::ipc::monotonic_now_ns;
 use dual_imu::latency::StageTimes;
 use dual_imu::messages::{EstimateMsg, SensorSampleMsg, flags, topic};
 use dual_imu::pipeline::convert::{fill_estimate, message_to_sample};
+use dual_imu::pipeline::resume::ResumePoint;
 use dual_imu::pipeline::{Flow, Progress, run_process, serve};
 use std::process::ExitCode;
 
@@ -14,7 +15,17 @@ pub fn run() -> ExitCode {
     run_process("filter", |ctx| {
         let samples = ctx.subscriber::<SensorSampleMsg>(topic::SENSOR_SAMPLE)?;
         let mut estimates = ctx.publisher::<EstimateMsg>(topic::ESTIMATE)?;
-        let mut filter = ModulationFilter::new(FilterSettings::from_scenario(&ctx.scenario));
+        let settings = FilterSettings::from_scenario(&ctx.scenario);
+        // A restarted filter resumes from the last published estimate and covariance; its
+        // platform angles re-anchor on the next encoder reading.
+        let mut filter = match &ctx.args.resume {
+            Some(path) => {
+                let (index, x, p) = ResumePoint::read(path)?;
+                eprintln!("filter: resuming from the estimate of sample {index}");
+                ModulationFilter::resume(settings, x, p)
+            }
+            None => ModulationFilter::new(settings),
+        };
         let mut estimate = Box::new(EstimateMsg::default());
         let mut latency = ctx.stage_latency(Some(ctx.wall_period_ns()));
         let mut progress = Progress::default();

@@ -10,6 +10,8 @@ pub struct ProcessArgs {
     pub prefix: String,
     /// Folder of the run: scenario in, latency files and logs out.
     pub run_dir: PathBuf,
+    /// A restarted filter resumes from this estimate file (see `pipeline::resume`).
+    pub resume: Option<PathBuf>,
 }
 
 impl ProcessArgs {
@@ -19,6 +21,7 @@ impl ProcessArgs {
     pub fn parse(args: impl IntoIterator<Item = String>) -> Result<ProcessArgs, String> {
         let mut prefix = None;
         let mut run_dir = None;
+        let mut resume = None;
         let mut args = args.into_iter();
         while let Some(arg) = args.next() {
             let mut value = |name: &str| {
@@ -28,23 +31,29 @@ impl ProcessArgs {
             match arg.as_str() {
                 "--prefix" => prefix = Some(value("--prefix")?),
                 "--run-dir" => run_dir = Some(PathBuf::from(value("--run-dir")?)),
+                "--resume" => resume = Some(PathBuf::from(value("--resume")?)),
                 other => return Err(format!("unknown argument `{other}`; {}", Self::USAGE)),
             }
         }
         Ok(ProcessArgs {
             prefix: prefix.ok_or_else(|| format!("--prefix is missing; {}", Self::USAGE))?,
             run_dir: run_dir.ok_or_else(|| format!("--run-dir is missing; {}", Self::USAGE))?,
+            resume,
         })
     }
 
     /// The arguments as the launcher passes them.
     pub fn to_args(&self) -> Vec<String> {
-        vec![
+        let mut args = vec![
             "--prefix".into(),
             self.prefix.clone(),
             "--run-dir".into(),
             self.run_dir.display().to_string(),
-        ]
+        ];
+        if let Some(resume) = &self.resume {
+            args.extend(["--resume".into(), resume.display().to_string()]);
+        }
+        args
     }
 }
 
@@ -54,10 +63,13 @@ mod tests {
 
     #[test]
     fn round_trips_and_rejects_unknown() {
-        let args = ProcessArgs {
+        let mut args = ProcessArgs {
             prefix: "dimu/r1".into(),
             run_dir: "/tmp/r1".into(),
+            resume: None,
         };
+        assert_eq!(ProcessArgs::parse(args.to_args()).unwrap(), args);
+        args.resume = Some("/tmp/r1/resume.json".into());
         assert_eq!(ProcessArgs::parse(args.to_args()).unwrap(), args);
         assert!(
             ProcessArgs::parse(["--prefix".into()])

@@ -5,6 +5,7 @@ pub mod args;
 pub mod attitude_task;
 pub mod context;
 pub mod convert;
+pub mod resume;
 
 pub use args::ProcessArgs;
 pub use context::{Flow, ProcessContext, Progress, pipeline_qos, run_process, serve};
