@@ -35,7 +35,6 @@ use nalgebra::{Matrix3, SMatrix, SVector};
 use std::fmt;
 
 type Row25 = SVector<f64, ERROR_STATE_COUNT>;
-type Gain = SMatrix<f64, MEASUREMENT_COUNT, STATE_COUNT>;
 
 /// What the filter assumes; built once from a scenario.
 #[derive(Debug, Clone, PartialEq)]
@@ -86,8 +85,7 @@ impl FilterSettings {
         let mis = mrad_to_rad(f.prior_misalignment_mrad);
         let bias = deg_h_to_rad_s(f.prior_bias_deg_h);
         let mut prior_sigma = [0.0; ERROR_STATE_COUNT];
-        for (triad, start) in [(0usize, 0usize), (1, 12)] {
-            let _ = triad;
+        for start in [0usize, 12] {
             for col in 0..3 {
                 for row in 0..3 {
                     prior_sigma[start + 3 * col + row] = if row == col { sf } else { mis };
@@ -528,7 +526,6 @@ impl ModulationFilter {
             dt * beta.x * half,
             dt * sigma_n[(0, 2)],
         );
-        let _ = body_b;
         Some(StepModel {
             phid_a,
             phid_b,
@@ -664,6 +661,3 @@ fn symmetrise(p: &mut StateMatrix) {
         }
     }
 }
-
-#[allow(dead_code)]
-fn _assert_gain_shape(_: Gain) {}
