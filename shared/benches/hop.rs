@@ -317,7 +317,7 @@ impl CaseRun {
             "lost_incl_warmup": self.lost_incl_warmup,
             "negative": self.negative,
             "min_us": if count == 0 { 0.0 } else { us(self.min_ns) },
-            "mean_us": if count == 0 { 0.0 } else { self.sum_ns as f64 / count as f64 / 1000.0 },
+            "mean_us": if count == 0 { 0.0 } else { round_ns(self.sum_ns as f64 / count as f64 / 1000.0) },
             "p50_us": q(0.5),
             "p90_us": q(0.9),
             "p99_us": q(0.99),
@@ -326,6 +326,11 @@ impl CaseRun {
             "max_us": us(self.max_ns),
         }))
     }
+}
+
+/// Microseconds rounded to whole nanoseconds.
+fn round_ns(us: f64) -> f64 {
+    (us * 1000.0).round() / 1000.0
 }
 
 fn parent_main(args: &[String]) -> BoxResult<()> {
@@ -600,7 +605,12 @@ fn drive_case(
     }
     let result = result.ok_or("the receiver reported no result")?;
     if result["stalled"].as_bool() == Some(true) {
-        return Err(format!("the receiver stalled (no message for 5 s): {result}").into());
+        return Err(format!(
+            "the receiver stalled: no message for 5 s after {} of {}",
+            result["received"],
+            cfg.warmup + cfg.samples
+        )
+        .into());
     }
     Ok(result)
 }
@@ -697,7 +707,9 @@ impl Report<'_> {
                     continue;
                 };
                 let delta = |key: &str| {
-                    ra[key].as_f64().unwrap_or(f64::NAN) - rb[key].as_f64().unwrap_or(f64::NAN)
+                    round_ns(
+                        ra[key].as_f64().unwrap_or(f64::NAN) - rb[key].as_f64().unwrap_or(f64::NAN),
+                    )
                 };
                 out.push(json!({
                     "what": label,
@@ -880,6 +892,14 @@ impl Report<'_> {
         for note in &notes {
             println!("{note}");
         }
+        println!(
+            "\"iceoryx2 alone\": plain iceoryx2 publisher/subscriber (event: plus notifier and a \
+             listener blocking in timed_wait) with the services set up as dual_imu::ipc does, \
+             without its wrapper. \"our hop\": TopicPublisher::publish -> Waiter::wait + \
+             TopicSubscriber::try_take. unix socket / pipe: write(2) of the message's bytes -> \
+             blocking read(2). n: measured messages; lost: measured messages that never arrived."
+        );
+        println!();
 
         println!("Comparisons (a - b, us; negative: a is faster):");
         for c in self.comparisons() {
