@@ -3,6 +3,7 @@
 mod common;
 mod covariance;
 mod estimates_plot;
+mod jitter;
 mod montecarlo;
 mod plot;
 mod run;
@@ -34,6 +35,9 @@ enum Command {
     /// The real-time pipeline: every process as its own OS process, pinned as the scenario
     /// places it, with latency histograms and a report at the end.
     Run(common::ScenarioArgs),
+    /// The platform's own wake-up jitter on one core (like cyclictest): the floor under
+    /// every deadline.
+    Jitter(jitter::JitterArgs),
     /// Runs one pipeline process (the launcher starts them this way).
     #[command(hide = true)]
     Process {
@@ -50,6 +54,7 @@ fn main() -> ExitCode {
         Command::Montecarlo(args) => montecarlo::run(args).map(|()| true),
         Command::Covariance(args) => covariance::run(args).map(|()| true),
         Command::Run(args) => run::run(args),
+        Command::Jitter(args) => jitter::run(args).map(|()| true),
         // The process reads its own arguments after `process <name>`.
         Command::Process { name, .. } => return run::run_process_by_name(name),
     };
