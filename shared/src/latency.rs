@@ -136,6 +136,25 @@ pub struct StageTimes {
     pub output_publish_ns: u64,
 }
 
+impl StageTimes {
+    /// The times of a stage that received a message with header `input` and published its
+    /// output at `output_publish_ns`.
+    pub fn for_input(
+        input: &crate::ipc::Header,
+        receive_ns: u64,
+        work_done_ns: u64,
+        output_publish_ns: u64,
+    ) -> StageTimes {
+        StageTimes {
+            input_publish_ns: Some(input.publish_time_ns),
+            receive_ns,
+            work_done_ns,
+            sample_time_ns: input.sample_time_ns,
+            output_publish_ns,
+        }
+    }
+}
+
 /// Whole-run and current-interval histograms of one metric, plus what did not fit.
 #[derive(Debug)]
 struct MetricHistograms {

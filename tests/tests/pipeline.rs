@@ -34,6 +34,20 @@ fn run_to_end(test: &str, extra: &[&str]) -> (std::path::PathBuf, Value, std::pr
     (out, summary, output)
 }
 
+/// Starts a 50 s run at five times real time and returns once it has run for 2 s.
+fn start_long_run(test: &str) -> (std::process::Child, std::path::PathBuf) {
+    let dir = fresh_dir(test);
+    let (scenario, _) = write_scenario(&dir, &["run.duration_s=50", "pipeline.time_scale=5"]);
+    let out = dir.join("run");
+    let child = start_run(&scenario, &out);
+    assert!(
+        wait_for_file(&out.join("processes.json"), Duration::from_secs(30)),
+        "the run did not start"
+    );
+    std::thread::sleep(Duration::from_secs(2));
+    (child, out)
+}
+
 fn no_leftovers(out: &std::path::Path, summary: &Value) {
     assert_eq!(
         summary["leftover_shared_memory"],
@@ -125,15 +139,7 @@ fn short_run_matches_the_offline_run_bit_for_bit() {
 #[test]
 fn sigterm_mid_run_shuts_down_cleanly_and_keeps_the_record() {
     let _one = exclusive();
-    let dir = fresh_dir("sigterm");
-    let (scenario, _) = write_scenario(&dir, &["run.duration_s=50", "pipeline.time_scale=5"]);
-    let out = dir.join("run");
-    let child = start_run(&scenario, &out);
-    assert!(
-        wait_for_file(&out.join("processes.json"), Duration::from_secs(30)),
-        "the run did not start"
-    );
-    std::thread::sleep(Duration::from_secs(2));
+    let (child, out) = start_long_run("sigterm");
     // SAFETY: kill(2) on our own child.
     unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
     let output = wait_with_limit(child, Duration::from_secs(30));
@@ -155,15 +161,7 @@ fn sigterm_mid_run_shuts_down_cleanly_and_keeps_the_record() {
 #[test]
 fn a_killed_process_stops_the_run_with_its_name() {
     let _one = exclusive();
-    let dir = fresh_dir("killed");
-    let (scenario, _) = write_scenario(&dir, &["run.duration_s=50", "pipeline.time_scale=5"]);
-    let out = dir.join("run");
-    let child = start_run(&scenario, &out);
-    assert!(
-        wait_for_file(&out.join("processes.json"), Duration::from_secs(30)),
-        "the run did not start"
-    );
-    std::thread::sleep(Duration::from_secs(2));
+    let (child, out) = start_long_run("killed");
     let filter = process_pids(&out)
         .into_iter()
         .find(|(n, _)| n == "filter")

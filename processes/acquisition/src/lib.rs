@@ -21,22 +21,13 @@ pub fn run() -> ExitCode {
                 let sample = to_sample(&frame);
                 let work_done_ns = monotonic_now_ns();
                 let published_ns = samples.publish(sample)?;
-                let times = StageTimes {
-                    input_publish_ns: Some(frame.header.publish_time_ns),
-                    receive_ns,
-                    work_done_ns,
-                    sample_time_ns: frame.header.sample_time_ns,
-                    output_publish_ns: published_ns,
-                };
-                latency.record(times);
-                latency.end_interval_if_due(published_ns);
-                progress = Progress {
-                    samples: progress.samples + 1,
-                    last_sample_index: frame.sample_index,
-                    lost: frames.lost_samples(),
-                    deadline_misses: 0,
-                };
-                ctx.heartbeat(progress);
+                let times =
+                    StageTimes::for_input(&frame.header, receive_ns, work_done_ns, published_ns);
+                progress = ctx.account(
+                    &mut latency,
+                    times,
+                    progress.next(frame.sample_index, frames.lost_samples()),
+                );
                 if frame.flags & flags::END_OF_RUN != 0 {
                     return Ok(Flow::Finished);
                 }

@@ -51,21 +51,15 @@ pub fn run() -> ExitCode {
                 let work_done_ns = monotonic_now_ns();
                 let published_ns = attitudes.publish(out)?;
                 let input = (last_input_publish_ns > 0).then_some(last_input_publish_ns);
-                latency.record(StageTimes {
+                let times = StageTimes {
                     input_publish_ns: input,
                     receive_ns,
                     work_done_ns,
                     sample_time_ns: out.header.sample_time_ns,
                     output_publish_ns: published_ns,
-                });
-                latency.end_interval_if_due(published_ns);
-                progress = Progress {
-                    samples: progress.samples + 1,
-                    last_sample_index: out.sample_index,
-                    lost: samples.lost_samples() + estimates.lost_samples() + degraded,
-                    deadline_misses: 0,
                 };
-                ctx.heartbeat(progress);
+                let lost = samples.lost_samples() + estimates.lost_samples() + degraded;
+                progress = ctx.account(&mut latency, times, progress.next(out.sample_index, lost));
                 if out.flags & flags::END_OF_RUN != 0 {
                     return Ok(Flow::Finished);
                 }

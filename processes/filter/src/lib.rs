@@ -37,21 +37,13 @@ pub fn run() -> ExitCode {
                 fill_estimate(&mut estimate, &filter, &sample, &report);
                 let work_done_ns = monotonic_now_ns();
                 let published_ns = estimates.publish(*estimate)?;
-                latency.record(StageTimes {
-                    input_publish_ns: Some(sample.header.publish_time_ns),
-                    receive_ns,
-                    work_done_ns,
-                    sample_time_ns: sample.header.sample_time_ns,
-                    output_publish_ns: published_ns,
-                });
-                latency.end_interval_if_due(published_ns);
-                progress = Progress {
-                    samples: progress.samples + 1,
-                    last_sample_index: sample.sample_index,
-                    lost: samples.lost_samples(),
-                    deadline_misses: latency.deadline_misses(),
-                };
-                ctx.heartbeat(progress);
+                let times =
+                    StageTimes::for_input(&sample.header, receive_ns, work_done_ns, published_ns);
+                progress = ctx.account(
+                    &mut latency,
+                    times,
+                    progress.next(sample.sample_index, samples.lost_samples()),
+                );
                 if sample.flags & flags::END_OF_RUN != 0 {
                     return Ok(Flow::Finished);
                 }

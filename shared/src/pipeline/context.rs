@@ -6,7 +6,7 @@ use crate::ipc::{
     BoxError, IpcError, IpcNode, Message, ServiceNames, TopicPublisher, TopicQos, TopicSubscriber,
     WaitOutcome, Waiter, WakeMode, WakeSource, monotonic_now_ns,
 };
-use crate::latency::StageLatency;
+use crate::latency::{StageLatency, StageTimes};
 use crate::messages::{ControlMsg, StatusMsg, control, process_state, topic};
 use crate::rt::{RtRequest, apply};
 use crate::scenario::{ProcessConfig, Scenario};
@@ -37,6 +37,18 @@ pub struct Progress {
     pub last_sample_index: u64,
     pub lost: u64,
     pub deadline_misses: u64,
+}
+
+impl Progress {
+    /// One more sample handled, `sample_index` the latest, `lost` inputs in all so far.
+    pub fn next(self, sample_index: u64, lost: u64) -> Progress {
+        Progress {
+            samples: self.samples + 1,
+            last_sample_index: sample_index,
+            lost,
+            ..self
+        }
+    }
 }
 
 pub struct ProcessContext {
@@ -153,6 +165,25 @@ impl ProcessContext {
                 dir.display()
             );
         }
+    }
+
+    /// Records one sample's times in `latency`, closes its interval when due, and sends a
+    /// heartbeat with `progress` (its deadline misses taken from `latency`). Returns the
+    /// progress sent.
+    pub fn account(
+        &mut self,
+        latency: &mut StageLatency,
+        times: StageTimes,
+        progress: Progress,
+    ) -> Progress {
+        latency.record(times);
+        latency.end_interval_if_due(times.output_publish_ns);
+        let progress = Progress {
+            deadline_misses: latency.deadline_misses(),
+            ..progress
+        };
+        self.heartbeat(progress);
+        progress
     }
 
     /// Tells the launcher that every port exists: the run may start.
