@@ -104,6 +104,16 @@ impl ProcessContext {
         for warning in &rt.warnings {
             eprintln!("{name}: warning: {warning}");
         }
+        if placement.busy_poll
+            && placement.fifo_priority > 0
+            && let Some(ms) = crate::rt::rt_throttling_ms_per_s()
+        {
+            eprintln!(
+                "{name}: warning: busy-polling at SCHED_FIFO: the kernel's RT throttling stops this \
+                 process for {ms:.0} ms every second (set /proc/sys/kernel/sched_rt_runtime_us to -1, \
+                 or give it fifo_priority = 0)"
+            );
+        }
         let node = Rc::new(IpcNode::new(name, ServiceNames::new(&args.prefix)?)?);
         let qos = pipeline_qos();
         let control = TopicSubscriber::new(&node, topic::CONTROL, &qos)?;
