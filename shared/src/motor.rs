@@ -19,8 +19,9 @@ pub struct MotorCommand {
 /// Closed bandwidth of the position loops, Hz, and their damping.
 const LOOP_BANDWIDTH_HZ: f64 = 2.0;
 const LOOP_DAMPING: f64 = 0.7;
-/// Low-pass weight of the encoder-difference rate estimate.
-const RATE_SMOOTHING: f64 = 0.05;
+/// Time constant of the low-pass on the encoder-difference rate estimate: 20 ms, well
+/// inside the loop's bandwidth at any sample rate (a per-sample weight would not be).
+const RATE_FILTER_TIME_CONSTANT_S: f64 = 0.02;
 
 /// PD position loop with profile feedforward, one per platform.
 #[derive(Debug, Clone)]
@@ -29,6 +30,8 @@ pub struct MotorController {
     dt_s: f64,
     kp: f64,
     kd: f64,
+    /// Per-sample weight of the rate low-pass.
+    rate_smoothing: f64,
     last: Option<(u64, [f64; 2])>,
     rate_estimate: [f64; 2],
     /// The reference rate through the same low-pass, so that the filter's lag cancels.
@@ -44,6 +47,7 @@ impl MotorController {
             dt_s: sample_period_s,
             kp: wn * wn,
             kd: 2.0 * LOOP_DAMPING * wn,
+            rate_smoothing: (sample_period_s / RATE_FILTER_TIME_CONSTANT_S).min(1.0),
             last: None,
             rate_estimate: [start; 2],
             reference_rate_estimate: start,
@@ -61,12 +65,12 @@ impl MotorController {
         {
             for i in 0..2 {
                 let raw = (angles[i] - last_angles[i]) / self.dt_s;
-                self.rate_estimate[i] += RATE_SMOOTHING * (raw - self.rate_estimate[i]);
+                self.rate_estimate[i] += self.rate_smoothing * (raw - self.rate_estimate[i]);
             }
             let reference_raw =
                 (reference.angle_rad - self.profile.at(t - self.dt_s).angle_rad) / self.dt_s;
             self.reference_rate_estimate +=
-                RATE_SMOOTHING * (reference_raw - self.reference_rate_estimate);
+                self.rate_smoothing * (reference_raw - self.reference_rate_estimate);
         }
         self.last = Some((index, angles));
         let accel = |i: usize| {
@@ -113,27 +117,35 @@ impl PlatformState {
 mod tests {
     use super::*;
 
+    /// The loop tracks at every sample rate (a rate filter tuned per sample once made it
+    /// unstable at 100 Hz).
     #[test]
-    fn tracks_the_profile_in_closed_loop() {
+    fn tracks_the_profile_in_closed_loop_at_any_rate() {
         let profile = ModulationProfile {
             amplitude_rad: std::f64::consts::FRAC_PI_2,
             period_s: 15.0,
         };
-        let dt = 1e-3;
-        let mut controller = MotorController::new(profile, dt);
-        let mut platform = PlatformState {
-            angle_rad: 0.0,
-            rate_rad_s: profile.at(0.0).rate_rad_s,
-        };
-        let mut queue = [MotorCommand::default(); 2];
-        let mut worst: f64 = 0.0;
-        for k in 1..=30_000u64 {
-            // Interval [t_(k-1), t_k] uses the command from sample k - 2.
-            let command = queue[(k % 2) as usize];
-            platform.advance(command.accel_a_rad_s2, dt);
-            worst = worst.max((platform.angle_rad - profile.at(k as f64 * dt).angle_rad).abs());
-            queue[(k % 2) as usize] = controller.command(k, platform.angle_rad, platform.angle_rad);
+        for (rate_hz, limit_rad) in [(100.0, 2e-6), (1000.0, 2e-8), (4000.0, 2e-9)] {
+            let dt = 1.0 / rate_hz;
+            let mut controller = MotorController::new(profile, dt);
+            let mut platform = PlatformState {
+                angle_rad: 0.0,
+                rate_rad_s: profile.at(0.0).rate_rad_s,
+            };
+            let mut queue = [MotorCommand::default(); 2];
+            let mut worst: f64 = 0.0;
+            for k in 1..=(30.0 * rate_hz) as u64 {
+                // Interval [t_(k-1), t_k] uses the command from sample k - 2.
+                let command = queue[(k % 2) as usize];
+                platform.advance(command.accel_a_rad_s2, dt);
+                worst = worst.max((platform.angle_rad - profile.at(k as f64 * dt).angle_rad).abs());
+                queue[(k % 2) as usize] =
+                    controller.command(k, platform.angle_rad, platform.angle_rad);
+            }
+            assert!(
+                worst < limit_rad,
+                "{rate_hz} Hz: tracking error {worst} rad"
+            );
         }
-        assert!(worst < 1e-7, "tracking error {worst} rad");
     }
 }
