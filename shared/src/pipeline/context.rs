@@ -230,15 +230,32 @@ impl ProcessContext {
     /// Blocks until the launcher's START (returns the monotonic time of sample 0) or a
     /// termination request (returns None).
     pub fn wait_for_start(&mut self) -> Option<u64> {
+        self.wait_for_control(u64::MAX, |ctx| ctx.start_time_ns.is_some());
+        self.start_time_ns.filter(|_| !self.shutdown_requested())
+    }
+
+    /// Sleeps on the control topic's event until `done(self)`, a shutdown or termination
+    /// request, or the monotonic `deadline_ns`.
+    fn wait_for_control(&mut self, deadline_ns: u64, done: impl Fn(&ProcessContext) -> bool) {
+        let node = Rc::clone(&self.node);
+        let waiter = Waiter::new(&node, WakeMode::Event);
         loop {
             self.poll_control();
-            if let Some(start) = self.start_time_ns {
-                return Some(start);
+            let now = monotonic_now_ns();
+            if done(self) || self.shutdown_requested() || now >= deadline_ns {
+                return;
             }
-            if self.shutdown_requested() {
-                return None;
+            let timeout =
+                Duration::from_nanos((deadline_ns - now).min(IDLE_TIMEOUT.as_nanos() as u64));
+            let waited = waiter
+                .as_ref()
+                .ok()
+                .and_then(|w| w.attach(&[&self.control]).ok())
+                .map(|a| a.wait(timeout));
+            if !matches!(waited, Some(Ok(_))) {
+                // No event to sleep on: fall back to a short sleep rather than spin.
+                std::thread::sleep(Duration::from_millis(1));
             }
-            std::thread::sleep(Duration::from_millis(1));
         }
     }
 
@@ -247,10 +264,7 @@ impl ProcessContext {
     pub fn finish(&mut self, progress: Progress) {
         self.publish_state(process_state::FINISHED, progress);
         let deadline = monotonic_now_ns() + LINGER.as_nanos() as u64;
-        while !self.shutdown_requested() && monotonic_now_ns() < deadline {
-            self.poll_control();
-            std::thread::sleep(Duration::from_millis(2));
-        }
+        self.wait_for_control(deadline, |_| false);
     }
 
     fn publish_state(&mut self, state: u32, p: Progress) {
