@@ -112,6 +112,46 @@ impl FilterSettings {
             reanchor_after_gated: 5,
         }
     }
+
+    /// Refuses encoder angles that are not finite or beyond the platform's travel.
+    pub fn check_encoders(&self, s: &SensorSample) -> Result<(), Refusal> {
+        for (encoder, angle_rad) in [('A', s.encoder_a_rad), ('B', s.encoder_b_rad)] {
+            if !angle_rad.is_finite() {
+                return Err(Refusal::NonFiniteEncoder {
+                    index: s.index,
+                    encoder,
+                });
+            }
+            if angle_rad.abs() > self.max_angle_rad {
+                return Err(Refusal::EncoderOutOfRange {
+                    index: s.index,
+                    encoder,
+                    angle_rad,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Refuses gyro readings that are not finite or beyond the sensor's range.
+    pub fn check_gyros(&self, s: &SensorSample) -> Result<(), Refusal> {
+        for (triad, rate) in [('A', &s.gyro_a_rad_s), ('B', &s.gyro_b_rad_s)] {
+            if rate.iter().any(|v| !v.is_finite()) {
+                return Err(Refusal::NonFiniteGyro {
+                    index: s.index,
+                    triad,
+                });
+            }
+            if let Some(&rate_rad_s) = rate.iter().find(|v| v.abs() > self.max_rate_rad_s) {
+                return Err(Refusal::GyroOutOfRange {
+                    index: s.index,
+                    triad,
+                    rate_rad_s,
+                });
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Why a sample did not reach the state.
@@ -332,7 +372,7 @@ impl ModulationFilter {
 
     fn process_inner(&mut self, sample: &SensorSample) -> Result<StepReport, Refusal> {
         let index = sample.index;
-        if let Err(refusal) = self.check_encoders(sample) {
+        if let Err(refusal) = self.settings.check_encoders(sample) {
             self.last = None;
             return Err(refusal);
         }
@@ -346,7 +386,7 @@ impl ModulationFilter {
                 previous_s: last.time_s,
             });
         }
-        if let Err(refusal) = self.check_gyros(sample) {
+        if let Err(refusal) = self.settings.check_gyros(sample) {
             // The interval is lost: restart the angle track at this sample's encoders.
             self.anchor(sample);
             return Err(refusal);
@@ -370,45 +410,6 @@ impl ModulationFilter {
             encoder_b_rad: sample.encoder_b_rad,
         });
         Ok(report)
-    }
-
-    fn check_encoders(&self, s: &SensorSample) -> Result<(), Refusal> {
-        for (encoder, angle_rad) in [('A', s.encoder_a_rad), ('B', s.encoder_b_rad)] {
-            if !angle_rad.is_finite() {
-                return Err(Refusal::NonFiniteEncoder {
-                    index: s.index,
-                    encoder,
-                });
-            }
-            if angle_rad.abs() > self.settings.max_angle_rad {
-                return Err(Refusal::EncoderOutOfRange {
-                    index: s.index,
-                    encoder,
-                    angle_rad,
-                });
-            }
-        }
-        Ok(())
-    }
-
-    fn check_gyros(&self, s: &SensorSample) -> Result<(), Refusal> {
-        for (triad, rate) in [('A', &s.gyro_a_rad_s), ('B', &s.gyro_b_rad_s)] {
-            if rate.iter().any(|v| !v.is_finite()) {
-                return Err(Refusal::NonFiniteGyro {
-                    index: s.index,
-                    triad,
-                });
-            }
-            if let Some(&rate_rad_s) = rate.iter().find(|v| v.abs() > self.settings.max_rate_rad_s)
-            {
-                return Err(Refusal::GyroOutOfRange {
-                    index: s.index,
-                    triad,
-                    rate_rad_s,
-                });
-            }
-        }
-        Ok(())
     }
 
     /// Takes the platform angles from this sample's encoders, with no correlation to the

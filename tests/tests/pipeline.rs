@@ -48,6 +48,17 @@ fn start_long_run(test: &str) -> (std::process::Child, std::path::PathBuf) {
     (child, out)
 }
 
+/// The attitude integrated with the compensated rate ends closer to the truth than the raw.
+fn assert_compensation_helps(summary: &Value) {
+    let error = |key: &str| summary["recorder"][key].as_f64().expect(key);
+    let compensated = error("attitude_error_compensated_mrad");
+    let raw = error("attitude_error_raw_mrad");
+    assert!(
+        compensated < raw,
+        "attitude error {compensated} mrad compensated, {raw} raw"
+    );
+}
+
 fn no_leftovers(out: &std::path::Path, summary: &Value) {
     assert_eq!(
         summary["leftover_shared_memory"],
@@ -111,16 +122,7 @@ fn short_run_matches_the_offline_run_bit_for_bit() {
             "{name}: estimate {e}, truth {t}, sigma {s}"
         );
     }
-    let compensated = summary["recorder"]["attitude_error_compensated_mrad"]
-        .as_f64()
-        .unwrap();
-    let raw = summary["recorder"]["attitude_error_raw_mrad"]
-        .as_f64()
-        .unwrap();
-    assert!(
-        compensated < raw,
-        "compensated {compensated} mrad, raw {raw} mrad"
-    );
+    assert_compensation_helps(&summary);
     // Deadline misses are reported (the default real-time run is where they must be zero).
     assert!(summary["filter_deadline_misses"].is_u64());
     for file in [
@@ -297,15 +299,6 @@ fn a_killed_filter_is_restarted_and_resumes_from_its_last_estimate() {
         after <= 1.1 * before && after < 0.8 * 100.0,
         "sigma {before} deg/h before the gap, {after} after"
     );
-    let compensated = summary["recorder"]["attitude_error_compensated_mrad"]
-        .as_f64()
-        .unwrap();
-    let raw = summary["recorder"]["attitude_error_raw_mrad"]
-        .as_f64()
-        .unwrap();
-    assert!(
-        compensated < raw,
-        "attitude error {compensated} mrad compensated, {raw} raw"
-    );
+    assert_compensation_helps(&summary);
     no_leftovers(&out, &summary);
 }

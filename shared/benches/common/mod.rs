@@ -229,7 +229,7 @@ impl<A: DenseAlgebra> ReferenceFilter<A> {
 
     fn process_inner(&mut self, sample: &SensorSample) -> Result<StepReport, Refusal> {
         let index = sample.index;
-        if let Err(refusal) = self.check_encoders(sample) {
+        if let Err(refusal) = self.settings.check_encoders(sample) {
             self.last = None;
             return Err(refusal);
         }
@@ -243,7 +243,7 @@ impl<A: DenseAlgebra> ReferenceFilter<A> {
                 previous_s: last.time_s,
             });
         }
-        if let Err(refusal) = self.check_gyros(sample) {
+        if let Err(refusal) = self.settings.check_gyros(sample) {
             self.anchor(sample);
             return Err(refusal);
         }
@@ -305,45 +305,6 @@ impl<A: DenseAlgebra> ReferenceFilter<A> {
             nis,
             innovation,
         })
-    }
-
-    fn check_encoders(&self, s: &SensorSample) -> Result<(), Refusal> {
-        for (encoder, angle_rad) in [('A', s.encoder_a_rad), ('B', s.encoder_b_rad)] {
-            if !angle_rad.is_finite() {
-                return Err(Refusal::NonFiniteEncoder {
-                    index: s.index,
-                    encoder,
-                });
-            }
-            if angle_rad.abs() > self.settings.max_angle_rad {
-                return Err(Refusal::EncoderOutOfRange {
-                    index: s.index,
-                    encoder,
-                    angle_rad,
-                });
-            }
-        }
-        Ok(())
-    }
-
-    fn check_gyros(&self, s: &SensorSample) -> Result<(), Refusal> {
-        for (triad, rate) in [('A', &s.gyro_a_rad_s), ('B', &s.gyro_b_rad_s)] {
-            if rate.iter().any(|v| !v.is_finite()) {
-                return Err(Refusal::NonFiniteGyro {
-                    index: s.index,
-                    triad,
-                });
-            }
-            if let Some(&rate_rad_s) = rate.iter().find(|v| v.abs() > self.settings.max_rate_rad_s)
-            {
-                return Err(Refusal::GyroOutOfRange {
-                    index: s.index,
-                    triad,
-                    rate_rad_s,
-                });
-            }
-        }
-        Ok(())
     }
 
     fn anchor(&mut self, sample: &SensorSample) -> StepReport {
