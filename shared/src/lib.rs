@@ -6,6 +6,7 @@
 //! IPC helpers for the multiprocess pipeline ([`ipc`]).
 pub mod analysis;
 pub mod attitude;
+pub mod faults;
 pub mod filter;
 pub mod frames;
 pub mod ipc;

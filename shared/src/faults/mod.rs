@@ -1,0 +1,12 @@
+//! Fault injection and detection: what a fault is ([`spec`]), how it acts on a topic at its
+//! publisher ([`inject`]), what a message offers faults and checks ([`payload`]), and what
+//! the flight processes check to find faults ([`detect`]).
+pub mod detect;
+pub mod inject;
+pub mod payload;
+pub mod spec;
+
+pub use detect::{Detection, Findings, InputMonitor, MonitorConfig, NisWindow, estimate_jumped};
+pub use inject::{TopicInjector, Transition};
+pub use payload::{DataLimits, DataProblem, FaultPayload};
+pub use spec::{FaultKind, FaultParams, FaultSpec, FaultSpecError, FaultTopic, PROCESS_NAMES};
