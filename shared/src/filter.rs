@@ -188,6 +188,12 @@ pub enum Refusal {
     SingularCompensation {
         index: u64,
     },
+    /// The input checks upstream of the filter found the sample unusable (stuck, out of
+    /// order, re-timed, implausible): it is not even looked at.
+    UnusableInput {
+        index: u64,
+        reason: &'static str,
+    },
 }
 
 impl fmt::Display for Refusal {
@@ -235,6 +241,9 @@ impl fmt::Display for Refusal {
                     f,
                     "sample {index}: innovation covariance is not positive definite"
                 )
+            }
+            Refusal::UnusableInput { index, reason } => {
+                write!(f, "sample {index}: unusable input ({reason})")
             }
             Refusal::SingularCompensation { index } => {
                 write!(f, "sample {index}: estimated sensor model is singular")
@@ -368,6 +377,14 @@ impl ModulationFilter {
             self.counters.refused += 1;
         }
         result
+    }
+
+    /// Refuses a sample the input checks found unusable: nothing of it reaches the state,
+    /// and the next good sample re-anchors the platform angles.
+    pub fn refuse_unusable(&mut self, index: u64, reason: &'static str) -> Refusal {
+        self.last = None;
+        self.counters.refused += 1;
+        Refusal::UnusableInput { index, reason }
     }
 
     fn process_inner(&mut self, sample: &SensorSample) -> Result<StepReport, Refusal> {

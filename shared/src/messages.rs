@@ -15,6 +15,12 @@ pub mod topic {
     pub const CONTROL: &str = "control";
     /// `status/<process>`: one status topic per process.
     pub const STATUS: &str = "status";
+    /// `dimu inject` to the launcher: a fault to inject into the live run.
+    pub const FAULT_REQUESTS: &str = "fault_requests";
+    /// The launcher to every process: the faults of the run, scheduled and live.
+    pub const FAULT_COMMANDS: &str = "fault_commands";
+    /// `fault_events/<process>`: faults a process injected, and what it detected.
+    pub const FAULT_EVENTS: &str = "fault_events";
 }
 
 /// Flag bits shared by the sample messages.
@@ -25,6 +31,10 @@ pub mod flags {
     pub const REFUSED: u32 = 2;
     /// The attitude process integrated with a stale estimate (the filter was away).
     pub const DEGRADED: u32 = 4;
+    /// The acquisition's checks found this sample unusable (see
+    /// [`crate::faults::Detection::makes_unusable`]); it is passed on so that every consumer
+    /// answers for its sample time, and no consumer uses its values.
+    pub const SUSPECT: u32 = 8;
 }
 
 macro_rules! impl_message {
@@ -176,6 +186,61 @@ pub mod control {
     pub const SHUTDOWN: u32 = 2;
 }
 
+/// A fault to inject, as [`crate::faults::FaultSpec`] says it (see
+/// [`crate::faults::wire`] for the encoding).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("dimu_fault_command_v1")]
+pub struct FaultCommandMsg {
+    pub header: Header,
+    /// The launcher's number for the fault (requests carry 0).
+    pub fault_id: u32,
+    /// [`crate::faults::FaultTopic::code`], or `u32::MAX` for a process fault.
+    pub topic: u32,
+    /// Index in [`crate::faults::PROCESS_NAMES`], or `u32::MAX` for a topic fault.
+    pub process: u32,
+    /// [`crate::faults::FaultKind::code`].
+    pub kind: u32,
+    /// Sample time the fault begins, s; NaN: at once.
+    pub start_s: f64,
+    pub duration_s: f64,
+    /// The optional parameters in [`crate::faults::wire::PARAMETERS`] order, NaN when not given.
+    pub params: [f64; 8],
+}
+
+/// Something a process did or saw about faults: injected, cleared, detected.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("dimu_fault_event_v1")]
+pub struct FaultEventMsg {
+    pub header: Header,
+    /// One of [`fault_event`].
+    pub event: u32,
+    /// The fault, for injected and cleared; `u32::MAX` for detections.
+    pub fault_id: u32,
+    /// Index in [`crate::faults::PROCESS_NAMES`] of the process that reports (the launcher:
+    /// `u32::MAX`).
+    pub process: u32,
+    /// The topic (a detection's input topic), or `u32::MAX`.
+    pub topic: u32,
+    /// [`crate::faults::FaultKind::code`] for injected and cleared,
+    /// [`crate::faults::Detection::code`] for detected.
+    pub code: u32,
+    pub _pad: u32,
+    pub sample_index: u64,
+    pub time_s: f64,
+    /// Detections of this kind on this topic by this process so far.
+    pub count: u64,
+    /// Monotonic ns of the event.
+    pub at_ns: u64,
+}
+
+pub mod fault_event {
+    pub const INJECTED: u32 = 1;
+    pub const CLEARED: u32 = 2;
+    pub const DETECTED: u32 = 3;
+}
+
 /// A process's heartbeat: its state and counters.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
@@ -209,5 +274,7 @@ impl_message!(
     EstimateMsg,
     AttitudeMsg,
     ControlMsg,
-    StatusMsg
+    StatusMsg,
+    FaultCommandMsg,
+    FaultEventMsg
 );

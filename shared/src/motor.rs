@@ -84,6 +84,19 @@ impl MotorController {
             accel_b_rad_s2: accel(1),
         }
     }
+
+    /// The command for a sample whose encoder angles cannot be used: the profile's
+    /// feed-forward alone (open loop), and the next good sample restarts the rate estimate.
+    pub fn open_loop(&mut self, index: u64) -> MotorCommand {
+        let t = index as f64 * self.dt_s;
+        let feedforward = self.profile.at(t + 1.5 * self.dt_s).acceleration_rad_s2;
+        self.last = None;
+        MotorCommand {
+            from_sample: index,
+            accel_a_rad_s2: feedforward,
+            accel_b_rad_s2: feedforward,
+        }
+    }
 }
 
 /// A platform's true angle and rate; the motor's acceleration is held over each interval, so

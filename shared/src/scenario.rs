@@ -23,6 +23,9 @@ pub struct Scenario {
     pub filter: FilterConfig,
     #[serde(default)]
     pub pipeline: PipelineConfig,
+    /// Faults to inject during a pipeline run: `[[fault]]` tables.
+    #[serde(default, rename = "fault", skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<crate::faults::FaultSpec>,
 }
 
 /// How the real-time pipeline runs: speed, cores, priorities, waking.
@@ -445,6 +448,26 @@ impl Scenario {
                         ),
                     });
                 }
+            }
+        }
+        for (i, fault) in s.faults.iter().enumerate() {
+            let problem = match fault.validate() {
+                Err(e) => Some(e.to_string()),
+                Ok(()) if fault.start_s.is_none() => {
+                    Some("fault.start_s: a scheduled fault needs its start time".into())
+                }
+                Ok(()) => None,
+            };
+            if let Some(reason) = problem {
+                return Err(ScenarioError::Invalid {
+                    field: "fault",
+                    reason: format!(
+                        "[[fault]] number {} ({} {}): {reason}",
+                        i + 1,
+                        fault.target(),
+                        fault.kind.name()
+                    ),
+                });
             }
         }
         Ok(())

@@ -2,6 +2,8 @@
 //! and prioritised as the scenario places it), waits until all are ready, runs the scenario,
 //! supervises, shuts everything down cleanly, and reports latencies and estimates.
 
+mod fault_report;
+mod faults;
 mod processes;
 mod report;
 mod supervisor;
@@ -40,6 +42,7 @@ pub fn run(args: &ScenarioArgs) -> Result<bool> {
         IpcNode::new("launcher", names.clone()).context("creating the launcher's IPC node")?;
     let mut supervisor = supervisor::Supervisor::new(&node, &scenario, &dir, &names, args.json)?;
     let ending = supervisor.run();
+    supervisor.finish_faults();
     let exits = supervisor.shut_down();
     let restarts = supervisor.restarts().to_vec();
     drop(supervisor);

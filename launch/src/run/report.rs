@@ -70,10 +70,17 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         .map(|p| p.last_status.lost)
         .sum();
     let estimates_lost = recorder.as_ref().is_none_or(estimates_incomplete);
-    let dropped = flight_lost > 0 || estimates_lost || !inputs.restarts.is_empty();
+    let faults = super::fault_report::outcomes(inputs.dir, inputs.scenario, inputs.restarts)
+        .unwrap_or_else(|e| {
+            eprintln!("warning: no fault report: {e:#}");
+            Vec::new()
+        });
+    let injected = !faults.is_empty();
+    let dropped = flight_lost > 0 || estimates_lost || !inputs.restarts.is_empty() || injected;
     let identical = recorder_fingerprint == Some(offline.0) && estimates_recorded == offline.1;
     let summary = json!({
         "command": "run",
+        "faults": faults,
         "ending": ending,
         "success": success,
         "scenario": {"duration_s": inputs.scenario.run.duration_s, "sample_rate_hz": inputs.scenario.run.sample_rate_hz, "seed": inputs.scenario.run.seed, "time_scale": inputs.scenario.pipeline.time_scale},
@@ -121,6 +128,9 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
             recorder_fingerprint.unwrap_or(0),
             offline.0
         ),
+        (true, _) if injected => println!(
+            "Faults were injected, so the estimates are not compared with the offline run."
+        ),
         (true, _) => println!(
             "{flight_lost} samples were lost or late on the flight side (a late motor command \
              changes the truth), so the estimates are not compared with the offline run."
@@ -142,6 +152,14 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         if p.exit != "exited normally" {
             println!("Process {}: {}.", p.name, p.exit);
         }
+    }
+    if !faults.is_empty() {
+        println!(
+            "\nFaults (sigma: the worst |estimate - truth| / sigma of the 25 error states as \
+             published; recovery: from the fault's end to 100 samples in a row estimated \
+             inside 3 sigma):\n{}",
+            super::fault_report::render(&faults)
+        );
     }
     if inputs.leftovers.is_empty() {
         println!("Nothing of the run is left in /dev/shm.");

@@ -1,8 +1,10 @@
 //! Starting, watching and stopping the pipeline's processes.
 
 use super::Ending;
+use super::faults::{Action, FaultDesk};
 use super::processes::PROCESSES;
 use anyhow::{Context, Result};
+use dual_imu::faults::{Detection, FaultSpec};
 use dual_imu::ipc::{IpcNode, ServiceNames, TopicPublisher, TopicSubscriber, monotonic_now_ns};
 use dual_imu::messages::{ControlMsg, EstimateMsg, StatusMsg, control, process_state, topic};
 use dual_imu::pipeline::resume::ResumePoint;
@@ -20,6 +22,8 @@ const EXIT_TIMEOUT: Duration = Duration::from_secs(5);
 const START_LEAD: Duration = Duration::from_millis(50);
 /// Beyond the scenario's wall-clock length, how long a run may take to end.
 const RUN_MARGIN: Duration = Duration::from_secs(30);
+/// A running process silent for this long has lost its heartbeat (they come every 100 ms).
+const HEARTBEAT_TIMEOUT: Duration = Duration::from_millis(500);
 
 /// How a process ended, with its last heartbeat.
 #[derive(Debug, Clone)]
@@ -39,6 +43,9 @@ struct Supervised {
     restarts: u32,
     /// When a restart is due (after the backoff).
     restart_at: Option<Instant>,
+    last_heard: Instant,
+    /// The heartbeat was found lost and nothing was heard since.
+    heartbeat_lost: bool,
 }
 
 /// One restart of a process, for the report.
@@ -127,6 +134,8 @@ pub struct Supervisor<'n> {
     run_limit: Duration,
     sample_rate_hz: f64,
     bar: ProgressBar,
+    faults: FaultDesk,
+    scheduled_faults: Vec<FaultSpec>,
 }
 
 impl<'n> Supervisor<'n> {
@@ -163,9 +172,16 @@ impl<'n> Supervisor<'n> {
                 placement: placement_of(scenario, name),
                 restarts: 0,
                 restart_at: None,
+                last_heard: Instant::now(),
+                heartbeat_lost: false,
             });
         }
         write_pids(dir, &processes)?;
+        let cores = processes
+            .iter()
+            .map(|p| (p.name, p.placement.core))
+            .collect();
+        let faults = FaultDesk::new(node, scenario.sample_period_s(), cores)?;
         let estimates = TopicSubscriber::new(node, topic::ESTIMATE, &qos)?;
         let bar = if quiet {
             ProgressBar::hidden()
@@ -194,6 +210,8 @@ impl<'n> Supervisor<'n> {
             ) + RUN_MARGIN,
             sample_rate_hz: scenario.run.sample_rate_hz,
             bar,
+            faults,
+            scheduled_faults: scenario.faults.clone(),
         })
     }
 
@@ -224,6 +242,9 @@ impl<'n> Supervisor<'n> {
             std::thread::sleep(Duration::from_millis(5));
         }
         let start_time_ns = monotonic_now_ns() + START_LEAD.as_nanos() as u64;
+        if let Err(e) = self.faults.schedule(&self.scheduled_faults, start_time_ns) {
+            return Ending::Timeout(format!("could not hand out the scenario's faults: {e:#}"));
+        }
         if let Err(e) = self.control.publish(ControlMsg {
             command: control::START,
             start_time_ns,
@@ -289,6 +310,9 @@ impl<'n> Supervisor<'n> {
         while let Ok(Some(estimate)) = self.estimates.try_take() {
             **self.last_estimate.get_or_insert_with(Box::default) = estimate;
         }
+        if self.run_started.is_some() {
+            self.poll_faults();
+        }
         let now = Instant::now();
         let now_s = self
             .run_started
@@ -297,14 +321,41 @@ impl<'n> Supervisor<'n> {
             let p = &mut self.processes[i];
             while let Ok(Some(status)) = p.status.try_take() {
                 p.last = status;
+                p.last_heard = now;
+                p.heartbeat_lost = false;
                 if p.name == "sim" {
                     self.last_sample_index = status.last_sample_index;
+                }
+            }
+            if self.run_started.is_some()
+                && p.exit.is_none()
+                && p.last.state == process_state::RUNNING
+                && !p.heartbeat_lost
+                && now.duration_since(p.last_heard) > HEARTBEAT_TIMEOUT
+            {
+                // The watchdog: a hung process is killed so that its restart policy applies
+                // (the sim is the hardware: it is only reported).
+                p.heartbeat_lost = true;
+                let index = self.last_sample_index;
+                self.faults
+                    .detected(p.name, Detection::HeartbeatLost, index);
+                if p.name != "sim" && p.placement.restart != RestartPolicy::Never {
+                    eprintln!(
+                        "launcher: {} lost its heartbeat: killed to restart it",
+                        p.name
+                    );
+                    // SAFETY: kill(2) on our own child's pid.
+                    unsafe { libc::kill(p.child.id() as libc::pid_t, libc::SIGKILL) };
                 }
             }
             if p.exit.is_none()
                 && let Ok(Some(exit)) = p.child.try_wait()
             {
                 p.exit = Some(describe(exit));
+                if p.last.state != process_state::FINISHED {
+                    let index = self.last_sample_index;
+                    self.faults.detected(p.name, Detection::ProcessExit, index);
+                }
                 if p.last.state == process_state::FINISHED {
                     continue;
                 }
@@ -349,6 +400,64 @@ impl<'n> Supervisor<'n> {
         None
     }
 
+    /// Hands out live faults, applies the process faults that are due, collects events.
+    fn poll_faults(&mut self) {
+        let index = self
+            .last_estimate
+            .as_ref()
+            .map_or(0, |e| e.sample_index)
+            .max(self.last_sample_index);
+        let processes = &self.processes;
+        let pid_of = |name: &str| {
+            processes
+                .iter()
+                .find(|p| p.name == name && p.exit.is_none())
+                .map(|p| p.child.id())
+        };
+        let actions = self.faults.poll(index, &pid_of);
+        self.apply(&actions);
+    }
+
+    fn apply(&self, actions: &[Action]) {
+        for action in actions {
+            let (name, pid, signal) = match *action {
+                Action::Signal { process, signal } => {
+                    let Some(p) = self.processes.iter().find(|p| p.name == process) else {
+                        continue;
+                    };
+                    if p.exit.is_some() {
+                        continue;
+                    }
+                    (process, p.child.id(), signal)
+                }
+                Action::Continue { process, pid } => {
+                    // Only the process that was stopped: a restarted one has another pid.
+                    let current = self
+                        .processes
+                        .iter()
+                        .any(|p| p.name == process && p.exit.is_none() && p.child.id() == pid);
+                    if !current {
+                        continue;
+                    }
+                    (process, pid, libc::SIGCONT)
+                }
+            };
+            eprintln!("launcher: fault: signal {signal} to {name} (pid {pid})");
+            // SAFETY: kill(2) on our own child's pid.
+            unsafe { libc::kill(pid as libc::pid_t, signal) };
+        }
+    }
+
+    /// Ends every process fault still active, and writes `faults.json`.
+    pub fn finish_faults(&mut self) {
+        let actions = self.faults.end();
+        self.apply(&actions);
+        self.poll_faults();
+        if let Err(e) = self.faults.write(&self.dir) {
+            eprintln!("warning: {e:#}");
+        }
+    }
+
     /// Starts process `i` again; a filter resumes from the last published estimate.
     fn restart(&mut self, i: usize, run_s: f64) -> Result<()> {
         let name = self.processes[i].name;
@@ -369,6 +478,8 @@ impl<'n> Supervisor<'n> {
         let p = &mut self.processes[i];
         p.child = self.spawner.spawn(name, resume)?;
         p.exit = None;
+        p.last_heard = Instant::now();
+        p.heartbeat_lost = false;
         p.restart_at = None;
         p.restarts += 1;
         if let Some(event) = self.restarts.iter_mut().rev().find(|r| r.process == name) {

@@ -1,6 +1,7 @@
 //! `acquisition`: the device driver. Reads device frames, checks them, and publishes
 //! synchronised sensor samples (both triads and both encoders at one sample time).
 
+use dual_imu::faults::FaultTopic;
 use dual_imu::ipc::monotonic_now_ns;
 use dual_imu::latency::StageTimes;
 use dual_imu::messages::{DeviceFrame, SensorSampleMsg, flags, topic};
@@ -11,14 +12,18 @@ use std::process::ExitCode;
 pub fn run() -> ExitCode {
     run_process("acquisition", |ctx| {
         let frames = ctx.subscriber::<DeviceFrame>(topic::DEVICE_FRAME)?;
-        let mut samples = ctx.publisher::<SensorSampleMsg>(topic::SENSOR_SAMPLE)?;
+        let mut samples = ctx.fault_publisher::<SensorSampleMsg>(FaultTopic::SensorSample)?;
+        let mut monitor = ctx.monitor(true);
         let mut latency = ctx.stage_latency(None);
         let mut progress = Progress::default();
         ctx.ready();
         serve(ctx, &[&frames], |ctx| {
             while let Some(frame) = frames.try_take()? {
                 let receive_ns = monotonic_now_ns();
-                let sample = to_sample(&frame);
+                let findings = monitor.observe(&frame, receive_ns);
+                ctx.report(Some(FaultTopic::DeviceFrame), findings, frame.sample_index);
+                let suspect = if findings.usable() { 0 } else { flags::SUSPECT };
+                let sample = to_sample(&frame, suspect);
                 let work_done_ns = monotonic_now_ns();
                 let published_ns = samples.publish(sample)?;
                 let times =
@@ -32,6 +37,7 @@ pub fn run() -> ExitCode {
                     return Ok(Flow::Finished);
                 }
             }
+            ctx.check_silence(FaultTopic::DeviceFrame, &mut monitor);
             Ok(Flow::Continue)
         })?;
         ctx.write_latency(&latency, "sample");
@@ -41,8 +47,10 @@ pub fn run() -> ExitCode {
 }
 
 /// A device frame as a sensor sample; values pass through bit for bit (the filter does the
-/// plausibility checks, so that refused data is counted where it would do harm).
-fn to_sample(frame: &DeviceFrame) -> SensorSampleMsg {
+/// plausibility checks, so that refused data is counted where it would do harm). A frame
+/// the checks found unusable goes on flagged [`flags::SUSPECT`], so that every consumer
+/// still answers for its sample time.
+fn to_sample(frame: &DeviceFrame, suspect: u32) -> SensorSampleMsg {
     let mut sample = SensorSampleMsg {
         sample_index: frame.sample_index,
         time_s: frame.time_s,
@@ -50,7 +58,7 @@ fn to_sample(frame: &DeviceFrame) -> SensorSampleMsg {
         gyro_b_rad_s: frame.gyro_b_rad_s,
         encoder_a_rad: frame.encoder_a_rad,
         encoder_b_rad: frame.encoder_b_rad,
-        flags: frame.flags,
+        flags: frame.flags | suspect,
         ..Default::default()
     };
     sample.header.sample_time_ns = frame.header.sample_time_ns;

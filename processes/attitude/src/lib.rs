@@ -1,23 +1,30 @@
 //! `attitude`: compensates IMU B with the filter's estimate of the same sample and
 //! integrates the attitude (and the raw one beside it). If the estimate is more than a few
-//! periods late, it goes on with the last good estimate and flags itself degraded.
+//! periods late, or is rejected (implausible, stuck, or a jump its covariance forbids), it
+//! goes on with the last good estimate and flags itself degraded.
 
+use dual_imu::faults::{Detection, FaultTopic, estimate_jumped};
 use dual_imu::ipc::monotonic_now_ns;
 use dual_imu::latency::StageTimes;
-use dual_imu::messages::{AttitudeMsg, EstimateMsg, SensorSampleMsg, flags, topic};
+use dual_imu::messages::{AttitudeMsg, EstimateMsg, SensorSampleMsg, flags};
 use dual_imu::pipeline::attitude_task::AttitudeTask;
 use dual_imu::pipeline::{Flow, Progress, run_process, serve};
 use std::process::ExitCode;
 
 /// Periods a sample may wait for its estimate before it is integrated degraded.
 const ESTIMATE_PATIENCE_PERIODS: u64 = 20;
+/// An error state moving more than this many sigmas from one estimate to the next is a jump.
+const ESTIMATE_JUMP_SIGMAS: f64 = 10.0;
 
 /// The process body; `main` of the `dimu-attitude` binary and of `dimu process attitude`.
 pub fn run() -> ExitCode {
     run_process("attitude", |ctx| {
-        let samples = ctx.subscriber::<SensorSampleMsg>(topic::SENSOR_SAMPLE)?;
-        let estimates = ctx.subscriber::<EstimateMsg>(topic::ESTIMATE)?;
-        let mut attitudes = ctx.publisher::<AttitudeMsg>(topic::ATTITUDE)?;
+        let samples = ctx.subscriber::<SensorSampleMsg>(FaultTopic::SensorSample.name())?;
+        let estimates = ctx.subscriber::<EstimateMsg>(FaultTopic::Estimate.name())?;
+        let mut attitudes = ctx.fault_publisher::<AttitudeMsg>(FaultTopic::Attitude)?;
+        let mut sample_monitor = ctx.monitor(true);
+        let mut estimate_monitor = ctx.monitor(true);
+        let mut accepted: Option<Box<EstimateMsg>> = None;
         let mut task = AttitudeTask::new(&ctx.scenario);
         let patience_ns = ESTIMATE_PATIENCE_PERIODS * ctx.wall_period_ns();
         let mut latency = ctx.stage_latency(None);
@@ -27,13 +34,43 @@ pub fn run() -> ExitCode {
         serve(ctx, &[&samples, &estimates], |ctx| {
             let mut last_input_publish_ns = 0;
             while let Some(sample) = samples.try_take()? {
-                task.on_sample(&sample);
+                let findings = sample_monitor.observe(&sample, monotonic_now_ns());
+                ctx.report(
+                    Some(FaultTopic::SensorSample),
+                    findings,
+                    sample.sample_index,
+                );
+                // Pairing by index over the nominal period: only the values matter here.
+                if findings.values_usable() {
+                    task.on_sample(&sample);
+                } else {
+                    task.on_unusable_sample(&sample);
+                }
             }
             while let Some(estimate) = estimates.try_take()? {
                 last_input_publish_ns = estimate.header.publish_time_ns;
-                task.on_estimate(&estimate);
+                let mut findings = estimate_monitor.observe(&estimate, monotonic_now_ns());
+                if estimate.flags & flags::REFUSED != 0 {
+                    // A refused sample leaves the state as it was: not a stuck estimate.
+                    findings.remove(Detection::Stuck);
+                }
+                if findings.usable()
+                    && accepted
+                        .as_ref()
+                        .is_some_and(|a| estimate_jumped(a, &estimate, ESTIMATE_JUMP_SIGMAS))
+                {
+                    findings.insert(Detection::EstimateJump);
+                }
+                ctx.report(Some(FaultTopic::Estimate), findings, estimate.sample_index);
+                if findings.usable() && !findings.contains(Detection::EstimateJump) {
+                    task.on_estimate(&estimate);
+                    **accepted.get_or_insert_with(Box::default) = estimate;
+                } else {
+                    task.on_rejected_estimate(estimate.sample_index);
+                }
             }
             let receive_ns = monotonic_now_ns();
+            task.skip_missing(receive_ns, patience_ns);
             loop {
                 let output = match task.next_output() {
                     Some(out) => Some(out),
@@ -63,7 +100,10 @@ pub fn run() -> ExitCode {
                 if out.flags & flags::END_OF_RUN != 0 {
                     return Ok(Flow::Finished);
                 }
+                task.skip_missing(receive_ns, patience_ns);
             }
+            ctx.check_silence(FaultTopic::SensorSample, &mut sample_monitor);
+            ctx.check_silence(FaultTopic::Estimate, &mut estimate_monitor);
             Ok(Flow::Continue)
         })?;
         ctx.write_latency(&latency, "attitude");

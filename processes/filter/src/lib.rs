@@ -1,20 +1,31 @@
 //! `filter`: runs the 27-state modulation filter on every sensor sample and publishes the
 //! estimate with its covariance, NIS and counters. Its deadline is one sample period.
+//!
+//! A sample the input checks find unusable (or the acquisition flagged suspect) is refused
+//! without being looked at; gated innovations and a lifted mean NIS are reported as
+//! detections.
 
-use dual_imu::filter::{FilterSettings, ModulationFilter};
+use dual_imu::faults::{Detection, FaultTopic, Findings, NisWindow};
+use dual_imu::filter::{FilterSettings, ModulationFilter, StepOutcome};
 use dual_imu::ipc::monotonic_now_ns;
 use dual_imu::latency::StageTimes;
-use dual_imu::messages::{EstimateMsg, SensorSampleMsg, flags, topic};
+use dual_imu::messages::{EstimateMsg, SensorSampleMsg, flags};
 use dual_imu::pipeline::convert::{fill_estimate, message_to_sample};
 use dual_imu::pipeline::resume::ResumePoint;
 use dual_imu::pipeline::{Flow, Progress, run_process, serve};
 use std::process::ExitCode;
 
+/// Updates whose mean NIS is watched, and how many sigmas of that mean above 3 alarm.
+const NIS_WINDOW: usize = 500;
+const NIS_ALARM_SIGMAS: f64 = 6.0;
+
 /// The process body; `main` of the `dimu-filter` binary and of `dimu process filter`.
 pub fn run() -> ExitCode {
     run_process("filter", |ctx| {
-        let samples = ctx.subscriber::<SensorSampleMsg>(topic::SENSOR_SAMPLE)?;
-        let mut estimates = ctx.publisher::<EstimateMsg>(topic::ESTIMATE)?;
+        let samples = ctx.subscriber::<SensorSampleMsg>(FaultTopic::SensorSample.name())?;
+        let mut estimates = ctx.fault_publisher::<EstimateMsg>(FaultTopic::Estimate)?;
+        let mut monitor = ctx.monitor(true);
+        let mut nis_window = NisWindow::<NIS_WINDOW>::new(NIS_ALARM_SIGMAS);
         let settings = FilterSettings::from_scenario(&ctx.scenario);
         // A restarted filter resumes from the last published estimate and covariance; its
         // platform angles re-anchor on the next encoder reading.
@@ -33,7 +44,25 @@ pub fn run() -> ExitCode {
         serve(ctx, &[&samples], |ctx| {
             while let Some(sample) = samples.try_take()? {
                 let receive_ns = monotonic_now_ns();
-                let report = filter.process(&message_to_sample(&sample));
+                let index = sample.sample_index;
+                let findings = monitor.observe(&sample, receive_ns);
+                ctx.report(Some(FaultTopic::SensorSample), findings, index);
+                let report = if !findings.usable() {
+                    Err(filter.refuse_unusable(index, "input checks"))
+                } else if sample.flags & flags::SUSPECT != 0 {
+                    Err(filter.refuse_unusable(index, "flagged suspect by the acquisition"))
+                } else {
+                    filter.process(&message_to_sample(&sample))
+                };
+                let mut own = Findings::default();
+                match &report {
+                    Ok(r) if r.outcome == StepOutcome::Gated => own.insert(Detection::Gated),
+                    Ok(r) if r.outcome == StepOutcome::Updated && nis_window.push(r.nis) => {
+                        own.insert(Detection::InnovationBias)
+                    }
+                    _ => {}
+                }
+                ctx.report(None, own, index);
                 fill_estimate(&mut estimate, &filter, &sample, &report);
                 let work_done_ns = monotonic_now_ns();
                 let published_ns = estimates.publish(*estimate)?;
@@ -42,12 +71,13 @@ pub fn run() -> ExitCode {
                 progress = ctx.account(
                     &mut latency,
                     times,
-                    progress.next(sample.sample_index, samples.lost_samples()),
+                    progress.next(index, samples.lost_samples()),
                 );
                 if sample.flags & flags::END_OF_RUN != 0 {
                     return Ok(Flow::Finished);
                 }
             }
+            ctx.check_silence(FaultTopic::SensorSample, &mut monitor);
             Ok(Flow::Continue)
         })?;
         ctx.write_latency(&latency, "estimate");

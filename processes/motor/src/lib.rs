@@ -1,9 +1,11 @@
 //! `motor`: closes both platforms' position loops on the encoder angles and tracks the
-//! modulation profile.
+//! modulation profile. A sample whose encoders cannot be used gets the open-loop
+//! feed-forward command, so the platforms keep following the profile.
 
+use dual_imu::faults::FaultTopic;
 use dual_imu::ipc::monotonic_now_ns;
 use dual_imu::latency::StageTimes;
-use dual_imu::messages::{MotorCommandMsg, SensorSampleMsg, flags, topic};
+use dual_imu::messages::{MotorCommandMsg, SensorSampleMsg, flags};
 use dual_imu::motion::ModulationProfile;
 use dual_imu::motor::MotorController;
 use dual_imu::pipeline::{Flow, Progress, run_process, serve};
@@ -12,8 +14,9 @@ use std::process::ExitCode;
 /// The process body; `main` of the `dimu-motor` binary and of `dimu process motor`.
 pub fn run() -> ExitCode {
     run_process("motor", |ctx| {
-        let samples = ctx.subscriber::<SensorSampleMsg>(topic::SENSOR_SAMPLE)?;
-        let mut commands = ctx.publisher::<MotorCommandMsg>(topic::MOTOR_COMMAND)?;
+        let samples = ctx.subscriber::<SensorSampleMsg>(FaultTopic::SensorSample.name())?;
+        let mut commands = ctx.fault_publisher::<MotorCommandMsg>(FaultTopic::MotorCommand)?;
+        let mut monitor = ctx.monitor(true);
         let mut controller = MotorController::new(
             ModulationProfile::from_scenario(&ctx.scenario),
             ctx.scenario.sample_period_s(),
@@ -24,11 +27,21 @@ pub fn run() -> ExitCode {
         serve(ctx, &[&samples], |ctx| {
             while let Some(sample) = samples.try_take()? {
                 let receive_ns = monotonic_now_ns();
-                let c = controller.command(
+                let findings = monitor.observe(&sample, receive_ns);
+                ctx.report(
+                    Some(FaultTopic::SensorSample),
+                    findings,
                     sample.sample_index,
-                    sample.encoder_a_rad,
-                    sample.encoder_b_rad,
                 );
+                let c = if findings.usable() && sample.flags & flags::SUSPECT == 0 {
+                    controller.command(
+                        sample.sample_index,
+                        sample.encoder_a_rad,
+                        sample.encoder_b_rad,
+                    )
+                } else {
+                    controller.open_loop(sample.sample_index)
+                };
                 let mut command = MotorCommandMsg {
                     from_sample: c.from_sample,
                     accel_a_rad_s2: c.accel_a_rad_s2,
@@ -50,6 +63,7 @@ pub fn run() -> ExitCode {
                     return Ok(Flow::Finished);
                 }
             }
+            ctx.check_silence(FaultTopic::SensorSample, &mut monitor);
             Ok(Flow::Continue)
         })?;
         ctx.write_latency(&latency, "command");

@@ -8,7 +8,8 @@
 //! on SIGINT/SIGTERM, or on the launcher's shutdown; in every case what is queued is written and
 //! the summary completed before the process reports FINISHED.
 
-use dual_imu::ipc::{IpcError, Message, TopicSubscriber, WaitOutcome, Waiter};
+use dual_imu::faults::{FaultTopic, InputMonitor};
+use dual_imu::ipc::{IpcError, Message, TopicSubscriber, WaitOutcome, Waiter, monotonic_now_ns};
 use dual_imu::messages::{
     AttitudeMsg, DeviceFrame, EstimateMsg, MotorCommandMsg, SensorSampleMsg, TruthMsg, topic,
 };
@@ -36,7 +37,10 @@ pub fn run() -> ExitCode {
             ..Default::default()
         };
         let recorder = RunRecorder::create(&ctx.args.run_dir, options)?;
-        let mut intake = Intake::new(RecordQueue::start(recorder, QUEUE_CAPACITY)?);
+        let mut intake = Intake::new(
+            RecordQueue::start(recorder, QUEUE_CAPACITY)?,
+            ctx.monitor(true),
+        );
         // The waiter gets its own handle on the node, so that the context stays free for the
         // heartbeats and control commands while it waits.
         let node = Rc::clone(&ctx.node);
@@ -54,10 +58,11 @@ pub fn run() -> ExitCode {
         let stop = loop {
             match attached.wait(WAIT_TIMEOUT)? {
                 WaitOutcome::Terminate => break StopReason::Terminate,
-                WaitOutcome::Ready => _ = inputs.drain(&mut intake)?,
+                WaitOutcome::Ready => _ = inputs.drain(&mut intake, ctx)?,
                 WaitOutcome::Timeout => ctx.poll_control(),
             }
             ctx.heartbeat(intake.progress(&inputs));
+            ctx.check_silence(FaultTopic::Attitude, &mut intake.attitude_monitor);
             if let Some(stop) = intake.end.complete(Instant::now()) {
                 break stop;
             }
@@ -74,7 +79,7 @@ pub fn run() -> ExitCode {
         };
 
         // Whatever is still in the subscribers' queues, then everything queued for the writer.
-        inputs.drain(&mut intake)?;
+        inputs.drain(&mut intake, ctx)?;
         let progress = intake.progress(&inputs);
         let stats = intake.stats(&inputs, stop);
         let summary = intake.queue.finish(stats)?;
@@ -113,14 +118,24 @@ impl Inputs {
         })
     }
 
-    /// Takes every queued message of every topic; returns how many.
-    fn drain(&self, intake: &mut Intake) -> Result<u64, IpcError> {
+    /// Takes every queued message of every topic; returns how many. The attitude topic,
+    /// which no flight process reads, is checked here.
+    fn drain(&self, intake: &mut Intake, ctx: &ProcessContext) -> Result<u64, IpcError> {
+        let mut attitudes = 0;
+        while let Some(attitude) = self.attitude.try_take()? {
+            let findings = intake
+                .attitude_monitor
+                .observe(&attitude, monotonic_now_ns());
+            ctx.report(Some(FaultTopic::Attitude), findings, attitude.sample_index);
+            intake.take(attitude.into());
+            attitudes += 1;
+        }
         Ok(take_all(&self.device_frame, intake)?
             + take_all(&self.truth, intake)?
             + take_all(&self.sensor_sample, intake)?
             + take_all(&self.motor_command, intake)?
             + take_all(&self.estimate, intake)?
-            + take_all(&self.attitude, intake)?)
+            + attitudes)
     }
 
     /// Gaps in each topic's sequence numbers, as the subscribers count them.
@@ -156,12 +171,14 @@ struct Intake {
     last_sample_index: u64,
     /// Per topic, the sequence number of the first message received.
     first_sequence: PerTopic<Option<u64>>,
+    attitude_monitor: InputMonitor,
 }
 
 impl Intake {
-    fn new(queue: RecordQueue) -> Intake {
+    fn new(queue: RecordQueue, attitude_monitor: InputMonitor) -> Intake {
         Intake {
             queue,
+            attitude_monitor,
             end: EndOfRun::default(),
             received: 0,
             last_sample_index: 0,

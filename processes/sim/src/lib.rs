@@ -3,6 +3,7 @@
 //! and drives both platforms with the motor's commands (each acts one sample after the
 //! sample it answers).
 
+use dual_imu::faults::FaultTopic;
 use dual_imu::ipc::{Waiter, WakeMode, monotonic_now_ns};
 use dual_imu::latency::StageTimes;
 use dual_imu::messages::{DeviceFrame, MotorCommandMsg, TruthMsg, flags, topic};
@@ -18,9 +19,10 @@ use std::time::Duration;
 /// The process body; `main` of the `dimu-sim` binary and of `dimu process sim`.
 pub fn run() -> ExitCode {
     run_process("sim", |ctx| {
-        let mut frames = ctx.publisher::<DeviceFrame>(topic::DEVICE_FRAME)?;
+        let mut frames = ctx.fault_publisher::<DeviceFrame>(FaultTopic::DeviceFrame)?;
         let mut truths = ctx.publisher::<TruthMsg>(topic::TRUTH)?;
         let commands = ctx.subscriber::<MotorCommandMsg>(topic::MOTOR_COMMAND)?;
+        let mut monitor = ctx.monitor(false);
         let node = Rc::clone(&ctx.node);
         let waiter = Waiter::new(&node, WakeMode::Event)?;
         let command_wait = waiter.attach(&[&commands])?;
@@ -33,24 +35,32 @@ pub fn run() -> ExitCode {
         };
         let period_ns = ctx.wall_period_ns();
         let mut progress = Progress::default();
+        let mut last_was_late = false;
         for index in 0..=last_index {
             let deadline_ns = start_ns + index * period_ns;
             sleep_until_ns(deadline_ns);
             let woke_ns = monotonic_now_ns();
             // The actuator takes the command at the start of the interval; a late command
             // is waited for up to one period (it shows in this stage's latency), then the
-            // last one is held and counted late.
-            let patience_ns = woke_ns + period_ns;
+            // last one is held and counted late. After a late one it is not waited for: a
+            // silent motor must not slow the hardware down. Implausible commands are never
+            // applied.
+            let patience_ns = woke_ns + if last_was_late { 0 } else { period_ns };
             loop {
                 while let Some(c) = commands.try_take()? {
-                    sim.submit_command(MotorCommand {
-                        from_sample: c.from_sample,
-                        accel_a_rad_s2: c.accel_a_rad_s2,
-                        accel_b_rad_s2: c.accel_b_rad_s2,
-                    });
+                    let findings = monitor.observe(&c, monotonic_now_ns());
+                    ctx.report(Some(FaultTopic::MotorCommand), findings, index);
+                    if findings.usable() {
+                        sim.submit_command(MotorCommand {
+                            from_sample: c.from_sample,
+                            accel_a_rad_s2: c.accel_a_rad_s2,
+                            accel_b_rad_s2: c.accel_b_rad_s2,
+                        });
+                    }
                 }
                 let now_ns = monotonic_now_ns();
                 if sim.has_due_command() || now_ns >= patience_ns {
+                    last_was_late = !sim.has_due_command();
                     break;
                 }
                 // Sleep on the command topic: the motor may share this core.
@@ -95,6 +105,7 @@ pub fn run() -> ExitCode {
                 deadline_misses: 0,
             };
             ctx.heartbeat(progress);
+            ctx.check_silence(FaultTopic::MotorCommand, &mut monitor);
             if ctx.shutdown_requested() {
                 break;
             }

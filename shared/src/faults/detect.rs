@@ -111,6 +111,10 @@ impl Findings {
         self.0 |= 1 << d.code();
     }
 
+    pub fn remove(&mut self, d: Detection) {
+        self.0 &= !(1 << d.code());
+    }
+
     pub fn contains(self, d: Detection) -> bool {
         self.0 & (1 << d.code()) != 0
     }
@@ -122,6 +126,14 @@ impl Findings {
     /// The sample may be used: nothing found that makes it unusable.
     pub fn usable(self) -> bool {
         !self.iter().any(Detection::makes_unusable)
+    }
+
+    /// The values may be used, whatever the index and time say (for a consumer that pairs
+    /// by index and integrates over the nominal period).
+    pub fn values_usable(self) -> bool {
+        !(self.contains(Detection::NonFinite)
+            || self.contains(Detection::OutOfRange)
+            || self.contains(Detection::Stuck))
     }
 
     pub fn iter(self) -> impl Iterator<Item = Detection> {

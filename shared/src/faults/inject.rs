@@ -5,6 +5,7 @@
 
 use super::payload::FaultPayload;
 use super::spec::{FaultKind, FaultParams, FaultSpec};
+use crate::messages::flags::END_OF_RUN;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::VecDeque;
@@ -106,6 +107,16 @@ impl<T: FaultPayload> TopicInjector<T> {
         let index = sample.sample_index();
         let t = index as f64 * self.period_s;
         self.update_activity(index, t, emit, transition);
+        if sample.flags() & END_OF_RUN != 0 {
+            // The run's last sample always goes out, after whatever was held: downstream
+            // processes finish on it.
+            self.release_held(f64::INFINITY, emit);
+            if let Some(held) = self.swap.take() {
+                emit(held);
+            }
+            emit(sample);
+            return;
+        }
         if !self.faults.iter().any(|f| f.active) {
             emit(sample);
             return;
@@ -380,6 +391,20 @@ mod tests {
         let mut sorted = got.clone();
         sorted.sort();
         assert_eq!(sorted, (0..100).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn the_last_sample_always_goes_out() {
+        let spec = FaultSpec::on_topic(FaultTopic::SensorSample, FaultKind::Off, 0.0, 10.0);
+        let mut injector = TopicInjector::new(DT, 1);
+        injector.add(0, &spec);
+        let mut out = Vec::new();
+        for i in 0..10 {
+            let mut s = sample(i);
+            s.flags = if i == 9 { END_OF_RUN } else { 0 };
+            injector.apply(s, &mut |s| out.push(s.sample_index), &mut |_| {});
+        }
+        assert_eq!(out, vec![9]);
     }
 
     #[test]

@@ -8,7 +8,7 @@ use crate::state::{EPS_B, ERROR_STATE_COUNT};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
-/// The most physical values any message has (the estimate's state and NIS).
+/// The most physical values any message has (the estimate's state).
 const MAX_VALUES: usize = 32;
 
 /// Bounds beyond which a value is implausible (out of range), per message kind.
@@ -34,6 +34,8 @@ pub enum DataProblem {
 pub trait FaultPayload: Message + Copy {
     fn sample_index(&self) -> u64;
     fn time_s(&self) -> f64;
+    /// The message's [`crate::messages::flags`].
+    fn flags(&self) -> u32;
     fn set_time_s(&mut self, time_s: f64);
     /// Moves the sample's timestamp by `dt_s` (a clock fault).
     fn shift_time(&mut self, dt_s: f64, _period_s: f64) {
@@ -114,6 +116,9 @@ macro_rules! indexed {
         fn time_s(&self) -> f64 {
             self.time_s
         }
+        fn flags(&self) -> u32 {
+            self.flags
+        }
         fn set_time_s(&mut self, time_s: f64) {
             self.time_s = time_s;
         }
@@ -173,6 +178,9 @@ impl FaultPayload for MotorCommandMsg {
     fn time_s(&self) -> f64 {
         0.0
     }
+    fn flags(&self) -> u32 {
+        self.flags
+    }
     fn set_time_s(&mut self, _time_s: f64) {}
     /// A command's time is the sample it answers.
     fn shift_time(&mut self, dt_s: f64, period_s: f64) {
@@ -195,11 +203,10 @@ impl FaultPayload for MotorCommandMsg {
 
 impl FaultPayload for EstimateMsg {
     indexed!();
-    /// The state and the NIS; the covariance is garbled with them but not hashed (a stuck
-    /// estimate shows in its state).
+    /// The state; the covariance is garbled with it but not hashed (a stuck estimate shows
+    /// in its state), and the NIS is NaN by design when a sample was refused.
     fn for_each_value(&mut self, visit: &mut dyn FnMut(&mut f64)) {
         self.state.iter_mut().for_each(&mut *visit);
-        visit(&mut self.nis);
     }
     fn make_wrong(&mut self, params: &FaultParams) {
         for axis in 0..3 {

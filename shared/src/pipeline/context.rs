@@ -2,6 +2,8 @@
 //! and the launcher's start and shutdown commands.
 
 use super::ProcessArgs;
+use super::faults::{FaultHub, FaultyPublisher};
+use crate::faults::{FaultPayload, FaultTopic, Findings, InputMonitor};
 use crate::ipc::{
     BoxError, IpcError, IpcNode, Message, ServiceNames, TopicPublisher, TopicQos, TopicSubscriber,
     WaitOutcome, Waiter, WakeMode, WakeSource, monotonic_now_ns,
@@ -10,6 +12,7 @@ use crate::latency::{StageLatency, StageTimes};
 use crate::messages::{ControlMsg, StatusMsg, control, process_state, topic};
 use crate::rt::{RtRequest, apply};
 use crate::scenario::{ProcessConfig, Scenario};
+use std::cell::RefCell;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::rc::Rc;
@@ -62,6 +65,9 @@ pub struct ProcessContext {
     last_heartbeat_ns: u64,
     start_time_ns: Option<u64>,
     shutdown_requested: bool,
+    faults: Rc<RefCell<FaultHub>>,
+    /// The last progress accounted, for heartbeats while idle.
+    progress: Progress,
 }
 
 /// Runs a process body with its context; any error ends the process with a message naming
@@ -118,6 +124,14 @@ impl ProcessContext {
         let qos = pipeline_qos();
         let control = TopicSubscriber::new(&node, topic::CONTROL, &qos)?;
         let status = TopicPublisher::new(&node, &format!("{}/{name}", topic::STATUS), &qos)?;
+        let wall_period_ns =
+            (scenario.sample_period_s() / scenario.pipeline.time_scale * 1e9).round() as u64;
+        let faults = Rc::new(RefCell::new(FaultHub::new(
+            &node,
+            name,
+            &scenario,
+            wall_period_ns,
+        )?));
         Ok(ProcessContext {
             name,
             args,
@@ -129,7 +143,36 @@ impl ProcessContext {
             last_heartbeat_ns: 0,
             start_time_ns: None,
             shutdown_requested: false,
+            faults,
+            progress: Progress::default(),
         })
+    }
+
+    /// A publisher of `topic` that applies the faults the launcher sends for it.
+    pub fn fault_publisher<T: FaultPayload>(
+        &self,
+        topic: FaultTopic,
+    ) -> Result<FaultyPublisher<T>, IpcError> {
+        let inner = self.publisher(topic.name())?;
+        Ok(FaultyPublisher::new(inner, topic, Rc::clone(&self.faults)))
+    }
+
+    /// A monitor for one input; `check_time` where the messages carry a sample time.
+    pub fn monitor(&self, check_time: bool) -> InputMonitor {
+        self.faults.borrow().monitor(check_time)
+    }
+
+    /// Counts findings on `input` (None: the process's own checks) and reports new episodes.
+    pub fn report(&self, input: Option<FaultTopic>, findings: Findings, sample_index: u64) {
+        self.faults
+            .borrow_mut()
+            .report(input, findings, sample_index);
+    }
+
+    /// Checks `monitor` for silence now and reports it.
+    pub fn check_silence(&self, input: FaultTopic, monitor: &mut InputMonitor) {
+        let found = monitor.check_silence(monotonic_now_ns());
+        self.report(Some(input), found, self.progress.last_sample_index);
     }
 
     pub fn publisher<T: Message>(&self, topic: &str) -> Result<TopicPublisher<T>, IpcError> {
@@ -186,12 +229,16 @@ impl ProcessContext {
         times: StageTimes,
         progress: Progress,
     ) -> Progress {
+        self.faults
+            .borrow_mut()
+            .slow_loop(progress.last_sample_index);
         latency.record(times);
         latency.end_interval_if_due(times.output_publish_ns);
         let progress = Progress {
             deadline_misses: latency.deadline_misses(),
             ..progress
         };
+        self.progress = progress;
         self.heartbeat(progress);
         progress
     }
@@ -204,6 +251,7 @@ impl ProcessContext {
     /// Publishes a RUNNING heartbeat if the last one is older than 100 ms; also reads
     /// control commands. Cheap to call every sample.
     pub fn heartbeat(&mut self, progress: Progress) {
+        self.progress = progress;
         let now = monotonic_now_ns();
         if now.saturating_sub(self.last_heartbeat_ns) >= HEARTBEAT_PERIOD_NS {
             self.last_heartbeat_ns = now;
@@ -214,6 +262,7 @@ impl ProcessContext {
 
     /// Reads pending control commands.
     pub fn poll_control(&mut self) {
+        self.faults.borrow_mut().poll();
         while let Ok(Some(command)) = self.control.try_take() {
             match command.command {
                 control::START => self.start_time_ns = Some(command.start_time_ns),
@@ -317,6 +366,8 @@ pub fn serve(
         match attached.wait(IDLE_TIMEOUT)? {
             WaitOutcome::Terminate => return Ok(()),
             WaitOutcome::Timeout => {
+                // Heartbeats go on while the inputs are silent: idle is not hung.
+                ctx.heartbeat(ctx.progress);
                 ctx.poll_control();
                 // Handlers also run when idle, so time-based decisions (a late input) are
                 // taken even when nothing arrives any more.
@@ -333,5 +384,6 @@ pub fn serve(
     }
 }
 
-/// How long a process waits for input before it reads control commands.
-const IDLE_TIMEOUT: Duration = Duration::from_millis(100);
+/// How long a process waits for input before it reads control commands and checks its
+/// inputs for silence.
+const IDLE_TIMEOUT: Duration = Duration::from_millis(20);

@@ -5,6 +5,7 @@ pub mod args;
 pub mod attitude_task;
 pub mod context;
 pub mod convert;
+pub mod faults;
 pub mod resume;
 
 pub use args::ProcessArgs;

@@ -58,6 +58,7 @@ impl RunRecorder {
         options: RecorderOptions,
     ) -> Result<RunRecorder, RecorderError> {
         let dir = dir.as_ref();
+        keep_earlier_files(dir)?;
         Ok(RunRecorder {
             dir: dir.to_owned(),
             options,
@@ -149,6 +150,32 @@ pub fn read_summary(path: &Path) -> Result<RunSummary, RecorderError> {
     })
 }
 
+/// A restarted recorder must not overwrite what its predecessor recorded: the files of an
+/// earlier recorder in `dir` are renamed `<name>.part<N>` (N = 1, 2, ...) first.
+fn keep_earlier_files(dir: &Path) -> Result<(), RecorderError> {
+    if !dir.join(LOG_FILE).exists() {
+        return Ok(());
+    }
+    let part = (1..)
+        .find(|n| !dir.join(format!("{LOG_FILE}.part{n}")).exists())
+        .unwrap_or(1);
+    for name in [
+        LOG_FILE,
+        ESTIMATES_CSV,
+        SENSOR_SAMPLES_CSV,
+        MOTOR_COMMANDS_CSV,
+        SUMMARY_FILE,
+    ] {
+        let from = dir.join(name);
+        if from.exists() {
+            let to = dir.join(format!("{name}.part{part}"));
+            std::fs::rename(&from, &to)
+                .map_err(|e| RecorderError::io("keeping the earlier recorder's file", &from, e))?;
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -158,6 +185,31 @@ mod tests {
     use crate::recorder::log::read_log;
     use crate::recorder::record::PerTopic;
     use crate::recorder::summary::StopReason;
+
+    #[test]
+    fn a_restarted_recorder_keeps_what_the_first_one_wrote() {
+        let dir =
+            std::env::temp_dir().join(format!("dimu-recorder-restart-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let options = RecorderOptions {
+            decimation: 10,
+            window: 64,
+        };
+        for _ in 0..2 {
+            let mut rec = RunRecorder::create(&dir, options).unwrap();
+            rec.record(&Record::from(SensorSampleMsg::default()))
+                .unwrap();
+            rec.flush().unwrap();
+        }
+        RunRecorder::create(&dir, options).unwrap();
+        for part in [1, 2] {
+            let log = read_log(dir.join(format!("{LOG_FILE}.part{part}")));
+            assert_eq!(log.records.len(), 1, "part {part}: {:?}", log.error);
+            assert!(dir.join(format!("{ESTIMATES_CSV}.part{part}")).exists());
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn records_a_small_run_into_every_file() {

@@ -1,0 +1,328 @@
+//! The launcher's side of fault injection: it hands every scheduled and live topic fault to
+//! the processes (`fault_commands`), applies the process faults itself (crash, hang, hog),
+//! takes live requests from `dimu inject` (`fault_requests`), and collects every process's
+//! fault events into `faults.json`.
+
+use anyhow::{Context, Result};
+use dual_imu::faults::assess::{EventRecord, FaultLog, FaultRecord};
+use dual_imu::faults::{Detection, FaultKind, FaultSpec, FaultTopic, PROCESS_NAMES, wire};
+use dual_imu::ipc::{IpcNode, TopicPublisher, TopicSubscriber, monotonic_now_ns};
+use dual_imu::messages::{FaultCommandMsg, FaultEventMsg, fault_event, topic};
+use dual_imu::pipeline::faults::fault_qos;
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// A process fault the launcher applies, as it stands.
+#[derive(Debug)]
+struct ProcessFault {
+    id: u32,
+    process: &'static str,
+    kind: FaultKind,
+    start_s: Option<f64>,
+    duration_s: f64,
+    phase: Phase,
+    /// The pid a hang stopped (SIGCONT goes to that one only).
+    stopped_pid: Option<u32>,
+    hog: Option<Arc<AtomicBool>>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    Pending,
+    Active,
+    Done,
+}
+
+/// What the supervisor must do to a process now.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Action {
+    Signal {
+        process: &'static str,
+        signal: i32,
+    },
+    /// SIGCONT to this pid, if it is still the process's.
+    Continue {
+        process: &'static str,
+        pid: u32,
+    },
+}
+
+pub struct FaultDesk {
+    commands: TopicPublisher<FaultCommandMsg>,
+    requests: TopicSubscriber<FaultCommandMsg>,
+    events: Vec<(&'static str, TopicSubscriber<FaultEventMsg>)>,
+    faults: Vec<FaultRecord>,
+    process_faults: Vec<ProcessFault>,
+    log: Vec<EventRecord>,
+    period_s: f64,
+    start_ns: u64,
+    core_of: Vec<(&'static str, Option<usize>)>,
+}
+
+impl FaultDesk {
+    pub fn new(
+        node: &IpcNode,
+        period_s: f64,
+        core_of: Vec<(&'static str, Option<usize>)>,
+    ) -> Result<FaultDesk> {
+        let qos = fault_qos();
+        let mut events = Vec::new();
+        for name in PROCESS_NAMES {
+            let topic = format!("{}/{name}", topic::FAULT_EVENTS);
+            events.push((name, TopicSubscriber::new(node, &topic, &qos)?));
+        }
+        Ok(FaultDesk {
+            commands: TopicPublisher::new(node, topic::FAULT_COMMANDS, &qos)?,
+            requests: TopicSubscriber::new(node, topic::FAULT_REQUESTS, &qos)?,
+            events,
+            faults: Vec::new(),
+            process_faults: Vec::new(),
+            log: Vec::new(),
+            period_s,
+            start_ns: 0,
+            core_of,
+        })
+    }
+
+    /// Hands the scenario's faults out; called just before START.
+    pub fn schedule(&mut self, faults: &[FaultSpec], start_ns: u64) -> Result<()> {
+        self.start_ns = start_ns;
+        for spec in faults {
+            self.add(spec.clone(), "scenario")?;
+        }
+        Ok(())
+    }
+
+    fn add(&mut self, spec: FaultSpec, origin: &'static str) -> Result<()> {
+        let id = self.faults.len() as u32;
+        let launcher_applies = spec.applied_by().is_none();
+        if launcher_applies {
+            let process = spec
+                .process
+                .as_deref()
+                .and_then(|p| PROCESS_NAMES.iter().find(|n| **n == p))
+                .copied()
+                .context("a process fault names no known process")?;
+            self.process_faults.push(ProcessFault {
+                id,
+                process,
+                kind: spec.kind,
+                start_s: spec.start_s,
+                duration_s: spec.duration_s,
+                phase: Phase::Pending,
+                stopped_pid: None,
+                hog: None,
+            });
+        } else {
+            self.commands
+                .publish(wire::to_message(id, &spec))
+                .context("sending a fault to the processes")?;
+        }
+        self.faults.push(FaultRecord {
+            id,
+            spec,
+            origin: origin.into(),
+        });
+        Ok(())
+    }
+
+    /// Takes live requests and events, and says what to do to which process at sample
+    /// `sample_index` (the latest the launcher knows of). `pid_of` gives a process's pid.
+    pub fn poll(&mut self, sample_index: u64, pid_of: &dyn Fn(&str) -> Option<u32>) -> Vec<Action> {
+        while let Ok(Some(request)) = self.requests.try_take() {
+            match wire::from_message(&request) {
+                Ok(spec) => {
+                    eprintln!(
+                        "launcher: live fault: {} {}",
+                        spec.target(),
+                        spec.kind.name()
+                    );
+                    if let Err(e) = self.add(spec, "live") {
+                        eprintln!("launcher: warning: live fault not injected: {e:#}");
+                    }
+                }
+                Err(e) => eprintln!("launcher: warning: fault request refused: {e}"),
+            }
+        }
+        for i in 0..self.events.len() {
+            let name = self.events[i].0;
+            while let Ok(Some(event)) = self.events[i].1.try_take() {
+                let record = self.decode(name, &event);
+                self.log.push(record);
+            }
+        }
+        let t = sample_index as f64 * self.period_s;
+        let mut actions = Vec::new();
+        let mut transitions = Vec::new();
+        for f in &mut self.process_faults {
+            let start = *f.start_s.get_or_insert(t);
+            let end = start + f.duration_s;
+            match f.phase {
+                Phase::Pending if t >= start => {
+                    f.phase = if f.kind == FaultKind::Crash {
+                        Phase::Done
+                    } else {
+                        Phase::Active
+                    };
+                    transitions.push((f.id, f.kind, fault_event::INJECTED));
+                    match f.kind {
+                        FaultKind::Crash => actions.push(Action::Signal {
+                            process: f.process,
+                            signal: libc::SIGKILL,
+                        }),
+                        FaultKind::Hang => {
+                            f.stopped_pid = pid_of(f.process);
+                            actions.push(Action::Signal {
+                                process: f.process,
+                                signal: libc::SIGSTOP,
+                            });
+                        }
+                        FaultKind::Hog => {
+                            let core = self
+                                .core_of
+                                .iter()
+                                .find(|(n, _)| *n == f.process)
+                                .and_then(|(_, c)| *c);
+                            f.hog = Some(start_hog(core));
+                        }
+                        _ => {}
+                    }
+                }
+                Phase::Active if t >= end => {
+                    f.phase = Phase::Done;
+                    transitions.push((f.id, f.kind, fault_event::CLEARED));
+                    if let Some(pid) = f.stopped_pid.take() {
+                        actions.push(Action::Continue {
+                            process: f.process,
+                            pid,
+                        });
+                    }
+                    if let Some(stop) = f.hog.take() {
+                        stop.store(true, Ordering::Relaxed);
+                    }
+                }
+                _ => {}
+            }
+        }
+        for (id, kind, event) in transitions {
+            let process = self
+                .process_faults
+                .iter()
+                .find(|f| f.id == id)
+                .map(|f| f.process);
+            self.note(event, Some(id), process, kind.name().into(), sample_index);
+        }
+        actions
+    }
+
+    /// The launcher's own detection (a lost heartbeat, an exit) of `process`.
+    pub fn detected(&mut self, process: &str, detection: Detection, sample_index: u64) {
+        self.note(
+            fault_event::DETECTED,
+            None,
+            Some(process),
+            detection.name().into(),
+            sample_index,
+        );
+    }
+
+    fn note(
+        &mut self,
+        event: u32,
+        fault_id: Option<u32>,
+        process: Option<&str>,
+        what: String,
+        sample_index: u64,
+    ) {
+        self.log.push(EventRecord {
+            event: event_name(event).into(),
+            fault_id,
+            by: match process {
+                Some(p) if event == fault_event::DETECTED => format!("launcher ({p})"),
+                _ => "launcher".into(),
+            },
+            topic: None,
+            what,
+            sample_index,
+            time_s: sample_index as f64 * self.period_s,
+            count: 1,
+            wall_s: self.wall_s(monotonic_now_ns()),
+        });
+    }
+
+    fn decode(&self, by: &str, e: &FaultEventMsg) -> EventRecord {
+        let what = if e.event == fault_event::DETECTED {
+            Detection::from_code(e.code).map_or("unknown", Detection::name)
+        } else {
+            FaultKind::from_code(e.code).map_or("unknown", FaultKind::name)
+        };
+        EventRecord {
+            event: event_name(e.event).into(),
+            fault_id: (e.fault_id != wire::NONE).then_some(e.fault_id),
+            by: by.to_string(),
+            topic: FaultTopic::from_code(e.topic).map(|t| t.name().to_string()),
+            what: what.to_string(),
+            sample_index: e.sample_index,
+            time_s: e.time_s,
+            count: e.count,
+            wall_s: self.wall_s(e.at_ns),
+        }
+    }
+
+    fn wall_s(&self, at_ns: u64) -> f64 {
+        (at_ns as f64 - self.start_ns as f64) * 1e-9
+    }
+
+    /// Stops every hog still running and resumes every process still stopped.
+    pub fn end(&mut self) -> Vec<Action> {
+        let mut actions = Vec::new();
+        for f in &mut self.process_faults {
+            if let Some(stop) = f.hog.take() {
+                stop.store(true, Ordering::Relaxed);
+            }
+            if let Some(pid) = f.stopped_pid.take() {
+                actions.push(Action::Continue {
+                    process: f.process,
+                    pid,
+                });
+            }
+        }
+        actions
+    }
+
+    /// Writes `faults.json`: the faults and every event.
+    pub fn write(&self, dir: &Path) -> Result<()> {
+        let path = dir.join("faults.json");
+        let log = FaultLog {
+            faults: self.faults.clone(),
+            events: self.log.clone(),
+        };
+        std::fs::write(&path, serde_json::to_string_pretty(&log)?)
+            .with_context(|| format!("writing {}", path.display()))
+    }
+}
+
+fn event_name(event: u32) -> &'static str {
+    match event {
+        fault_event::INJECTED => "injected",
+        fault_event::CLEARED => "cleared",
+        fault_event::DETECTED => "detected",
+        _ => "unknown",
+    }
+}
+
+/// A thread spinning on `core` (any core if none) until the flag is set.
+fn start_hog(core: Option<usize>) -> Arc<AtomicBool> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = Arc::clone(&stop);
+    std::thread::spawn(move || {
+        if let Some(core) = core {
+            core_affinity::set_for_current(core_affinity::CoreId { id: core });
+        }
+        while !flag.load(Ordering::Relaxed) {
+            std::hint::spin_loop();
+        }
+    });
+    stop
+}
