@@ -1,8 +1,10 @@
 //! `dimu`: the command-line front end of the dual rotating-IMU attitude system.
 
+mod campaign;
 mod common;
 mod covariance;
 mod estimates_plot;
+mod inject;
 mod jitter;
 mod montecarlo;
 mod plot;
@@ -35,6 +37,11 @@ enum Command {
     /// The real-time pipeline: every process as its own OS process, pinned as the scenario
     /// places it, with latency histograms and a report at the end.
     Run(common::ScenarioArgs),
+    /// Every topic fault on every topic and every process fault on every process, each in a
+    /// sped-up run of the scenario, and a table of detection, response and recovery.
+    Campaign(campaign::CampaignArgs),
+    /// Injects one fault into a live run: `dimu inject RUN_DIR topic=estimate kind=stuck`.
+    Inject(inject::InjectArgs),
     /// The platform's own wake-up jitter on one core (like cyclictest): the floor under
     /// every deadline.
     Jitter(jitter::JitterArgs),
@@ -55,6 +62,8 @@ fn main() -> ExitCode {
         Command::Covariance(args) => covariance::run(args).map(|()| true),
         Command::Run(args) => run::run(args),
         Command::Jitter(args) => jitter::run(args).map(|()| true),
+        Command::Campaign(args) => campaign::run(args),
+        Command::Inject(args) => inject::run(args).map(|()| true),
         // The process reads its own arguments after `process <name>`.
         Command::Process { name, .. } => return run::run_process_by_name(name),
     };

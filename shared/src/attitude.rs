@@ -57,6 +57,13 @@ impl AttitudeIntegrator {
         self.previous_increment = Some(*dtheta);
     }
 
+    /// Applies the previous increment once more (nothing, if there is none).
+    pub fn repeat_last_increment(&mut self) {
+        if let Some(previous) = self.previous_increment {
+            self.step(&previous);
+        }
+    }
+
     /// Forgets the previous increment (after a gap, the coning term has no partner).
     pub fn break_sequence(&mut self) {
         self.previous_increment = None;

@@ -78,6 +78,13 @@ impl AttitudeTracks {
         }
     }
 
+    /// Repeats the last interval's body increment on both tracks (the rate held over an
+    /// interval whose readings cannot be used).
+    pub fn hold_last_increment(&mut self) {
+        self.compensated.repeat_last_increment();
+        self.raw.repeat_last_increment();
+    }
+
     pub fn measure_against(&mut self, truth: &TruthSample) {
         self.compensated_error_rad =
             attitude_error_rad(&self.compensated.attitude(), &truth.attitude);

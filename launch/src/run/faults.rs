@@ -216,6 +216,31 @@ impl FaultDesk {
         actions
     }
 
+    /// Sends a restarted `process` the faults it applies that have not ended, from the
+    /// time they began (its predecessor took them along).
+    pub fn resend_for(&mut self, process: &str) {
+        for f in &self.faults {
+            if f.spec.applied_by() != Some(process) {
+                continue;
+            }
+            let events = |what: &str| {
+                self.log
+                    .iter()
+                    .find(|e| e.fault_id == Some(f.id) && e.event == what)
+            };
+            if events("cleared").is_some() {
+                continue;
+            }
+            let mut spec = f.spec.clone();
+            if let Some(injected) = events("injected") {
+                spec.start_s = Some(injected.time_s);
+            }
+            if let Err(e) = self.commands.publish(wire::to_message(f.id, &spec)) {
+                eprintln!("launcher: warning: fault {} not sent again: {e}", f.id);
+            }
+        }
+    }
+
     /// The launcher's own detection (a lost heartbeat, an exit) of `process`.
     pub fn detected(&mut self, process: &str, detection: Detection, sample_index: u64) {
         self.note(

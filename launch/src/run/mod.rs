@@ -8,10 +8,11 @@ mod processes;
 mod report;
 mod supervisor;
 
-use crate::common::ScenarioArgs;
+use crate::common::{self, ScenarioArgs};
 use anyhow::{Context, Result};
 use dual_imu::ipc::{IpcNode, RunFiles, ServiceNames, leftover_run_files};
-use std::path::PathBuf;
+use dual_imu::scenario::Scenario;
+use std::path::{Path, PathBuf};
 
 pub use processes::run_process_by_name;
 
@@ -30,17 +31,44 @@ pub enum Ending {
     Timeout(String),
 }
 
+/// What a run prints at its end.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Output {
+    /// The tables.
+    Text,
+    /// One JSON object.
+    Json,
+    /// Nothing (the files are written all the same).
+    Silent,
+}
+
 pub fn run(args: &ScenarioArgs) -> Result<bool> {
     let scenario = args.load()?;
-    let run_id = format!("{}-{}", unix_time_s(), std::process::id());
-    let default_out = PathBuf::from("runs").join(format!("run-{run_id}"));
+    let default_out = PathBuf::from("runs").join(format!("run-{}", run_id()));
     let dir = args.output_dir_at(args.out.clone().unwrap_or(default_out), &scenario)?;
-    let names = ServiceNames::new(&format!("dimu/{run_id}"))?;
+    let output = if args.json {
+        Output::Json
+    } else {
+        Output::Text
+    };
+    execute(&scenario, &dir, output)
+}
+
+/// Runs the pipeline on `scenario` with its files in `dir` (which holds `scenario.toml`);
+/// returns whether it succeeded.
+pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> {
+    let names = ServiceNames::new(&format!("dimu/{}", run_id()))?;
+    common::write_file(
+        &dir.join("ipc.json"),
+        &serde_json::json!({ "prefix": names.prefix(), "launcher_pid": std::process::id() })
+            .to_string(),
+    )?;
     // Dropped last: removes whatever the run left in /dev/shm, even after an error.
     let files = RunFiles::new(&names);
     let node =
         IpcNode::new("launcher", names.clone()).context("creating the launcher's IPC node")?;
-    let mut supervisor = supervisor::Supervisor::new(&node, &scenario, &dir, &names, args.json)?;
+    let quiet = output != Output::Text;
+    let mut supervisor = supervisor::Supervisor::new(&node, scenario, dir, &names, quiet)?;
     let ending = supervisor.run();
     supervisor.finish_faults();
     let exits = supervisor.shut_down();
@@ -50,14 +78,21 @@ pub fn run(args: &ScenarioArgs) -> Result<bool> {
     drop(files);
     let leftovers = leftover_run_files(&names);
     report::report(&report::Inputs {
-        scenario: &scenario,
-        dir: &dir,
+        scenario,
+        dir,
         ending: &ending,
         exits: &exits,
         restarts: &restarts,
         leftovers: &leftovers,
-        json: args.json,
+        output,
     })
+}
+
+/// Unique per run on this machine: seconds, pid, and a counter for runs of one process.
+fn run_id() -> String {
+    static RUNS: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+    let n = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    format!("{}-{}-{n}", unix_time_s(), std::process::id())
 }
 
 fn unix_time_s() -> u64 {

@@ -21,7 +21,7 @@ pub struct Inputs<'a> {
     pub exits: &'a [ProcessEnd],
     pub restarts: &'a [Restart],
     pub leftovers: &'a [PathBuf],
-    pub json: bool,
+    pub output: super::Output,
 }
 
 /// Prints the report and writes `summary.json`; returns whether the run succeeded.
@@ -103,9 +103,13 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         &inputs.dir.join("summary.json"),
         &serde_json::to_string_pretty(&summary)?,
     )?;
-    if inputs.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
-        return Ok(success);
+    match inputs.output {
+        super::Output::Json => {
+            println!("{}", serde_json::to_string_pretty(&summary)?);
+            return Ok(success);
+        }
+        super::Output::Silent => return Ok(success),
+        super::Output::Text => {}
     }
 
     println!("Run {ending}.\n");

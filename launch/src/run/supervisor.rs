@@ -46,6 +46,8 @@ struct Supervised {
     last_heard: Instant,
     /// The heartbeat was found lost and nothing was heard since.
     heartbeat_lost: bool,
+    /// Restarted: its faults go out again once it is ready.
+    resend_faults: bool,
 }
 
 /// One restart of a process, for the report.
@@ -174,6 +176,7 @@ impl<'n> Supervisor<'n> {
                 restart_at: None,
                 last_heard: Instant::now(),
                 heartbeat_lost: false,
+                resend_faults: false,
             });
         }
         write_pids(dir, &processes)?;
@@ -326,6 +329,10 @@ impl<'n> Supervisor<'n> {
                 if p.name == "sim" {
                     self.last_sample_index = status.last_sample_index;
                 }
+            }
+            if p.resend_faults && p.last.state >= process_state::READY {
+                p.resend_faults = false;
+                self.faults.resend_for(p.name);
             }
             if self.run_started.is_some()
                 && p.exit.is_none()
@@ -480,6 +487,8 @@ impl<'n> Supervisor<'n> {
         p.exit = None;
         p.last_heard = Instant::now();
         p.heartbeat_lost = false;
+        p.resend_faults = true;
+        p.last = StatusMsg::default();
         p.restart_at = None;
         p.restarts += 1;
         if let Some(event) = self.restarts.iter_mut().rev().find(|r| r.process == name) {

@@ -13,8 +13,11 @@ use nalgebra::{Quaternion, UnitQuaternion};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
 
-/// Recovered: this many samples in a row estimated, with every error state inside 3 sigma.
+/// Recovered: this many samples in a row estimated, with every error state inside 3 sigma
+/// (or inside the worst of the [`BASELINE_SAMPLES`] before the fault, if that is wider).
 const RECOVERED_AFTER_SAMPLES: u64 = 100;
+/// Samples before a fault that set its error envelope.
+const BASELINE_SAMPLES: u64 = 2000;
 /// A detection this long (sample time) before the fault's start cannot be about it.
 const DETECTION_LEAD_S: f64 = 0.0;
 /// Detections this long after the fault ended still count as detecting it.
@@ -132,7 +135,7 @@ impl Timeline {
 }
 
 /// Errors over a stretch of samples.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct ErrorStats {
     /// The worst `|estimate - truth| / sigma` of any error state (None: nothing published,
     /// or a published estimate was not even finite).
@@ -141,7 +144,7 @@ pub struct ErrorStats {
 }
 
 /// What happened to one fault.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FaultOutcome {
     pub id: u32,
     pub target: String,
@@ -157,6 +160,8 @@ pub struct FaultOutcome {
     pub detections: Vec<String>,
     /// What the pipeline did: refusals, degraded attitude, restarts.
     pub response: String,
+    /// The envelope the estimates had to return into, sigmas.
+    pub envelope_sigmas: f64,
     /// Sample time from the end of the fault to recovery (see [`RECOVERED_AFTER_SAMPLES`]).
     pub recovery_s: Option<f64>,
     /// Samples from injection to recovery without an updated estimate.
@@ -232,7 +237,17 @@ fn assess_one(
     let end_index = cleared_s.map(index_of);
     let last_index = timeline.samples.keys().next_back().copied().unwrap_or(0);
 
-    let recovered_index = end_index.and_then(|end| recovered_from(timeline, end));
+    // Back inside 3 sigma, or inside what the run had in the seconds before the fault (with
+    // 25 states, one of them a little beyond 3 sigma for a while is normal).
+    let before = start_index.map_or(ErrorStats::default(), |s| {
+        stats(timeline, s.saturating_sub(BASELINE_SAMPLES), s)
+    });
+    let envelope = before
+        .worst_sigma_ratio
+        .filter(|r| r.is_finite())
+        .unwrap_or(0.0)
+        .max(3.0);
+    let recovered_index = end_index.and_then(|end| recovered_from(timeline, end, envelope));
     let stretch = |from: u64, to: u64| stats(timeline, from, to);
     let during = match (start_index, end_index) {
         (Some(s), Some(e)) => stretch(s, e.max(s + 1)),
@@ -284,6 +299,7 @@ fn assess_one(
         } else {
             response.join(", ")
         },
+        envelope_sigmas: envelope,
         recovery_s: recovered_index
             .zip(end_index)
             .map(|(r, e)| r.saturating_sub(e) as f64 * period),
@@ -296,11 +312,11 @@ fn assess_one(
 
 /// The first index at or after `from` that starts a run of [`RECOVERED_AFTER_SAMPLES`]
 /// updated estimates with every error state inside 3 sigma.
-fn recovered_from(timeline: &Timeline, from: u64) -> Option<u64> {
+fn recovered_from(timeline: &Timeline, from: u64, envelope: f64) -> Option<u64> {
     let mut run_start = None;
     let mut expected = from;
     for (&i, o) in timeline.samples.range(from..) {
-        let good = i == expected && o.updated && o.worst_sigma_ratio.is_some_and(|r| r <= 3.0);
+        let good = i == expected && o.updated && o.worst_sigma_ratio.is_some_and(|r| r <= envelope);
         expected = i + 1;
         if !good {
             run_start = None;

@@ -12,5 +12,6 @@ pub use detect::{Detection, Findings, InputMonitor, MonitorConfig, NisWindow, es
 pub use inject::{TopicInjector, Transition};
 pub use payload::{DataLimits, DataProblem, FaultPayload};
 pub use spec::{
-    FaultKind, FaultParams, FaultSpec, FaultSpecError, FaultTopic, PROCESS_NAMES, process_code,
+    FaultKind, FaultParams, FaultSpec, FaultSpecError, FaultTopic, PROCESS_NAMES, parse_words,
+    process_code,
 };

@@ -402,9 +402,62 @@ impl FaultSpec {
     }
 }
 
+/// Parses a fault given as `key=value` words, the keys of a `[[fault]]` table, e.g.
+/// `topic=sensor_sample kind=stuck duration_s=2` (`dimu inject`'s arguments).
+pub fn parse_words<S: AsRef<str>>(words: &[S]) -> Result<FaultSpec, FaultSpecError> {
+    let mut text = String::new();
+    for word in words {
+        let word = word.as_ref();
+        let Some((key, value)) = word.split_once('=') else {
+            return Err(FaultSpecError {
+                field: "arguments",
+                reason: format!("`{word}` is not key=value"),
+            });
+        };
+        let key = key.trim();
+        if key.is_empty() || !key.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+            return Err(FaultSpecError {
+                field: "arguments",
+                reason: format!("`{key}` is not a field name"),
+            });
+        }
+        let value = value.trim();
+        let literal = if value.parse::<f64>().is_ok_and(f64::is_finite) {
+            value.to_string()
+        } else {
+            format!("{value:?}")
+        };
+        text.push_str(&format!("{key} = {literal}\n"));
+    }
+    let spec: FaultSpec = toml::from_str(&text).map_err(|e| FaultSpecError {
+        field: "arguments",
+        reason: e.message().to_string(),
+    })?;
+    spec.validate()?;
+    Ok(spec)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn words_parse_into_a_spec_or_a_named_error() {
+        let spec = parse_words(&["topic=estimate", "kind=delayed", "delay_ms=20"]).unwrap();
+        assert_eq!(spec.topic, Some(FaultTopic::Estimate));
+        assert_eq!(spec.delay_ms, Some(20.0));
+        assert_eq!(spec.start_s, None, "a live fault begins at once");
+        let spec = parse_words(&["process=filter", "kind=crash"]).unwrap();
+        assert_eq!(spec.process.as_deref(), Some("filter"));
+        let e = parse_words(&["topic=estimate", "kind=melt"]).unwrap_err();
+        assert!(e.reason.contains("melt"), "{e}");
+        let e = parse_words(&["topic=estimate", "kind=stuck", "colour=red"]).unwrap_err();
+        assert!(e.reason.contains("colour"), "{e}");
+        let e = parse_words(&["topic=estimate", "kind"]).unwrap_err();
+        assert!(e.reason.contains("key=value"), "{e}");
+        let e = parse_words(&["process=filter", "kind=hang", "duration_s=nan"]).unwrap_err();
+        assert_eq!(e.field, "arguments", "{e}");
+    }
 
     #[test]
     fn codes_round_trip() {

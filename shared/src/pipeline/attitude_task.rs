@@ -102,8 +102,12 @@ impl AttitudeTask {
         if self.waiting_sample().is_some() || self.newest_index <= self.next {
             return false;
         }
-        let later = (self.next + 1..=self.newest_index.min(self.next + RING as u64))
-            .find_map(|i| self.samples[i as usize % RING].filter(|s| s.sample_index == i));
+        let later = self
+            .samples
+            .iter()
+            .flatten()
+            .filter(|s| s.sample_index > self.next)
+            .min_by_key(|s| s.sample_index);
         match later {
             Some(s) if now_ns.saturating_sub(s.header.sample_time_ns) > patience_ns => {
                 self.next = s.sample_index;
@@ -149,7 +153,10 @@ impl AttitudeTask {
     ) -> AttitudeMsg {
         if let Some(previous) = &self.previous {
             let gap = sample.sample_index.saturating_sub(previous.sample_index);
-            if (1..=MAX_BRIDGED_SAMPLES).contains(&gap) {
+            if sample.flags & flags::DEGRADED != 0 && gap == 1 {
+                // Unusable values: the body rate of the last good interval is held.
+                self.tracks.hold_last_increment();
+            } else if (1..=MAX_BRIDGED_SAMPLES).contains(&gap) {
                 // A gap of missing samples is bridged with this sample's rate held over it.
                 self.tracks.step(
                     &message_to_sample(previous),

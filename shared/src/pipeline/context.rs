@@ -379,6 +379,8 @@ pub fn serve(
                 if on_ready(ctx)? == Flow::Finished || ctx.shutdown_requested() {
                     return Ok(());
                 }
+                // Inputs that produce no output (a process waiting out a gap) still beat.
+                ctx.heartbeat(ctx.progress);
             }
         }
     }

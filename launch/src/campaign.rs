@@ -1,0 +1,223 @@
+//! `dimu campaign`: every topic fault on every topic and every process fault on every
+//! process, each in its own sped-up run of the scenario, and one table of what happened.
+
+use crate::common::{ScenarioArgs, table, write_file};
+use crate::run::{Output, execute};
+use anyhow::{Context, Result};
+use clap::Args;
+use dual_imu::faults::assess::FaultOutcome;
+use dual_imu::faults::{FaultKind, FaultSpec, FaultTopic, PROCESS_NAMES};
+use dual_imu::scenario::{RestartPolicy, Scenario};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Debug, Clone, Args)]
+pub struct CampaignArgs {
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// Sample time of each run, s.
+    #[arg(long, default_value_t = 20.0)]
+    pub duration_s: f64,
+    /// Simulated seconds per wall-clock second.
+    #[arg(long, default_value_t = 5.0)]
+    pub time_scale: f64,
+    /// When each fault begins, s of sample time.
+    #[arg(long, default_value_t = 8.0)]
+    pub fault_at_s: f64,
+    /// How long each fault lasts, s of sample time.
+    #[arg(long, default_value_t = 2.0)]
+    pub fault_duration_s: f64,
+    /// Only the faults whose "<topic or process> <kind>" contains this text.
+    #[arg(long)]
+    pub only: Option<String>,
+}
+
+/// One run of the campaign.
+#[derive(Debug, serde::Serialize)]
+struct CampaignRow {
+    fault: String,
+    run_dir: PathBuf,
+    /// How the run ended, as its summary says.
+    ending: String,
+    outcome: Option<FaultOutcome>,
+}
+
+/// Every fault of the campaign: topic kinds on every topic, process kinds on every process.
+pub fn faults(at_s: f64, duration_s: f64) -> Vec<FaultSpec> {
+    let topics = FaultTopic::ALL.into_iter().flat_map(|topic| {
+        FaultKind::TOPIC_KINDS
+            .into_iter()
+            .map(move |kind| FaultSpec::on_topic(topic, kind, at_s, duration_s))
+    });
+    let processes = PROCESS_NAMES.into_iter().flat_map(|process| {
+        FaultKind::PROCESS_KINDS
+            .into_iter()
+            .map(move |kind| FaultSpec::on_process(process, kind, at_s, duration_s))
+    });
+    topics.chain(processes).collect()
+}
+
+/// The scenario of one campaign run: sped up, shortened, every process but the sim
+/// restarted when it fails, and this one fault.
+fn campaign_scenario(base: &Scenario, args: &CampaignArgs, fault: FaultSpec) -> Scenario {
+    let mut s = base.clone();
+    s.run.duration_s = args.duration_s;
+    s.pipeline.time_scale = args.time_scale;
+    for p in [
+        &mut s.pipeline.acquisition,
+        &mut s.pipeline.motor,
+        &mut s.pipeline.filter,
+        &mut s.pipeline.attitude,
+        &mut s.pipeline.recorder,
+    ] {
+        p.restart = RestartPolicy::OnFailure;
+    }
+    s.faults = vec![fault];
+    s
+}
+
+pub fn run(args: &CampaignArgs) -> Result<bool> {
+    let base = args.scenario.load()?;
+    let root = args.scenario.out.clone().unwrap_or_else(|| {
+        let stamp = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_secs());
+        PathBuf::from("runs").join(format!("campaign-{stamp}"))
+    });
+    let all = faults(args.fault_at_s, args.fault_duration_s);
+    let chosen: Vec<FaultSpec> = all
+        .into_iter()
+        .filter(|f| {
+            args.only
+                .as_ref()
+                .is_none_or(|o| format!("{} {}", f.target(), f.kind.name()).contains(o.as_str()))
+        })
+        .collect();
+    let started = Instant::now();
+    let mut rows = Vec::new();
+    for (i, fault) in chosen.iter().enumerate() {
+        let label = format!("{} {}", fault.target(), fault.kind.name());
+        let scenario = campaign_scenario(&base, args, fault.clone());
+        scenario.validate()?;
+        let dir = root.join(format!("{:02}-{}", i + 1, label.replace(' ', "-")));
+        let mut run_args = args.scenario.clone();
+        run_args.out = Some(dir.clone());
+        let dir = run_args.output_dir_at(dir, &scenario)?;
+        eprintln!(
+            "[{}/{}] {label} ({:.0} s so far)",
+            i + 1,
+            chosen.len(),
+            started.elapsed().as_secs_f64()
+        );
+        execute(&scenario, &dir, Output::Silent)
+            .with_context(|| format!("running the campaign's {label}"))?;
+        rows.push(read_row(&label, &dir));
+    }
+    let text = render(&rows);
+    println!("{text}");
+    write_file(&root.join("campaign.txt"), &text)?;
+    write_file(
+        &root.join("campaign.json"),
+        &serde_json::to_string_pretty(&rows)?,
+    )?;
+    println!(
+        "{} runs in {:.0} s; each run's files are in {}/<NN-fault>/, this table in campaign.txt and campaign.json.",
+        rows.len(),
+        started.elapsed().as_secs_f64(),
+        root.display()
+    );
+    Ok(rows.iter().all(|r| r.outcome.is_some()))
+}
+
+fn read_row(label: &str, dir: &Path) -> CampaignRow {
+    let read = |name: &str| -> Option<serde_json::Value> {
+        serde_json::from_str(&std::fs::read_to_string(dir.join(name)).ok()?).ok()
+    };
+    let summary = read("summary.json");
+    let ending = summary
+        .as_ref()
+        .and_then(|s| s["ending"].as_str().map(String::from))
+        .unwrap_or_else(|| "no summary".into());
+    let outcome = summary
+        .and_then(|s| serde_json::from_value::<Vec<FaultOutcome>>(s["faults"].clone()).ok())
+        .and_then(|o| o.into_iter().next());
+    CampaignRow {
+        fault: label.to_string(),
+        run_dir: dir.to_path_buf(),
+        ending,
+        outcome,
+    }
+}
+
+fn opt(v: Option<f64>, digits: usize) -> String {
+    v.map_or("-".into(), |v| format!("{v:.digits$}"))
+}
+
+fn render(rows: &[CampaignRow]) -> String {
+    let mut out = vec![
+        [
+            "fault",
+            "run",
+            "first detected by",
+            "after ms",
+            "response",
+            "recovery s",
+            "lost",
+            "sigma during/after",
+            "att. mrad during/after",
+        ]
+        .map(String::from)
+        .to_vec(),
+    ];
+    for r in rows {
+        let run = if r.ending == "completed" {
+            "completed".to_string()
+        } else {
+            r.ending.clone()
+        };
+        let Some(o) = &r.outcome else {
+            out.push(vec![r.fault.clone(), run, "no report".into()]);
+            continue;
+        };
+        out.push(vec![
+            r.fault.clone(),
+            run,
+            o.detected_by
+                .clone()
+                .unwrap_or_else(|| "NOT DETECTED".into()),
+            opt(o.detection_latency_ms, 1),
+            o.response.clone(),
+            o.recovery_s
+                .map_or("not recovered".into(), |v| format!("{v:.2}")),
+            o.samples_lost.to_string(),
+            format!(
+                "{}/{}",
+                opt(o.during.worst_sigma_ratio, 1),
+                opt(o.after.worst_sigma_ratio, 1)
+            ),
+            format!(
+                "{}/{}",
+                opt(o.during.worst_attitude_error_mrad, 1),
+                opt(o.after.worst_attitude_error_mrad, 1)
+            ),
+        ]);
+    }
+    table(&out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_kind_meets_every_target_once() {
+        let all = faults(8.0, 2.0);
+        assert_eq!(all.len(), 5 * 10 + 6 * 4);
+        assert!(all.iter().all(|f| f.validate().is_ok()));
+        let labels: std::collections::HashSet<String> = all
+            .iter()
+            .map(|f| format!("{} {}", f.target(), f.kind.name()))
+            .collect();
+        assert_eq!(labels.len(), all.len());
+    }
+}
