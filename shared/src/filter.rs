@@ -347,6 +347,17 @@ impl ModulationFilter {
         filter
     }
 
+    /// Goes back to an earlier state and covariance (a checkpoint from before a fault);
+    /// the platform angles re-anchor on the next sample, the counters go on.
+    pub fn rewind(&mut self, x: StateVector, p: StateMatrix) {
+        self.x = x;
+        self.p = p;
+        self.last = None;
+        self.predictor_a.reset();
+        self.predictor_b.reset();
+        self.consecutive_gated = 0;
+    }
+
     pub fn settings(&self) -> &FilterSettings {
         &self.settings
     }

@@ -2,10 +2,11 @@
 //! estimate with its covariance, NIS and counters. Its deadline is one sample period.
 //!
 //! A sample the input checks find unusable (or the acquisition flagged suspect) is refused
-//! without being looked at; gated innovations and a lifted mean NIS are reported as
-//! detections.
+//! without being looked at; gated innovations are reported; a lifted mean NIS (wrong but
+//! plausible data) rewinds the filter to a checkpoint from before it and quarantines the
+//! input ([`InnovationGuard`]).
 
-use dual_imu::faults::{Detection, FaultTopic, Findings, NisWindow};
+use dual_imu::faults::{Detection, FaultTopic, Findings, InnovationGuard};
 use dual_imu::filter::{FilterSettings, ModulationFilter, StepOutcome};
 use dual_imu::ipc::monotonic_now_ns;
 use dual_imu::latency::StageTimes;
@@ -15,17 +16,13 @@ use dual_imu::pipeline::resume::ResumePoint;
 use dual_imu::pipeline::{Flow, Progress, run_process, serve};
 use std::process::ExitCode;
 
-/// Updates whose mean NIS is watched, and how many sigmas of that mean above 3 alarm.
-const NIS_WINDOW: usize = 500;
-const NIS_ALARM_SIGMAS: f64 = 6.0;
-
 /// The process body; `main` of the `dimu-filter` binary and of `dimu process filter`.
 pub fn run() -> ExitCode {
     run_process("filter", |ctx| {
         let samples = ctx.subscriber::<SensorSampleMsg>(FaultTopic::SensorSample.name())?;
         let mut estimates = ctx.fault_publisher::<EstimateMsg>(FaultTopic::Estimate)?;
         let mut monitor = ctx.monitor(true);
-        let mut nis_window = NisWindow::<NIS_WINDOW>::new(NIS_ALARM_SIGMAS);
+        let mut guard = InnovationGuard::new();
         let settings = FilterSettings::from_scenario(&ctx.scenario);
         // A restarted filter resumes from the last published estimate and covariance; its
         // platform angles re-anchor on the next encoder reading.
@@ -51,16 +48,19 @@ pub fn run() -> ExitCode {
                     Err(filter.refuse_unusable(index, "input checks"))
                 } else if sample.flags & flags::SUSPECT != 0 {
                     Err(filter.refuse_unusable(index, "flagged suspect by the acquisition"))
+                } else if !guard.admits(index) {
+                    Err(filter.refuse_unusable(index, "quarantined after an innovation alarm"))
                 } else {
                     filter.process(&message_to_sample(&sample))
                 };
                 let mut own = Findings::default();
-                match &report {
-                    Ok(r) if r.outcome == StepOutcome::Gated => own.insert(Detection::Gated),
-                    Ok(r) if r.outcome == StepOutcome::Updated && nis_window.push(r.nis) => {
-                        own.insert(Detection::InnovationBias)
+                if let Ok(r) = &report {
+                    if r.outcome == StepOutcome::Gated {
+                        own.insert(Detection::Gated);
                     }
-                    _ => {}
+                    if guard.after_step(&mut filter, r).is_some() {
+                        own.insert(Detection::InnovationBias);
+                    }
                 }
                 ctx.report(None, own, index);
                 fill_estimate(&mut estimate, &filter, &sample, &report);

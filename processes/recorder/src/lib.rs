@@ -26,6 +26,8 @@ use std::time::{Duration, Instant};
 /// Records the writer may lag behind (about 11 s of the pipeline's six topics at 1 kHz).
 const QUEUE_CAPACITY: usize = 65_536;
 const WAIT_TIMEOUT: Duration = Duration::from_millis(100);
+/// The recorder runs off the real-time priorities: its own lag of up to this is no fault.
+const RECORDER_STALE_AFTER_NS: u64 = 2_000_000_000;
 
 /// The process body.
 /// The process body; `main` of the `dimu-recorder` binary and of `dimu process recorder`.
@@ -39,7 +41,7 @@ pub fn run() -> ExitCode {
         let recorder = RunRecorder::create(&ctx.args.run_dir, options)?;
         let mut intake = Intake::new(
             RecordQueue::start(recorder, QUEUE_CAPACITY)?,
-            ctx.monitor(true),
+            ctx.monitor(true).with_stale_after(RECORDER_STALE_AFTER_NS),
         );
         // The waiter gets its own handle on the node, so that the context stays free for the
         // heartbeats and control commands while it waits.

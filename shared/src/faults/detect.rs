@@ -3,7 +3,7 @@
 //! Every subscriber of a flight process runs its messages through an [`InputMonitor`]:
 //! sequence gaps and reordering by sample index, timestamps that disagree with the index,
 //! stale data, non-finite and out-of-range values, stuck (bit-identical) data, and silence.
-//! The filter adds innovation checks ([`NisWindow`]), the attitude process an estimate-jump
+//! The filter adds innovation checks ([`super::guard`]), the attitude process an estimate-jump
 //! check ([`estimate_jumped`]), the launcher heartbeats and exits.
 
 use super::payload::{DataLimits, DataProblem, FaultPayload};
@@ -200,6 +200,13 @@ impl InputMonitor {
         }
     }
 
+    /// The same checks with data counted stale only after `stale_after_ns` (for a reader
+    /// off the hot path, whose own lag is no fault).
+    pub fn with_stale_after(mut self, stale_after_ns: u64) -> InputMonitor {
+        self.config.stale_after_ns = stale_after_ns;
+        self
+    }
+
     /// Checks one received message (`receive_ns` on `CLOCK_MONOTONIC`).
     pub fn observe<T: FaultPayload>(&mut self, message: &T, receive_ns: u64) -> Findings {
         let mut found = Findings::default();
@@ -271,62 +278,6 @@ impl InputMonitor {
     /// How often each detection fired.
     pub fn count_of(&self, d: Detection) -> u64 {
         self.counts[d.code() as usize]
-    }
-}
-
-/// The filter's windowed NIS check: the mean NIS of the last `window` updates against the
-/// chi-square mean of 3 degrees of freedom. A biased sensor that stays under the per-sample
-/// gate still lifts the mean far out of its band.
-#[derive(Debug, Clone)]
-pub struct NisWindow<const N: usize> {
-    values: [f64; N],
-    next: usize,
-    filled: usize,
-    sum: f64,
-    threshold: f64,
-}
-
-impl<const N: usize> NisWindow<N> {
-    /// `sigmas` above the mean of a 3-dof chi-square averaged over `N` values.
-    pub fn new(sigmas: f64) -> Self {
-        let std_of_mean = (6.0 / N as f64).sqrt();
-        NisWindow {
-            values: [0.0; N],
-            next: 0,
-            filled: 0,
-            sum: 0.0,
-            threshold: 3.0 + sigmas * std_of_mean,
-        }
-    }
-
-    /// Adds one NIS; true if the window is full and its mean is beyond the band.
-    pub fn push(&mut self, nis: f64) -> bool {
-        if !nis.is_finite() {
-            return false;
-        }
-        self.sum += nis - self.values[self.next];
-        self.values[self.next] = nis;
-        self.next = (self.next + 1) % N;
-        self.filled = (self.filled + 1).min(N);
-        self.filled == N && self.sum / N as f64 > self.threshold
-    }
-
-    pub fn mean(&self) -> f64 {
-        if self.filled == 0 {
-            0.0
-        } else {
-            self.sum / self.filled as f64
-        }
-    }
-
-    /// Forgets everything (after a fault, so that old values do not linger).
-    pub fn clear(&mut self) {
-        *self = NisWindow::new(0.0).with_threshold(self.threshold);
-    }
-
-    fn with_threshold(mut self, threshold: f64) -> Self {
-        self.threshold = threshold;
-        self
     }
 }
 
@@ -441,13 +392,6 @@ mod tests {
             1,
             "the fourth identical value"
         );
-    }
-
-    #[test]
-    fn nis_window_flags_a_lifted_mean_only() {
-        let mut w = NisWindow::<100>::new(5.0);
-        assert!(!(0..1000).any(|i| w.push(if i % 2 == 0 { 2.0 } else { 4.0 })));
-        assert!((0..100).any(|_| w.push(6.0)));
     }
 
     #[test]

@@ -3,12 +3,14 @@
 //! the flight processes check to find faults ([`detect`]).
 pub mod assess;
 pub mod detect;
+pub mod guard;
 pub mod inject;
 pub mod payload;
 pub mod spec;
 pub mod wire;
 
-pub use detect::{Detection, Findings, InputMonitor, MonitorConfig, NisWindow, estimate_jumped};
+pub use detect::{Detection, Findings, InputMonitor, MonitorConfig, estimate_jumped};
+pub use guard::{GuardEvent, InnovationGuard};
 pub use inject::{TopicInjector, Transition};
 pub use payload::{DataLimits, DataProblem, FaultPayload};
 pub use spec::{
