@@ -164,7 +164,7 @@ pub struct FaultOutcome {
     pub envelope_sigmas: f64,
     /// Sample time from the end of the fault to recovery (see [`RECOVERED_AFTER_SAMPLES`]).
     pub recovery_s: Option<f64>,
-    /// Samples from injection to recovery without an updated estimate.
+    /// Samples from injection to recovery without an updated estimate (or not recorded).
     pub samples_lost: u64,
     pub during: ErrorStats,
     pub after: ErrorStats,
@@ -311,20 +311,21 @@ fn assess_one(
 }
 
 /// The first index at or after `from` that starts a run of [`RECOVERED_AFTER_SAMPLES`]
-/// updated estimates with every error state inside 3 sigma.
+/// recorded samples, each estimated with every error state inside `envelope` sigmas.
+/// Samples the recorder did not record neither count nor break the run (a recorder's own
+/// loss is not the pipeline's).
 fn recovered_from(timeline: &Timeline, from: u64, envelope: f64) -> Option<u64> {
-    let mut run_start = None;
-    let mut expected = from;
+    let mut run: Option<(u64, u64)> = None;
     for (&i, o) in timeline.samples.range(from..) {
-        let good = i == expected && o.updated && o.worst_sigma_ratio.is_some_and(|r| r <= envelope);
-        expected = i + 1;
+        let good = o.updated && o.worst_sigma_ratio.is_some_and(|r| r <= envelope);
         if !good {
-            run_start = None;
+            run = None;
             continue;
         }
-        let start = *run_start.get_or_insert(i);
-        if i + 1 - start >= RECOVERED_AFTER_SAMPLES {
-            return Some(start);
+        let (start, count) = run.get_or_insert((i, 0));
+        *count += 1;
+        if *count >= RECOVERED_AFTER_SAMPLES {
+            return Some(*start);
         }
     }
     None
