@@ -77,6 +77,7 @@ pub struct Simulator {
     commands: [Option<MotorCommand>; 4],
     in_force: MotorCommand,
     late_commands: u64,
+    consecutive_late: u64,
 }
 
 impl Simulator {
@@ -109,6 +110,7 @@ impl Simulator {
             commands: [None; 4],
             in_force: MotorCommand::default(),
             late_commands: 0,
+            consecutive_late: 0,
         }
     }
 
@@ -148,8 +150,20 @@ impl Simulator {
         }
         let due = index - 2;
         match self.commands[(due % 4) as usize] {
-            Some(c) if c.from_sample == due => self.in_force = c,
-            _ => self.late_commands += 1,
+            Some(c) if c.from_sample == due => {
+                self.in_force = c;
+                self.consecutive_late = 0;
+            }
+            _ => {
+                self.late_commands += 1;
+                self.consecutive_late += 1;
+                // The drive's own watchdog: one late command is held, then the platform
+                // coasts at its rate rather than accelerate on a stale command.
+                if self.consecutive_late > 1 {
+                    self.in_force.accel_a_rad_s2 = 0.0;
+                    self.in_force.accel_b_rad_s2 = 0.0;
+                }
+            }
         }
         self.in_force
     }

@@ -22,6 +22,9 @@ struct ProcessFault {
     start_s: Option<f64>,
     duration_s: f64,
     phase: Phase,
+    /// When it began, wall-clock: a hung sim stops the sample clock, so a fault also ends
+    /// after its duration in wall-clock time.
+    began: Option<std::time::Instant>,
     /// The pid a hang stopped (SIGCONT goes to that one only).
     stopped_pid: Option<u32>,
     hog: Option<Arc<AtomicBool>>,
@@ -56,6 +59,7 @@ pub struct FaultDesk {
     process_faults: Vec<ProcessFault>,
     log: Vec<EventRecord>,
     period_s: f64,
+    time_scale: f64,
     start_ns: u64,
     core_of: Vec<(&'static str, Option<usize>)>,
 }
@@ -64,6 +68,7 @@ impl FaultDesk {
     pub fn new(
         node: &IpcNode,
         period_s: f64,
+        time_scale: f64,
         core_of: Vec<(&'static str, Option<usize>)>,
     ) -> Result<FaultDesk> {
         let qos = fault_qos();
@@ -80,6 +85,7 @@ impl FaultDesk {
             process_faults: Vec::new(),
             log: Vec::new(),
             period_s,
+            time_scale,
             start_ns: 0,
             core_of,
         })
@@ -111,6 +117,7 @@ impl FaultDesk {
                 start_s: spec.start_s,
                 duration_s: spec.duration_s,
                 phase: Phase::Pending,
+                began: None,
                 stopped_pid: None,
                 hog: None,
             });
@@ -155,11 +162,17 @@ impl FaultDesk {
         let t = sample_index as f64 * self.period_s;
         let mut actions = Vec::new();
         let mut transitions = Vec::new();
+        let now = std::time::Instant::now();
+        let time_scale = self.time_scale;
         for f in &mut self.process_faults {
             let start = *f.start_s.get_or_insert(t);
-            let end = start + f.duration_s;
+            let wall_duration = std::time::Duration::from_secs_f64(f.duration_s / time_scale);
+            let over = t >= start + f.duration_s
+                || f.began
+                    .is_some_and(|b| now.duration_since(b) >= wall_duration);
             match f.phase {
                 Phase::Pending if t >= start => {
+                    f.began = Some(now);
                     f.phase = if f.kind == FaultKind::Crash {
                         Phase::Done
                     } else {
@@ -189,7 +202,7 @@ impl FaultDesk {
                         _ => {}
                     }
                 }
-                Phase::Active if t >= end => {
+                Phase::Active if over => {
                     f.phase = Phase::Done;
                     transitions.push((f.id, f.kind, fault_event::CLEARED));
                     if let Some(pid) = f.stopped_pid.take() {

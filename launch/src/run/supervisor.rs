@@ -24,6 +24,9 @@ const START_LEAD: Duration = Duration::from_millis(50);
 const RUN_MARGIN: Duration = Duration::from_secs(30);
 /// A running process silent for this long has lost its heartbeat (they come every 100 ms).
 const HEARTBEAT_TIMEOUT: Duration = Duration::from_millis(500);
+/// The recorder runs at the normal priority and flushes its files at the end: it may be
+/// starved or busy for longer without being hung.
+const RECORDER_HEARTBEAT_TIMEOUT: Duration = Duration::from_secs(5);
 
 /// How a process ended, with its last heartbeat.
 #[derive(Debug, Clone)]
@@ -184,7 +187,12 @@ impl<'n> Supervisor<'n> {
             .iter()
             .map(|p| (p.name, p.placement.core))
             .collect();
-        let faults = FaultDesk::new(node, scenario.sample_period_s(), cores)?;
+        let faults = FaultDesk::new(
+            node,
+            scenario.sample_period_s(),
+            scenario.pipeline.time_scale,
+            cores,
+        )?;
         let estimates = TopicSubscriber::new(node, topic::ESTIMATE, &qos)?;
         let bar = if quiet {
             ProgressBar::hidden()
@@ -338,7 +346,7 @@ impl<'n> Supervisor<'n> {
                 && p.exit.is_none()
                 && p.last.state == process_state::RUNNING
                 && !p.heartbeat_lost
-                && now.duration_since(p.last_heard) > HEARTBEAT_TIMEOUT
+                && now.duration_since(p.last_heard) > heartbeat_timeout(p.name)
             {
                 // The watchdog: a hung process is killed so that its restart policy applies
                 // (the sim is the hardware: it is only reported).
@@ -360,7 +368,8 @@ impl<'n> Supervisor<'n> {
             {
                 p.exit = Some(describe(exit));
                 if p.last.state != process_state::FINISHED {
-                    let index = self.last_sample_index;
+                    let index =
+                        current_index(self.last_estimate.as_deref(), self.last_sample_index);
                     self.faults.detected(p.name, Detection::ProcessExit, index);
                 }
                 if p.last.state == process_state::FINISHED {
@@ -409,11 +418,7 @@ impl<'n> Supervisor<'n> {
 
     /// Hands out live faults, applies the process faults that are due, collects events.
     fn poll_faults(&mut self) {
-        let index = self
-            .last_estimate
-            .as_ref()
-            .map_or(0, |e| e.sample_index)
-            .max(self.last_sample_index);
+        let index = current_index(self.last_estimate.as_deref(), self.last_sample_index);
         let processes = &self.processes;
         let pid_of = |name: &str| {
             processes
@@ -553,6 +558,19 @@ impl<'n> Supervisor<'n> {
             std::thread::sleep(Duration::from_millis(10));
         }
     }
+}
+
+fn heartbeat_timeout(process: &str) -> Duration {
+    if process == "recorder" {
+        RECORDER_HEARTBEAT_TIMEOUT
+    } else {
+        HEARTBEAT_TIMEOUT
+    }
+}
+
+/// The latest sample index the launcher knows of: the last estimate's or the sim's.
+fn current_index(last_estimate: Option<&EstimateMsg>, sim_index: u64) -> u64 {
+    last_estimate.map_or(0, |e| e.sample_index).max(sim_index)
 }
 
 fn describe(exit: std::process::ExitStatus) -> String {

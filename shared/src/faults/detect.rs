@@ -250,12 +250,14 @@ impl InputMonitor {
             }
         }
         self.last_receive_ns = receive_ns;
-        self.silent = false;
+        // After the run's last sample, silence is expected.
+        self.silent = message.flags() & crate::messages::flags::END_OF_RUN != 0;
         self.count(found);
         found
     }
 
-    /// Checks for silence at `now_ns`: found once per silent stretch.
+    /// Checks for silence at `now_ns`: found once per silent stretch, never after the run's
+    /// last sample.
     pub fn check_silence(&mut self, now_ns: u64) -> Findings {
         let mut found = Findings::default();
         if self.last_receive_ns > 0

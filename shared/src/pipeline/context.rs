@@ -249,8 +249,15 @@ impl ProcessContext {
     }
 
     /// Publishes a RUNNING heartbeat if the last one is older than 100 ms; also reads
-    /// control commands. Cheap to call every sample.
+    /// control commands, and applies a `slow_loop` fault on this process. Cheap to call
+    /// every sample.
     pub fn heartbeat(&mut self, progress: Progress) {
+        // Every process calls this once per sample: where a slowed loop spends its time.
+        if progress.last_sample_index != self.progress.last_sample_index {
+            self.faults
+                .borrow_mut()
+                .slow_loop(progress.last_sample_index);
+        }
         self.progress = progress;
         let now = monotonic_now_ns();
         if now.saturating_sub(self.last_heartbeat_ns) >= HEARTBEAT_PERIOD_NS {

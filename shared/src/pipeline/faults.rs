@@ -16,8 +16,9 @@ use std::rc::Rc;
 /// A detection of the same kind on the same topic within this much sample time of the last
 /// one belongs to the same episode and sends no new event.
 const EPISODE_GAP_S: f64 = 0.5;
-/// Largest plausible platform acceleration command, rad/s^2.
-const MAX_ACCEL_RAD_S2: f64 = 1000.0;
+/// Largest plausible platform acceleration command, rad/s^2 (the profile needs 0.3, the
+/// loop's start-up transient a few).
+const MAX_ACCEL_RAD_S2: f64 = 100.0;
 /// An estimate beyond this many prior sigmas is implausible.
 const ESTIMATE_SIGMAS: f64 = 20.0;
 
