@@ -27,7 +27,7 @@ pub struct CampaignArgs {
     /// How long each fault lasts, s of sample time.
     #[arg(long, default_value_t = 2.0)]
     pub fault_duration_s: f64,
-    /// Only the faults whose "<topic or process> <kind>" contains this text.
+    /// Only the faults whose "`<topic or process> <kind>`" contains this text.
     #[arg(long)]
     pub only: Option<String>,
 }

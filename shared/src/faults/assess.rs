@@ -38,7 +38,7 @@ pub struct EventRecord {
     /// "injected", "cleared" or "detected".
     pub event: String,
     pub fault_id: Option<u32>,
-    /// The process that reported it (the launcher's own: "launcher" or "launcher (<process>)").
+    /// The process that reported it (the launcher's own: `launcher` or `launcher (<process>)`).
     pub by: String,
     pub topic: Option<String>,
     /// The fault kind (injected, cleared) or the detection (detected).
@@ -162,7 +162,8 @@ pub struct FaultOutcome {
     pub response: String,
     /// The envelope the estimates had to return into, sigmas.
     pub envelope_sigmas: f64,
-    /// Sample time from the end of the fault to recovery (see [`RECOVERED_AFTER_SAMPLES`]).
+    /// Sample time from the end of the fault to recovery: the first of 100 samples in a row
+    /// estimated inside the envelope.
     pub recovery_s: Option<f64>,
     /// Samples from injection to recovery without an updated estimate (or not recorded).
     pub samples_lost: u64,
