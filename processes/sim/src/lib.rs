@@ -35,22 +35,20 @@ pub fn run() -> ExitCode {
         };
         let period_ns = ctx.wall_period_ns();
         let mut progress = Progress::default();
-        let mut last_was_late = false;
         for index in 0..=last_index {
             let deadline_ns = start_ns + index * period_ns;
             sleep_until_ns(deadline_ns);
             let woke_ns = monotonic_now_ns();
             // The actuator takes the command at the start of the interval; a late command
             // is waited for up to one period (it shows in this stage's latency), then the
-            // last one is held and counted late. After a late one it is not waited for: a
-            // silent motor must not slow the hardware down. Implausible commands are never
-            // applied.
-            let patience_ns = woke_ns + if last_was_late { 0 } else { period_ns };
+            // last one is held and counted late. Implausible commands are never applied.
+            let patience_ns = woke_ns + period_ns;
             loop {
                 while let Some(c) = commands.try_take()? {
                     let findings = monitor.observe(&c, monotonic_now_ns());
                     ctx.report(Some(FaultTopic::MotorCommand), findings, index);
-                    if findings.usable() {
+                    // Commands are kept by the sample they answer: their order does not matter.
+                    if findings.values_usable() {
                         sim.submit_command(MotorCommand {
                             from_sample: c.from_sample,
                             accel_a_rad_s2: c.accel_a_rad_s2,
@@ -60,7 +58,6 @@ pub fn run() -> ExitCode {
                 }
                 let now_ns = monotonic_now_ns();
                 if sim.has_due_command() || now_ns >= patience_ns {
-                    last_was_late = !sim.has_due_command();
                     break;
                 }
                 // Sleep on the command topic: the motor may share this core.
