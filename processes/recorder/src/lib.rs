@@ -111,12 +111,12 @@ struct Inputs {
 impl Inputs {
     fn subscribe(ctx: &ProcessContext) -> Result<Inputs, IpcError> {
         Ok(Inputs {
-            device_frame: ctx.subscriber(topic::DEVICE_FRAME)?,
-            truth: ctx.subscriber(topic::TRUTH)?,
-            sensor_sample: ctx.subscriber(topic::SENSOR_SAMPLE)?,
-            motor_command: ctx.subscriber(topic::MOTOR_COMMAND)?,
-            estimate: ctx.subscriber(topic::ESTIMATE)?,
-            attitude: ctx.subscriber(topic::ATTITUDE)?,
+            device_frame: ctx.lagging_subscriber(topic::DEVICE_FRAME)?,
+            truth: ctx.lagging_subscriber(topic::TRUTH)?,
+            sensor_sample: ctx.lagging_subscriber(topic::SENSOR_SAMPLE)?,
+            motor_command: ctx.lagging_subscriber(topic::MOTOR_COMMAND)?,
+            estimate: ctx.lagging_subscriber(topic::ESTIMATE)?,
+            attitude: ctx.lagging_subscriber(topic::ATTITUDE)?,
         })
     }
 

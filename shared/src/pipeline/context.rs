@@ -23,15 +23,21 @@ const HEARTBEAT_PERIOD_NS: u64 = 100_000_000;
 /// After finishing, a process waits this long for the launcher's shutdown before leaving.
 const LINGER: Duration = Duration::from_secs(10);
 
-/// One QoS for every topic of the pipeline (every participant must agree on it): a queue of
-/// 256 samples absorbs a quarter second of stall at 1 kHz before the oldest are dropped.
+/// One QoS for every topic of the pipeline (every participant must agree on it): a flight
+/// process's queue of 256 samples absorbs a quarter second of stall at 1 kHz before the
+/// oldest are dropped; the recorder, which runs off the real-time priorities, may queue
+/// [`RECORDER_BUFFER`].
 pub fn pipeline_qos() -> TopicQos {
     TopicQos {
         subscriber_buffer: 256,
-        max_subscriber_buffer: 256,
+        max_subscriber_buffer: RECORDER_BUFFER,
         ..TopicQos::default()
     }
 }
+
+/// The recorder's queue per topic: a second at 1 kHz (200 ms at 5x) of being starved by the
+/// real-time processes on its core before it loses anything.
+pub const RECORDER_BUFFER: usize = 1024;
 
 /// What a process's counters report in its heartbeats.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -181,6 +187,18 @@ impl ProcessContext {
 
     pub fn subscriber<T: Message>(&self, topic: &str) -> Result<TopicSubscriber<T>, IpcError> {
         TopicSubscriber::new(&self.node, topic, &pipeline_qos())
+    }
+
+    /// A subscriber with the recorder's long queue ([`RECORDER_BUFFER`]).
+    pub fn lagging_subscriber<T: Message>(
+        &self,
+        topic: &str,
+    ) -> Result<TopicSubscriber<T>, IpcError> {
+        let qos = TopicQos {
+            subscriber_buffer: RECORDER_BUFFER,
+            ..pipeline_qos()
+        };
+        TopicSubscriber::new(&self.node, topic, &qos)
     }
 
     pub fn wake_mode(&self) -> WakeMode {
