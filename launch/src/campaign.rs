@@ -3,7 +3,7 @@
 
 use crate::common::{ScenarioArgs, table, write_file};
 use crate::run::{Output, execute};
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
 use dual_imu::faults::assess::FaultOutcome;
 use dual_imu::faults::{FaultKind, FaultSpec, FaultTopic, PROCESS_NAMES};
@@ -27,6 +27,10 @@ pub struct CampaignArgs {
     /// How long each fault lasts, s of sample time.
     #[arg(long, default_value_t = 2.0)]
     pub fault_duration_s: f64,
+    /// Keep each run's `recorder_log.bin` (about 120 MB per run: the full estimate of every
+    /// sample); by default it is deleted once the run's report is written.
+    #[arg(long)]
+    pub keep_logs: bool,
     /// Only the faults whose "`<topic or process> <kind>`" contains this text.
     #[arg(long)]
     pub only: Option<String>,
@@ -109,9 +113,21 @@ pub fn run(args: &CampaignArgs) -> Result<bool> {
             chosen.len(),
             started.elapsed().as_secs_f64()
         );
-        execute(&scenario, &dir, Output::Silent)
-            .with_context(|| format!("running the campaign's {label}"))?;
-        rows.push(read_row(&label, &dir));
+        // One run that cannot even start is reported in its row; the campaign goes on.
+        match execute(&scenario, &dir, Output::Silent) {
+            Ok(_) => {
+                rows.push(read_row(&label, &dir));
+                if !args.keep_logs {
+                    remove_logs(&dir);
+                }
+            }
+            Err(e) => rows.push(CampaignRow {
+                fault: label.clone(),
+                run_dir: dir.clone(),
+                ending: format!("error: {e:#}"),
+                outcome: None,
+            }),
+        }
     }
     let text = render(&rows);
     println!("{text}");
@@ -127,6 +143,19 @@ pub fn run(args: &CampaignArgs) -> Result<bool> {
         root.display()
     );
     Ok(rows.iter().all(|r| r.outcome.is_some()))
+}
+
+/// Deletes the run's recorder logs (its report, CSVs and JSON stay).
+fn remove_logs(dir: &Path) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        if name.to_string_lossy().starts_with("recorder_log.bin") {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
 }
 
 fn read_row(label: &str, dir: &Path) -> CampaignRow {

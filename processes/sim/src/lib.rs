@@ -35,14 +35,17 @@ pub fn run() -> ExitCode {
         };
         let period_ns = ctx.wall_period_ns();
         let mut progress = Progress::default();
+        let mut last_was_late = false;
         for index in 0..=last_index {
             let deadline_ns = start_ns + index * period_ns;
             sleep_until_ns(deadline_ns);
             let woke_ns = monotonic_now_ns();
             // The actuator takes the command at the start of the interval; a late command
             // is waited for up to one period (it shows in this stage's latency), then the
-            // last one is held and counted late. Implausible commands are never applied.
-            let patience_ns = woke_ns + period_ns;
+            // last one is held and counted late. After a late one it is not waited for: a
+            // silent motor must not slow the hardware down (a sim that falls behind catches
+            // up in a burst that starves its core). Implausible commands are never applied.
+            let patience_ns = woke_ns + if last_was_late { 0 } else { period_ns };
             loop {
                 while let Some(c) = commands.try_take()? {
                     let findings = monitor.observe(&c, monotonic_now_ns());
@@ -58,6 +61,7 @@ pub fn run() -> ExitCode {
                 }
                 let now_ns = monotonic_now_ns();
                 if sim.has_due_command() || now_ns >= patience_ns {
+                    last_was_late = !sim.has_due_command();
                     break;
                 }
                 // Sleep on the command topic: the motor may share this core.
