@@ -2,6 +2,7 @@
 //! process, each in its own sped-up run of the scenario, and one table of what happened.
 
 use crate::common::{ScenarioArgs, table, write_file};
+use crate::run::fault_report::{COLUMNS, cells};
 use crate::run::{Output, execute};
 use anyhow::Result;
 use clap::Args;
@@ -178,58 +179,17 @@ fn read_row(label: &str, dir: &Path) -> CampaignRow {
     }
 }
 
-fn opt(v: Option<f64>, digits: usize) -> String {
-    v.map_or("-".into(), |v| format!("{v:.digits$}"))
-}
-
 fn render(rows: &[CampaignRow]) -> String {
-    let mut out = vec![
-        [
-            "fault",
-            "run",
-            "first detected by",
-            "after ms",
-            "response",
-            "recovery s",
-            "lost",
-            "sigma during/after",
-            "att. mrad during/after",
-        ]
-        .map(String::from)
-        .to_vec(),
-    ];
+    let mut header = vec!["fault".to_string(), "run".to_string()];
+    header.extend(COLUMNS.map(String::from));
+    let mut out = vec![header];
     for r in rows {
-        let run = if r.ending == "completed" {
-            "completed".to_string()
-        } else {
-            r.ending.clone()
-        };
-        let Some(o) = &r.outcome else {
-            out.push(vec![r.fault.clone(), run, "no report".into()]);
-            continue;
-        };
-        out.push(vec![
-            r.fault.clone(),
-            run,
-            o.detected_by
-                .clone()
-                .unwrap_or_else(|| "NOT DETECTED".into()),
-            opt(o.detection_latency_ms, 1),
-            o.response.clone(),
-            o.recovery_s
-                .map_or("not recovered".into(), |v| format!("{v:.2}")),
-            o.samples_lost.to_string(),
-            format!(
-                "{}/{}",
-                opt(o.during.worst_sigma_ratio, 1),
-                opt(o.after.worst_sigma_ratio, 1)
-            ),
-            format!(
-                "{}/{}",
-                opt(o.during.worst_attitude_error_mrad, 1),
-                opt(o.after.worst_attitude_error_mrad, 1)
-            ),
-        ]);
+        let mut row = vec![r.fault.clone(), r.ending.clone()];
+        match &r.outcome {
+            Some(o) => row.extend(cells(o)),
+            None => row.push("no report".into()),
+        }
+        out.push(row);
     }
     table(&out)
 }

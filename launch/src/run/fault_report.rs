@@ -71,46 +71,50 @@ fn opt(v: Option<f64>, digits: usize) -> String {
     v.map_or("-".into(), |v| format!("{v:.digits$}"))
 }
 
+/// The columns after a fault's name and its run's ending.
+pub const COLUMNS: [&str; 7] = [
+    "first detected by",
+    "after ms",
+    "response",
+    "recovery s",
+    "lost",
+    "sigma during/after",
+    "att. mrad during/after",
+];
+
+/// One outcome's cells under [`COLUMNS`].
+pub fn cells(o: &FaultOutcome) -> Vec<String> {
+    vec![
+        o.detected_by
+            .clone()
+            .unwrap_or_else(|| "NOT DETECTED".into()),
+        opt(o.detection_latency_ms, 1),
+        o.response.clone(),
+        o.recovery_s
+            .map_or("not recovered".into(), |r| format!("{r:.2}")),
+        o.samples_lost.to_string(),
+        format!(
+            "{}/{}",
+            opt(o.during.worst_sigma_ratio, 1),
+            opt(o.after.worst_sigma_ratio, 1)
+        ),
+        format!(
+            "{}/{}",
+            opt(o.during.worst_attitude_error_mrad, 2),
+            opt(o.after.worst_attitude_error_mrad, 2)
+        ),
+    ]
+}
+
 /// The table of [`FaultOutcome`]s.
 pub fn render(outcomes: &[FaultOutcome]) -> String {
-    let mut rows = vec![
-        [
-            "fault",
-            "at s",
-            "first detected by",
-            "after ms",
-            "response",
-            "recovery s",
-            "lost",
-            "sigma during/after",
-            "att. mrad during/after",
-        ]
-        .map(String::from)
-        .to_vec(),
-    ];
+    let mut header = vec!["fault".to_string(), "at s".to_string()];
+    header.extend(COLUMNS.map(String::from));
+    let mut rows = vec![header];
     for o in outcomes {
-        rows.push(vec![
-            format!("{} {}", o.target, o.kind),
-            opt(o.injected_s, 2),
-            o.detected_by
-                .clone()
-                .unwrap_or_else(|| "NOT DETECTED".into()),
-            opt(o.detection_latency_ms, 1),
-            o.response.clone(),
-            o.recovery_s
-                .map_or("not recovered".into(), |r| format!("{r:.2}")),
-            o.samples_lost.to_string(),
-            format!(
-                "{}/{}",
-                opt(o.during.worst_sigma_ratio, 1),
-                opt(o.after.worst_sigma_ratio, 1)
-            ),
-            format!(
-                "{}/{}",
-                opt(o.during.worst_attitude_error_mrad, 2),
-                opt(o.after.worst_attitude_error_mrad, 2)
-            ),
-        ]);
+        let mut row = vec![format!("{} {}", o.target, o.kind), opt(o.injected_s, 2)];
+        row.extend(cells(o));
+        rows.push(row);
     }
     table(&rows)
 }

@@ -8,14 +8,7 @@
 use std::process::ExitCode;
 
 /// Start order: consumers before producers, so nothing is published before it is heard.
-pub const PROCESSES: [&str; 6] = [
-    "recorder",
-    "attitude",
-    "filter",
-    "motor",
-    "acquisition",
-    "sim",
-];
+pub const PROCESSES: [&str; 6] = dual_imu::faults::PROCESS_NAMES;
 
 /// Runs the process `name` in this OS process (the hidden `dimu process` subcommand).
 pub fn run_process_by_name(name: &str) -> ExitCode {
