@@ -132,43 +132,31 @@ fn sensor_in_range(gyros: [&[f64; 3]; 2], encoders: [f64; 2], limits: &DataLimit
         && encoders.iter().all(|e| e.abs() <= limits.max_angle_rad)
 }
 
-impl FaultPayload for DeviceFrame {
-    indexed!();
-    fn for_each_value(&mut self, visit: &mut dyn FnMut(&mut f64)) {
-        self.gyro_a_rad_s.iter_mut().for_each(&mut *visit);
-        self.gyro_b_rad_s.iter_mut().for_each(&mut *visit);
-        visit(&mut self.encoder_a_rad);
-        visit(&mut self.encoder_b_rad);
-    }
-    fn make_wrong(&mut self, params: &FaultParams) {
-        self.gyro_a_rad_s
-            .iter_mut()
-            .for_each(|w| *w += params.bias_rad_s);
-    }
-    fn in_range(&self, limits: &DataLimits) -> bool {
-        let encoders = [self.encoder_a_rad, self.encoder_b_rad];
-        sensor_in_range([&self.gyro_a_rad_s, &self.gyro_b_rad_s], encoders, limits)
-    }
+/// Device frames and sensor samples carry the same readings in the same fields.
+macro_rules! sensor_payload {
+    ($($t:ty),*) => {$(
+        impl FaultPayload for $t {
+            indexed!();
+            fn for_each_value(&mut self, visit: &mut dyn FnMut(&mut f64)) {
+                self.gyro_a_rad_s.iter_mut().for_each(&mut *visit);
+                self.gyro_b_rad_s.iter_mut().for_each(&mut *visit);
+                visit(&mut self.encoder_a_rad);
+                visit(&mut self.encoder_b_rad);
+            }
+            fn make_wrong(&mut self, params: &FaultParams) {
+                self.gyro_a_rad_s
+                    .iter_mut()
+                    .for_each(|w| *w += params.bias_rad_s);
+            }
+            fn in_range(&self, limits: &DataLimits) -> bool {
+                let encoders = [self.encoder_a_rad, self.encoder_b_rad];
+                sensor_in_range([&self.gyro_a_rad_s, &self.gyro_b_rad_s], encoders, limits)
+            }
+        }
+    )*};
 }
 
-impl FaultPayload for SensorSampleMsg {
-    indexed!();
-    fn for_each_value(&mut self, visit: &mut dyn FnMut(&mut f64)) {
-        self.gyro_a_rad_s.iter_mut().for_each(&mut *visit);
-        self.gyro_b_rad_s.iter_mut().for_each(&mut *visit);
-        visit(&mut self.encoder_a_rad);
-        visit(&mut self.encoder_b_rad);
-    }
-    fn make_wrong(&mut self, params: &FaultParams) {
-        self.gyro_a_rad_s
-            .iter_mut()
-            .for_each(|w| *w += params.bias_rad_s);
-    }
-    fn in_range(&self, limits: &DataLimits) -> bool {
-        let encoders = [self.encoder_a_rad, self.encoder_b_rad];
-        sensor_in_range([&self.gyro_a_rad_s, &self.gyro_b_rad_s], encoders, limits)
-    }
-}
+sensor_payload!(DeviceFrame, SensorSampleMsg);
 
 impl FaultPayload for MotorCommandMsg {
     fn sample_index(&self) -> u64 {
