@@ -46,8 +46,9 @@ pub struct FilterSettings {
     pub encoder_variance_rad2: f64,
     /// Prior one-sigma of the 25 error states, in state order.
     pub prior_sigma: [f64; ERROR_STATE_COUNT],
-    /// Process noise added to each bias state per step (Gauss-Markov drift), (rad/s)^2.
-    pub bias_variance_per_step: f64,
+    /// Growth rate of each bias state's variance (Gauss-Markov drift), (rad/s)^2 per second;
+    /// a step adds this times its interval.
+    pub bias_variance_rate_rad2_s3: f64,
     /// NIS above which an innovation is refused; 0 disables the gate.
     pub gate_nis: f64,
     pub regressor_window: usize,
@@ -103,7 +104,7 @@ impl FilterSettings {
             gyro_sigma_rad_s: arw_to_sample_sigma_rad_s(arw, s.run.sample_rate_hz),
             encoder_variance_rad2: encoder_sigma * encoder_sigma + quantisation,
             prior_sigma,
-            bias_variance_per_step: 2.0 * instability * instability * dt
+            bias_variance_rate_rad2_s3: 2.0 * instability * instability
                 / s.gyro.bias_correlation_time_s,
             gate_nis: f.gate_nis,
             regressor_window: f.regressor_window,
@@ -426,7 +427,7 @@ impl ModulationFilter {
             return Ok(self.anchor(sample));
         }
         let model = self
-            .step_model(&last, sample)
+            .step_model(&last, sample, dt)
             .ok_or(Refusal::SingularCompensation { index })?;
         self.predictor_a.push(&sample.gyro_a_rad_s);
         self.predictor_b.push(&sample.gyro_b_rad_s);
@@ -481,7 +482,9 @@ impl ModulationFilter {
 
     /// Compensated rates, innovation, Jacobians and noise for the step from the previous
     /// sample's time to this one's. None if the estimated sensor model is singular.
-    fn step_model(&self, last: &LastSample, sample: &SensorSample) -> Option<StepModel> {
+    /// The linearised step over the interval `dt` (s) from `last` to `sample`: Q and S are
+    /// formed with the same interval as Phi.
+    fn step_model(&self, last: &LastSample, sample: &SensorSample, dt: f64) -> Option<StepModel> {
         let sg = self.settings.gyro_sigma_rad_s;
         let var_enc = self.settings.encoder_variance_rad2;
         // Rotate the interval's mean rate with the interval's midpoint angle (model.md 5).
@@ -530,7 +533,6 @@ impl ModulationFilter {
         let half = var_enc / 2.0;
         let sigma_n: Mat3 = Mat3::identity() * (2.0 * sg * sg)
             + (alpha * alpha.transpose() + beta * beta.transpose()) * half;
-        let dt = self.settings.sample_period_s;
         let mut q_phi = Matrix3::zeros();
         q_phi[(0, 0)] = dt * dt * sigma_n[(1, 1)];
         q_phi[(0, 1)] = -dt * dt * sigma_n[(0, 1)];
@@ -644,9 +646,10 @@ impl ModulationFilter {
         p[(0, 1)] += c01 + m.q_phi[(0, 1)];
         p[(1, 0)] += c01 + m.q_phi[(1, 0)];
         p[(1, 1)] += c11 + m.q_phi[(1, 1)];
-        if self.settings.bias_variance_per_step > 0.0 {
+        let bias_variance = self.settings.bias_variance_rate_rad2_s3 * dt;
+        if bias_variance > 0.0 {
             for i in (EPS_A..EPS_A + 3).chain(EPS_B..EPS_B + 3) {
-                p[(i, i)] += self.settings.bias_variance_per_step;
+                p[(i, i)] += bias_variance;
             }
         }
 

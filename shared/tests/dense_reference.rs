@@ -11,6 +11,7 @@ use common::{DenseDynamicFilter, DenseStaticFilter, scenario_samples};
 use dual_imu::filter::{FilterSettings, ModulationFilter, StepOutcome};
 use dual_imu::offline::OfflineRun;
 use dual_imu::scenario::Scenario;
+use dual_imu::simulator::SensorSample;
 use dual_imu::state::{STATE_COUNT, StateMatrix, StateVector};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -62,21 +63,36 @@ impl Worst {
     }
 }
 
-/// Runs the scenario through the structured filter (inside `OfflineRun`) and both dense
-/// references on the same samples; checks every step. Returns the outcome counts and the
-/// worst differences of each reference.
+/// Runs the scenario's samples through the structured filter and both dense references;
+/// checks every step. Returns the outcome counts and the worst differences of each reference.
 fn run_in_lockstep(scenario: &Scenario) -> ([u64; 4], Worst, Worst) {
-    let settings = FilterSettings::from_scenario(scenario);
+    let samples = scenario_samples(scenario, scenario.sample_count() + 1);
+    let (outcomes, dynamic, fixed, structured) =
+        samples_in_lockstep(FilterSettings::from_scenario(scenario), &samples);
     let mut run = OfflineRun::new(scenario);
+    while run.next_step().is_some() {}
+    assert_eq!(
+        (structured.state(), structured.counters()),
+        (run.filter().state(), run.filter().counters()),
+        "the structured filter fed the samples by hand is not the offline run's"
+    );
+    (outcomes, dynamic, fixed)
+}
+
+/// The structured filter and both dense references on `samples`, compared at every step.
+fn samples_in_lockstep(
+    settings: FilterSettings,
+    samples: &[SensorSample],
+) -> ([u64; 4], Worst, Worst, ModulationFilter) {
+    let mut structured = ModulationFilter::new(settings.clone());
     let mut dynamic = DenseDynamicFilter::new(settings.clone());
     let mut fixed = DenseStaticFilter::new(settings);
     let (mut worst_dynamic, mut worst_static) = (Worst::default(), Worst::default());
     let mut outcomes = [0u64; 4];
-    while let Some(step) = run.next_step() {
-        let index = step.sample.index;
-        let report = step
-            .report
-            .as_ref()
+    for sample in samples {
+        let index = sample.index;
+        let report = structured
+            .process(sample)
             .unwrap_or_else(|r| panic!("structured filter refused a sample: {r}"));
         outcomes[match report.outcome {
             StepOutcome::Initialised => 0,
@@ -84,10 +100,10 @@ fn run_in_lockstep(scenario: &Scenario) -> ([u64; 4], Worst, Worst) {
             StepOutcome::Gated => 2,
             StepOutcome::Reanchored => 3,
         }] += 1;
-        let (x, p) = (step.filter.state(), step.filter.covariance());
+        let (x, p) = (structured.state(), structured.covariance());
         for (name, result, worst) in [
-            ("dynamic", dynamic.process(step.sample), &mut worst_dynamic),
-            ("static", fixed.process(step.sample), &mut worst_static),
+            ("dynamic", dynamic.process(sample), &mut worst_dynamic),
+            ("static", fixed.process(sample), &mut worst_static),
         ] {
             let reference = result.unwrap_or_else(|r| panic!("{name} reference refused: {r}"));
             assert_eq!(
@@ -116,9 +132,9 @@ fn run_in_lockstep(scenario: &Scenario) -> ([u64; 4], Worst, Worst) {
              dynamic {worst_dynamic:?}\nstatic {worst_static:?}"
         );
     }
-    assert_eq!(dynamic.counters(), run.filter().counters());
-    assert_eq!(fixed.counters(), run.filter().counters());
-    (outcomes, worst_dynamic, worst_static)
+    assert_eq!(dynamic.counters(), structured.counters());
+    assert_eq!(fixed.counters(), structured.counters());
+    (outcomes, worst_dynamic, worst_static, structured)
 }
 
 #[test]
@@ -150,7 +166,7 @@ fn dense_references_agree_on_gated_reanchored_and_drifting_steps() {
         ],
     )
     .unwrap();
-    assert!(FilterSettings::from_scenario(&scenario).bias_variance_per_step > 0.0);
+    assert!(FilterSettings::from_scenario(&scenario).bias_variance_rate_rad2_s3 > 0.0);
     let (outcomes, dynamic, fixed) = run_in_lockstep(&scenario);
     println!("outcomes [initialised, updated, gated, reanchored] = {outcomes:?}");
     println!("dense dynamic, worst over the run: {dynamic:?}");
@@ -237,4 +253,46 @@ fn structured_step_does_not_allocate() {
     assert_eq!(per_step[0], 0, "the structured step allocated");
     assert_eq!(per_step[1], 0, "the dense static step allocated");
     assert!(per_step[2] > 0, "the counter does not see the heap");
+}
+
+/// Sample intervals that are not the nominal period (a sensor clock that jitters by up to
+/// 40 %): the dense references form Q = Gamma W Gamma^T and S = Gamma W D^T from the interval
+/// itself, so the structured filter agrees only if its Q, S and bias drift use the same
+/// interval as its Phi.
+#[test]
+fn dense_references_agree_when_the_sample_interval_varies() {
+    let scenario = Scenario::load(
+        None,
+        &[
+            "run.duration_s=3".into(),
+            "gyro.bias_instability_deg_h=5".into(),
+        ],
+    )
+    .unwrap();
+    let period_s = scenario.sample_period_s();
+    let mut samples = scenario_samples(&scenario, scenario.sample_count() + 1);
+    for s in &mut samples {
+        // Deterministic, bounded and never reordering: within +-0.2 periods of the nominal
+        // time, so each interval is 0.6 to 1.4 periods.
+        s.time_s = s.index as f64 * period_s + 0.2 * period_s * (s.index as f64 * 2.0).sin();
+    }
+    let intervals: Vec<f64> = samples
+        .windows(2)
+        .map(|w| w[1].time_s - w[0].time_s)
+        .collect();
+    let spread = intervals
+        .iter()
+        .fold(0.0_f64, |m, dt| m.max((dt - period_s).abs()));
+    assert!(
+        spread > 0.3 * period_s,
+        "the intervals hardly vary: {spread}"
+    );
+    let (outcomes, dynamic, fixed, _) =
+        samples_in_lockstep(FilterSettings::from_scenario(&scenario), &samples);
+    println!("outcomes {outcomes:?}\ndynamic {dynamic:?}\nstatic {fixed:?}");
+    assert_eq!(
+        outcomes[3], 0,
+        "an irregular interval re-anchored: {outcomes:?}"
+    );
+    assert_eq!(outcomes[1] as usize, samples.len() - 1);
 }

@@ -383,7 +383,6 @@ impl DenseAlgebra for DynamicAlgebra {
 
     fn apply(&mut self, m: &DenseModel, settings: &FilterSettings, dt: f64) -> Applied {
         let n = STATE_COUNT;
-        let dt_noise = settings.sample_period_s;
         let mut phi = DMatrix::<f64>::identity(n, n);
         let mut h = DMatrix::<f64>::zeros(3, n);
         for j in 0..ERROR_STATE_COUNT {
@@ -396,8 +395,8 @@ impl DenseAlgebra for DynamicAlgebra {
         let mut gamma = DMatrix::<f64>::zeros(n, NOISE_COUNT);
         let mut d = DMatrix::<f64>::zeros(3, NOISE_COUNT);
         for j in 0..NOISE_COUNT {
-            gamma[(PHI_A, j)] = -dt_noise * m.g[(1, j)];
-            gamma[(PHI_B, j)] = dt_noise * m.g[(0, j)];
+            gamma[(PHI_A, j)] = -dt * m.g[(1, j)];
+            gamma[(PHI_B, j)] = dt * m.g[(0, j)];
             d[(2, j)] = m.g[(2, j)];
         }
         d[(0, MID_A)] = 1.0;
@@ -407,9 +406,10 @@ impl DenseAlgebra for DynamicAlgebra {
         let w = DMatrix::from_diagonal(&DVector::from_column_slice(m.w.as_slice()));
 
         let mut q = &gamma * &w * gamma.transpose();
-        if settings.bias_variance_per_step > 0.0 {
+        let bias_variance = settings.bias_variance_rate_rad2_s3 * dt;
+        if bias_variance > 0.0 {
             for i in bias_states() {
-                q[(i, i)] += settings.bias_variance_per_step;
+                q[(i, i)] += bias_variance;
             }
         }
         let r = &d * &w * d.transpose();
@@ -482,7 +482,6 @@ impl DenseAlgebra for StaticAlgebra {
 
     fn apply(&mut self, m: &DenseModel, settings: &FilterSettings, dt: f64) -> Applied {
         const N: usize = STATE_COUNT;
-        let dt_noise = settings.sample_period_s;
         let mut phi = SMatrix::<f64, N, N>::identity();
         let mut h = SMatrix::<f64, 3, N>::zeros();
         for j in 0..ERROR_STATE_COUNT {
@@ -495,8 +494,8 @@ impl DenseAlgebra for StaticAlgebra {
         let mut gamma = SMatrix::<f64, N, NOISE_COUNT>::zeros();
         let mut d = SMatrix::<f64, 3, NOISE_COUNT>::zeros();
         for j in 0..NOISE_COUNT {
-            gamma[(PHI_A, j)] = -dt_noise * m.g[(1, j)];
-            gamma[(PHI_B, j)] = dt_noise * m.g[(0, j)];
+            gamma[(PHI_A, j)] = -dt * m.g[(1, j)];
+            gamma[(PHI_B, j)] = dt * m.g[(0, j)];
             d[(2, j)] = m.g[(2, j)];
         }
         d[(0, MID_A)] = 1.0;
@@ -506,9 +505,10 @@ impl DenseAlgebra for StaticAlgebra {
         let w = SMatrix::<f64, NOISE_COUNT, NOISE_COUNT>::from_diagonal(&m.w);
 
         let mut q = gamma * w * gamma.transpose();
-        if settings.bias_variance_per_step > 0.0 {
+        let bias_variance = settings.bias_variance_rate_rad2_s3 * dt;
+        if bias_variance > 0.0 {
             for i in bias_states() {
-                q[(i, i)] += settings.bias_variance_per_step;
+                q[(i, i)] += bias_variance;
             }
         }
         let r = d * w * d.transpose();
