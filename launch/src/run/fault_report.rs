@@ -55,13 +55,15 @@ fn read_timeline(dir: &Path, period_s: f64) -> Timeline {
                     match record {
                         Ok(r) => timeline.add(&r),
                         Err(e) => {
-                            eprintln!("warning: {e} (the fault report uses what came before)");
+                            dual_imu::log_line!(
+                                "warning: {e} (the fault report uses what came before)"
+                            );
                             break;
                         }
                     }
                 }
             }
-            Err(e) => eprintln!("warning: {e}"),
+            Err(e) => dual_imu::log_line!("warning: {e}"),
         }
     }
     timeline

@@ -140,16 +140,16 @@ impl FaultDesk {
         while let Ok(Some(request)) = self.requests.try_take() {
             match wire::from_message(&request) {
                 Ok(spec) => {
-                    eprintln!(
+                    dual_imu::log_line!(
                         "launcher: live fault: {} {}",
                         spec.target(),
                         spec.kind.name()
                     );
                     if let Err(e) = self.add(spec, "live") {
-                        eprintln!("launcher: warning: live fault not injected: {e:#}");
+                        dual_imu::log_line!("launcher: warning: live fault not injected: {e:#}");
                     }
                 }
-                Err(e) => eprintln!("launcher: warning: fault request refused: {e}"),
+                Err(e) => dual_imu::log_line!("launcher: warning: fault request refused: {e}"),
             }
         }
         for i in 0..self.events.len() {
@@ -249,7 +249,7 @@ impl FaultDesk {
                 spec.start_s = Some(injected.time_s);
             }
             if let Err(e) = self.commands.publish(wire::to_message(f.id, &spec)) {
-                eprintln!("launcher: warning: fault {} not sent again: {e}", f.id);
+                dual_imu::log_line!("launcher: warning: fault {} not sent again: {e}", f.id);
             }
         }
     }

@@ -20,7 +20,7 @@ pub fn run_process_by_name(name: &str) -> ExitCode {
         "attitude" => dimu_attitude::run(),
         "recorder" => dimu_recorder::run(),
         other => {
-            eprintln!(
+            dual_imu::log_line!(
                 "error: no pipeline process is called `{other}` (known: {})",
                 PROCESSES.join(", ")
             );

@@ -38,7 +38,7 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         &estimates_svg,
         "Pipeline: estimate error inside +-3 sigma",
     ) {
-        eprintln!("warning: no estimate plot: {e:#}");
+        dual_imu::log_line!("warning: no estimate plot: {e:#}");
     }
 
     let ending = match inputs.ending {
@@ -72,7 +72,7 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
     let estimates_lost = recorder.as_ref().is_none_or(estimates_incomplete);
     let faults = super::fault_report::outcomes(inputs.dir, inputs.scenario, inputs.restarts)
         .unwrap_or_else(|e| {
-            eprintln!("warning: no fault report: {e:#}");
+            dual_imu::log_line!("warning: no fault report: {e:#}");
             Vec::new()
         });
     let injected = !faults.is_empty();
@@ -191,7 +191,7 @@ fn read_stages(dir: &Path) -> Vec<(String, StageSummary)> {
             match read_summary(e.path()) {
                 Ok(s) => Some((name, s)),
                 Err(err) => {
-                    eprintln!("warning: {err}");
+                    dual_imu::log_line!("warning: {err}");
                     None
                 }
             }

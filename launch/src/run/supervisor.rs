@@ -355,7 +355,7 @@ impl<'n> Supervisor<'n> {
                 self.faults
                     .detected(p.name, Detection::HeartbeatLost, index);
                 if p.name != "sim" && p.placement.restart != RestartPolicy::Never {
-                    eprintln!(
+                    dual_imu::log_line!(
                         "launcher: {} lost its heartbeat: killed to restart it",
                         p.name
                     );
@@ -454,7 +454,7 @@ impl<'n> Supervisor<'n> {
                     (process, pid, libc::SIGCONT)
                 }
             };
-            eprintln!("launcher: fault: signal {signal} to {name} (pid {pid})");
+            dual_imu::log_line!("launcher: fault: signal {signal} to {name} (pid {pid})");
             // SAFETY: kill(2) on our own child's pid.
             unsafe { libc::kill(pid as libc::pid_t, signal) };
         }
@@ -466,7 +466,7 @@ impl<'n> Supervisor<'n> {
         self.apply(&actions);
         self.poll_faults();
         if let Err(e) = self.faults.write(&self.dir) {
-            eprintln!("warning: {e:#}");
+            dual_imu::log_line!("warning: {e:#}");
         }
     }
 

@@ -29,7 +29,7 @@ pub fn run() -> ExitCode {
         let mut filter = match &ctx.args.resume {
             Some(path) => {
                 let (index, x, p) = ResumePoint::read(path)?;
-                eprintln!("filter: resuming from the estimate of sample {index}");
+                dual_imu::log_line!("filter: resuming from the estimate of sample {index}");
                 ModulationFilter::resume(settings, x, p)
             }
             None => ModulationFilter::new(settings),

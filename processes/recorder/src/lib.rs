@@ -85,7 +85,7 @@ pub fn run() -> ExitCode {
         let progress = intake.progress(&inputs);
         let stats = intake.stats(&inputs, stop);
         let summary = intake.queue.finish(stats)?;
-        eprintln!(
+        dual_imu::log_line!(
             "recorder: {:?}: {} records, {} estimates (fingerprint {}), {} dropped by the recorder",
             summary.stop_reason,
             summary.files.log_records,

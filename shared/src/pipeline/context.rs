@@ -92,7 +92,7 @@ pub fn run_process(
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("{name}: error: {e}");
+            crate::log_line!("{name}: error: {e}");
             ExitCode::FAILURE
         }
     }
@@ -114,13 +114,13 @@ impl ProcessContext {
             lock_memory: scenario.pipeline.lock_memory && placement.fifo_priority > 0,
         });
         for warning in &rt.warnings {
-            eprintln!("{name}: warning: {warning}");
+            crate::log_line!("{name}: warning: {warning}");
         }
         if placement.busy_poll
             && placement.fifo_priority > 0
             && let Some(ms) = crate::rt::rt_throttling_ms_per_s()
         {
-            eprintln!(
+            crate::log_line!(
                 "{name}: warning: busy-polling at SCHED_FIFO: the kernel's RT throttling stops this \
                  process for {ms:.0} ms every second (set /proc/sys/kernel/sched_rt_runtime_us to -1, \
                  or give it fifo_priority = 0)"
@@ -230,7 +230,7 @@ impl ProcessContext {
         if let Err(e) =
             std::fs::create_dir_all(&dir).and_then(|_| latency.write_files(&dir, self.name, stage))
         {
-            eprintln!(
+            crate::log_line!(
                 "{}: warning: latency files for stage {stage} not written to {}: {e}",
                 self.name,
                 dir.display()
@@ -352,7 +352,7 @@ impl ProcessContext {
             ..Default::default()
         };
         if let Err(e) = self.status.publish(status) {
-            eprintln!("{}: warning: status not published: {e}", self.name);
+            crate::log_line!("{}: warning: status not published: {e}", self.name);
         }
     }
 }

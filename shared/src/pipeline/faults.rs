@@ -97,9 +97,10 @@ impl FaultHub {
         while let Ok(Some(command)) = self.commands.try_take() {
             match wire::from_message(&command) {
                 Ok(spec) => self.accept(command.fault_id, spec),
-                Err(e) => eprintln!(
+                Err(e) => crate::log_line!(
                     "{}: warning: fault command {} ignored: {e}",
-                    self.process, command.fault_id
+                    self.process,
+                    command.fault_id
                 ),
             }
         }
@@ -194,7 +195,7 @@ impl FaultHub {
         event.process = self.process_code;
         event.at_ns = monotonic_now_ns();
         if let Err(e) = self.events.publish(event) {
-            eprintln!("{}: warning: fault event not published: {e}", self.process);
+            crate::log_line!("{}: warning: fault event not published: {e}", self.process);
         }
     }
 
@@ -275,7 +276,7 @@ impl<T: FaultPayload> FaultyPublisher<T> {
         while self.taken < hub.received.len() {
             let (id, spec) = &hub.received[self.taken];
             if spec.topic == Some(self.topic) && !self.injector.add(*id, spec) {
-                eprintln!(
+                crate::log_line!(
                     "{}: warning: fault {id} ignored: too many faults on {}",
                     hub.process,
                     self.topic.name()

@@ -6,6 +6,7 @@ pub mod attitude_task;
 pub mod context;
 pub mod convert;
 pub mod faults;
+pub mod log;
 pub mod resume;
 
 pub use args::ProcessArgs;
