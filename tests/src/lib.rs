@@ -98,6 +98,17 @@ pub fn process_pids(out: &Path) -> Vec<(String, u32)> {
         .collect()
 }
 
+/// Sends `signal` to the run's process `name` (its pid from `processes.json`).
+pub fn signal_process(out: &Path, name: &str, signal: libc::c_int) {
+    let pid = process_pids(out)
+        .into_iter()
+        .find(|(n, _)| n == name)
+        .unwrap_or_else(|| panic!("no pid of {name} in processes.json"))
+        .1;
+    // SAFETY: kill(2) on a process of the run under test.
+    unsafe { libc::kill(pid as libc::pid_t, signal) };
+}
+
 /// Whether a process with this pid still exists (and is not a zombie of ours).
 pub fn process_alive(pid: u32) -> bool {
     match std::fs::read_to_string(format!("/proc/{pid}/stat")) {

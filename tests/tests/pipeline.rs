@@ -164,13 +164,7 @@ fn sigterm_mid_run_shuts_down_cleanly_and_keeps_the_record() {
 fn a_killed_process_stops_the_run_with_its_name() {
     let _one = exclusive();
     let (child, out) = start_long_run("killed");
-    let filter = process_pids(&out)
-        .into_iter()
-        .find(|(n, _)| n == "filter")
-        .expect("filter pid")
-        .1;
-    // SAFETY: kill(2) on the run's filter process.
-    unsafe { libc::kill(filter as libc::pid_t, libc::SIGKILL) };
+    signal_process(&out, "filter", libc::SIGKILL);
     let output = wait_with_limit(child, Duration::from_secs(30));
     assert!(!output.status.success());
     let summary = read_json(&out.join("summary.json"));
@@ -264,13 +258,7 @@ fn a_killed_filter_is_restarted_and_resumes_from_its_last_estimate() {
         Duration::from_secs(30)
     ));
     std::thread::sleep(Duration::from_secs(5));
-    let filter = process_pids(&out)
-        .into_iter()
-        .find(|(n, _)| n == "filter")
-        .expect("filter pid")
-        .1;
-    // SAFETY: kill(2) on the run's filter process.
-    unsafe { libc::kill(filter as libc::pid_t, libc::SIGKILL) };
+    signal_process(&out, "filter", libc::SIGKILL);
     let output = wait_with_limit(child, LIMIT);
     assert!(
         output.status.success(),
