@@ -1,21 +1,26 @@
-//! `dimu jitter`: the platform's own wake-up latency, the floor under every deadline. A
-//! thread pinned to one core at a `SCHED_FIFO` priority sleeps to absolute deadlines (as
-//! `sim` does) and records how late it wakes, like `cyclictest`.
+//! `dimu jitter`: the platform's own wake-up latency, the floor under every deadline. One
+//! thread per core, pinned at a `SCHED_FIFO` priority, sleeps to the same absolute deadlines
+//! (as `sim` does) and records how late it wakes, like `cyclictest -a`. Measuring every core
+//! at once tells a stall of the whole machine (the hypervisor) from one core's.
 
 use crate::common::table;
 use anyhow::{Result, bail};
 use clap::Args;
 use dual_imu::ipc::monotonic_now_ns;
 use dual_imu::latency::{StageLatency, StageTimes};
+use dual_imu::platform::{LateWakeup, StallSummary, StealReading, summarize_stalls};
 use dual_imu::rt::{RtRequest, apply, sleep_until_ns};
 use serde_json::json;
 use std::time::Duration;
 
+/// At most this many late wake-ups per core are kept for the stall analysis (all are counted).
+const MAX_KEPT_LATE: usize = 100_000;
+
 #[derive(Debug, Clone, Args)]
 pub struct JitterArgs {
-    /// Core to pin the measuring thread to.
-    #[arg(long, default_value_t = 0)]
-    pub core: usize,
+    /// Cores to measure at once, one thread each (default: every core this process may use).
+    #[arg(long = "cores", alias = "core", value_delimiter = ',')]
+    pub cores: Vec<usize>,
     /// SCHED_FIFO priority (0: the normal scheduler).
     #[arg(long, default_value_t = 80)]
     pub fifo_priority: i32,
@@ -30,76 +35,188 @@ pub struct JitterArgs {
     pub json: bool,
 }
 
+/// What one core's thread measured.
+struct CoreResult {
+    core: usize,
+    latency: StageLatency,
+    late: Vec<LateWakeup>,
+    warnings: Vec<String>,
+    steal_ms: Option<f64>,
+}
+
 pub fn run(args: &JitterArgs) -> Result<()> {
     if !(args.seconds > 0.0 && args.period_us > 0) {
         bail!("--seconds and --period-us must be positive");
     }
+    let cores = if args.cores.is_empty() {
+        dual_imu::rt::current_affinity()?
+    } else {
+        args.cores.clone()
+    };
     let period_ns = args.period_us * 1000;
-    let deadline_ns = period_ns;
-    let worker_args = args.clone();
-    // A thread of its own, so that the RT setting does not stay on the main thread.
-    let (latency, warnings) = std::thread::spawn(move || {
-        let outcome = apply(&RtRequest {
-            core: Some(worker_args.core),
-            fifo_priority: (worker_args.fifo_priority > 0).then_some(worker_args.fifo_priority),
-            lock_memory: true,
-        });
-        let mut latency = StageLatency::new(Some(deadline_ns), Duration::from_secs(1));
-        let count = (worker_args.seconds * 1e9 / period_ns as f64) as u64;
-        let start = monotonic_now_ns() + period_ns;
-        for k in 0..count {
-            let due = start + k * period_ns;
-            sleep_until_ns(due);
-            let woke = monotonic_now_ns();
-            let times = StageTimes {
-                input_publish_ns: None,
-                receive_ns: woke,
-                work_done_ns: woke,
-                sample_time_ns: due,
-                output_publish_ns: woke,
-            };
-            latency.record(times);
-        }
-        (latency, outcome.warnings)
-    })
-    .join()
-    .map_err(|_| anyhow::anyhow!("the measuring thread panicked"))?;
-    let s = latency.summary().end_to_end;
-    let us = |ns: u64| ns as f64 / 1e3;
-    if args.json {
-        let out = json!({
-            "command": "jitter", "core": args.core, "fifo_priority": args.fifo_priority, "period_us": args.period_us,
-            "wakeups": s.count, "p50_us": us(s.p50_ns), "p99_us": us(s.p99_ns), "p999_us": us(s.p999_ns), "p9999_us": us(s.p9999_ns),
-            "max_us": us(s.exact_max_ns), "late_by_more_than_one_period": latency.deadline_misses(), "warnings": warnings,
-        });
-        println!("{}", serde_json::to_string_pretty(&out)?);
-        return Ok(());
+    let count = (args.seconds * 1e9 / period_ns as f64) as u64;
+    // Every thread wakes at the same deadlines, starting once all are set up.
+    let start_ns = monotonic_now_ns() + 100_000_000;
+    let steal_before = StealReading::now();
+    let threads: Vec<_> = cores
+        .iter()
+        .map(|&core| {
+            let fifo_priority = (args.fifo_priority > 0).then_some(args.fifo_priority);
+            // A thread of its own, so that the RT setting does not stay on the main thread.
+            std::thread::spawn(move || {
+                measure_core(core, fifo_priority, start_ns, period_ns, count)
+            })
+        })
+        .collect();
+    let mut results = Vec::with_capacity(threads.len());
+    for thread in threads {
+        results.push(
+            thread
+                .join()
+                .map_err(|_| anyhow::anyhow!("a measuring thread panicked"))?,
+        );
     }
-    for w in &warnings {
+    if let (Some(before), Some(after)) = (steal_before, StealReading::now()) {
+        for r in &mut results {
+            r.steal_ms = after.core_ms_since(&before, r.core);
+        }
+    }
+    let late: Vec<LateWakeup> = results
+        .iter()
+        .flat_map(|r| r.late.iter().copied())
+        .collect();
+    let stalls = summarize_stalls(&cores, &late);
+    if args.json {
+        print_json(args, &results, &stalls)
+    } else {
+        print_text(args, &results, &stalls);
+        Ok(())
+    }
+}
+
+fn measure_core(
+    core: usize,
+    fifo_priority: Option<i32>,
+    start_ns: u64,
+    period_ns: u64,
+    count: u64,
+) -> CoreResult {
+    let outcome = apply(&RtRequest {
+        core: Some(core),
+        fifo_priority,
+        lock_memory: true,
+    });
+    let mut latency = StageLatency::new(Some(period_ns), Duration::from_secs(1));
+    let mut late = Vec::with_capacity(MAX_KEPT_LATE.min(count as usize));
+    for k in 0..count {
+        let due = start_ns + k * period_ns;
+        sleep_until_ns(due);
+        let woke = monotonic_now_ns();
+        let times = StageTimes {
+            input_publish_ns: None,
+            receive_ns: woke,
+            work_done_ns: woke,
+            sample_time_ns: due,
+            output_publish_ns: woke,
+        };
+        if latency.record(times) && late.len() < late.capacity() {
+            late.push(LateWakeup {
+                core,
+                due_ns: due,
+                woke_ns: woke,
+            });
+        }
+    }
+    CoreResult {
+        core,
+        latency,
+        late,
+        warnings: outcome.warnings,
+        steal_ms: None,
+    }
+}
+
+fn us(ns: u64) -> f64 {
+    ns as f64 / 1e3
+}
+
+fn spacing(stalls: &StallSummary, core: usize) -> Option<f64> {
+    stalls
+        .median_spacing_s
+        .iter()
+        .find(|(c, _)| *c == core)
+        .and_then(|(_, s)| *s)
+}
+
+fn print_json(args: &JitterArgs, results: &[CoreResult], stalls: &StallSummary) -> Result<()> {
+    let per_core: Vec<_> = results
+        .iter()
+        .map(|r| {
+            let s = r.latency.summary().end_to_end;
+            json!({
+                "core": r.core, "wakeups": s.count, "p50_us": us(s.p50_ns), "p99_us": us(s.p99_ns),
+                "p999_us": us(s.p999_ns), "p9999_us": us(s.p9999_ns), "max_us": us(s.exact_max_ns),
+                "late_by_more_than_one_period": r.latency.deadline_misses(),
+                "median_spacing_of_late_s": spacing(stalls, r.core),
+                "steal_ms": r.steal_ms, "warnings": r.warnings,
+            })
+        })
+        .collect();
+    let out = json!({
+        "command": "jitter", "fifo_priority": args.fifo_priority, "period_us": args.period_us,
+        "seconds": args.seconds, "cores": per_core,
+        "stalls_on_every_core": stalls.on_every_core, "stalls_on_some_cores": stalls.on_some_cores,
+    });
+    println!("{}", serde_json::to_string_pretty(&out)?);
+    Ok(())
+}
+
+fn print_text(args: &JitterArgs, results: &[CoreResult], stalls: &StallSummary) {
+    for w in results.iter().flat_map(|r| &r.warnings) {
         eprintln!("warning: {w}");
     }
+    let count = results.first().map_or(0, |r| r.latency.samples());
     println!(
-        "Wake-up lateness on core {} (SCHED_FIFO {}), {} wake-ups every {} us:",
-        args.core, args.fifo_priority, s.count, args.period_us
+        "Wake-up lateness (SCHED_FIFO {}), {count} wake-ups every {} us on each core:",
+        args.fifo_priority, args.period_us
     );
     let header = [
+        "core",
         "p50 us",
         "p99 us",
         "p99.9 us",
         "p99.99 us",
         "max us",
         "later than one period",
+        "median spacing s",
+        "steal ms",
     ]
     .map(String::from)
     .to_vec();
-    let row = vec![
-        format!("{:.1}", us(s.p50_ns)),
-        format!("{:.1}", us(s.p99_ns)),
-        format!("{:.1}", us(s.p999_ns)),
-        format!("{:.1}", us(s.p9999_ns)),
-        format!("{:.1}", us(s.exact_max_ns)),
-        latency.deadline_misses().to_string(),
-    ];
-    print!("{}", table(&[header, row]));
-    Ok(())
+    let mut rows = vec![header];
+    for r in results {
+        let s = r.latency.summary().end_to_end;
+        let optional = |v: Option<f64>, digits: usize| {
+            v.map_or_else(|| "-".to_string(), |v| format!("{v:.digits$}"))
+        };
+        rows.push(vec![
+            r.core.to_string(),
+            format!("{:.1}", us(s.p50_ns)),
+            format!("{:.1}", us(s.p99_ns)),
+            format!("{:.1}", us(s.p999_ns)),
+            format!("{:.1}", us(s.p9999_ns)),
+            format!("{:.1}", us(s.exact_max_ns)),
+            r.latency.deadline_misses().to_string(),
+            optional(spacing(stalls, r.core), 2),
+            optional(r.steal_ms, 0),
+        ]);
+    }
+    print!("{}", table(&rows));
+    if results.len() > 1 {
+        println!(
+            "Stalls (late stretches merged where they overlap): {} on every core at once (the \
+             whole machine stopped), {} on some cores only.",
+            stalls.on_every_core, stalls.on_some_cores
+        );
+    }
 }

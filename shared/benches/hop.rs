@@ -1,7 +1,8 @@
 //! One hop: one-way latency of the pipeline's `SensorSampleMsg` between two OS processes, over
 //! our iceoryx2 topic (busy-poll and event-driven), plain iceoryx2 (the "iceoryx2 alone"
-//! reference), a Unix domain socket and a pipe, plus a crossbeam channel between two threads as
-//! the in-process baseline; each with both ends on one core and on two cores.
+//! reference, and the same with a futex in place of iceoryx2's socket as the wake-up), a Unix
+//! domain socket and a pipe, plus a crossbeam channel between two threads as the in-process
+//! baseline; each with both ends on one core and on two cores.
 //!
 //! ```text
 //! cargo bench -p dual-imu --bench hop                      # table
@@ -26,6 +27,8 @@
 
 #[path = "hop/ends.rs"]
 mod ends;
+#[path = "hop/semaphore_service.rs"]
+mod semaphore_service;
 
 use std::collections::BTreeSet;
 use std::io::{BufRead, BufReader};
@@ -35,6 +38,7 @@ use std::time::{Duration, Instant};
 
 use dual_imu::ipc::{RunFiles, ServiceNames, leftover_run_files};
 use dual_imu::messages::SensorSampleMsg;
+use dual_imu::platform::StealReading;
 use ends::{BoxResult, EndConfig, Transport};
 use hdrhistogram::Histogram;
 use hdrhistogram::serialization::Deserializer;
@@ -54,7 +58,7 @@ usage: hop [--samples N] [--warmup N] [--period-us US] [--rounds R] [--fifo-prio
   --same-core C      core of the same-core placement (default 0)
   --cores TX,RX      cores of the cross-core placement (default 0,1)
   --only KEYS        transports to run: iox-raw-busy, iox-hop-busy, iox-raw-event,
-                     iox-hop-event, uds, pipe, crossbeam (default all)
+                     iox-hop-event, iox-raw-sem, uds, pipe, crossbeam (default all)
   --json             print one JSON object instead of the table";
 
 const BUSY_SAME_CORE_REASON: &str = "not run: a busy-polling receiver never blocks, so with both \
@@ -359,7 +363,7 @@ fn parent_main(args: &[String]) -> BoxResult<()> {
     }
 
     let load_before = load_average();
-    let steal_before = steal_ticks();
+    let steal_before = StealReading::now();
     let started = Instant::now();
     // Round-robin over the cases, so that whatever else the machine does in the meantime is
     // spread over all of them instead of spoiling one.
@@ -415,9 +419,9 @@ fn parent_main(args: &[String]) -> BoxResult<()> {
     let environment = Environment {
         load_before,
         load_after: load_average(),
-        steal_ms: steal_ticks()
+        steal_ms: StealReading::now()
             .zip(steal_before)
-            .map(|(after, before)| after.saturating_sub(before) * 1000 / clock_ticks_per_s()),
+            .map(|(after, before)| after.total_ms_since(&before).round() as u64),
     };
 
     // Every child has exited: the guard removes what the run left, then nothing may be left.
@@ -633,19 +637,6 @@ fn load_average() -> String {
         .unwrap_or_else(|_| "unknown".into())
 }
 
-/// The `steal` column of the `cpu` line of `/proc/stat`, in clock ticks.
-fn steal_ticks() -> Option<u64> {
-    let stat = std::fs::read_to_string("/proc/stat").ok()?;
-    let cpu = stat.lines().find(|l| l.starts_with("cpu "))?;
-    cpu.split_whitespace().nth(8)?.parse().ok()
-}
-
-fn clock_ticks_per_s() -> u64 {
-    // SAFETY: sysconf only reads a system constant.
-    let ticks = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
-    if ticks > 0 { ticks as u64 } else { 100 }
-}
-
 struct Report<'a> {
     opts: &'a Options,
     outcomes: &'a [CaseRun],
@@ -698,6 +689,11 @@ impl Report<'_> {
                 "event hop against pipe",
                 Transport::HopEvent,
                 Transport::Pipe,
+            ),
+            (
+                "futex wake-up against unix socket",
+                Transport::RawSemaphoreEvent,
+                Transport::Uds,
             ),
         ];
         for (label, a, b) in pairs {
@@ -895,7 +891,9 @@ impl Report<'_> {
         println!(
             "\"iceoryx2 alone\": plain iceoryx2 publisher/subscriber (event: plus notifier and a \
              listener blocking in timed_wait) with the services set up as dual_imu::ipc does, \
-             without its wrapper. \"our hop\": TopicPublisher::publish -> Waiter::wait + \
+             without its wrapper; semaphore event: the same with the listener woken through \
+             a futex in shared memory (sem_wait) instead of iceoryx2's Unix datagram socket. \
+             \"our hop\": TopicPublisher::publish -> Waiter::wait + \
              TopicSubscriber::try_take. unix socket / pipe: write(2) of the message's bytes -> \
              blocking read(2). n: measured messages; lost: measured messages that never arrived."
         );

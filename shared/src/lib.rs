@@ -16,6 +16,7 @@ pub mod motion;
 pub mod motor;
 pub mod offline;
 pub mod pipeline;
+pub mod platform;
 pub mod recorder;
 pub mod regressor;
 pub mod rt;

@@ -22,6 +22,8 @@ use hdrhistogram::Histogram;
 use iceoryx2::prelude::{BackpressureStrategy, NodeBuilder, NodeName};
 use serde_json::{Value, json};
 
+use crate::semaphore_service::SemaphoreIpc;
+
 pub type BoxResult<T> = Result<T, Box<dyn Error>>;
 
 /// The iceoryx2 service flavour of the pipeline (`dual_imu::ipc` uses the same).
@@ -47,6 +49,9 @@ pub enum Transport {
     RawEvent,
     /// `TopicPublisher` / `TopicSubscriber` with a `Waiter` in `WakeMode::Event`.
     HopEvent,
+    /// As `RawEvent`, with the listener woken through a shared-memory semaphore (a futex)
+    /// instead of iceoryx2's Unix datagram socket: [`SemaphoreIpc`].
+    RawSemaphoreEvent,
     /// `socketpair(AF_UNIX, SOCK_SEQPACKET)`, blocking `read`.
     Uds,
     /// `pipe2`, blocking `read`.
@@ -56,11 +61,12 @@ pub enum Transport {
 }
 
 impl Transport {
-    pub const ALL: [Transport; 7] = [
+    pub const ALL: [Transport; 8] = [
         Transport::RawBusy,
         Transport::HopBusy,
         Transport::RawEvent,
         Transport::HopEvent,
+        Transport::RawSemaphoreEvent,
         Transport::Uds,
         Transport::Pipe,
         Transport::Crossbeam,
@@ -73,6 +79,7 @@ impl Transport {
             Transport::HopBusy => "iox-hop-busy",
             Transport::RawEvent => "iox-raw-event",
             Transport::HopEvent => "iox-hop-event",
+            Transport::RawSemaphoreEvent => "iox-raw-sem",
             Transport::Uds => "uds",
             Transport::Pipe => "pipe",
             Transport::Crossbeam => "crossbeam",
@@ -86,6 +93,7 @@ impl Transport {
             Transport::HopBusy => "our hop, WakeMode::BusyPoll",
             Transport::RawEvent => "iceoryx2 alone, event",
             Transport::HopEvent => "our hop, WakeMode::Event",
+            Transport::RawSemaphoreEvent => "iceoryx2 alone, semaphore event",
             Transport::Uds => "unix socket (seqpacket)",
             Transport::Pipe => "pipe",
             Transport::Crossbeam => "crossbeam (threads)",
@@ -196,27 +204,33 @@ pub fn run_tx(cfg: &EndConfig, core: usize) -> BoxResult<()> {
             })
         }
         Transport::RawBusy | Transport::RawEvent => {
-            let raw = RawTopic::open(cfg, "hop_raw_tx", cfg.transport == Transport::RawEvent)?;
-            let publisher = raw
-                .pubsub
-                .publisher_builder()
-                .backpressure_strategy(BackpressureStrategy::DiscardData)
-                .create()?;
-            let notifier = match &raw.event {
-                Some(event) => Some(event.notifier_builder().create()?),
-                None => None,
-            };
-            pace(cfg, |msg| {
-                publisher.loan_uninit()?.write_payload(msg).send()?;
-                if let Some(notifier) = &notifier {
-                    notifier.notify()?;
-                }
-                Ok(())
-            })
+            raw_tx::<Svc>(cfg, cfg.transport == Transport::RawEvent)
         }
+        Transport::RawSemaphoreEvent => raw_tx::<SemaphoreIpc>(cfg, true),
         Transport::Uds | Transport::Pipe => pace(cfg, |msg| Ok(write_msg(HOP_FD, &msg)?)),
         Transport::Crossbeam => Err("crossbeam runs in one process (role inproc)".into()),
     }
+}
+
+/// The sending end over plain iceoryx2 of service type `S`, notifying if `with_event`.
+fn raw_tx<S: iceoryx2::service::Service>(cfg: &EndConfig, with_event: bool) -> BoxResult<()> {
+    let raw = RawTopic::<S>::open(cfg, "hop_raw_tx", with_event)?;
+    let publisher = raw
+        .pubsub
+        .publisher_builder()
+        .backpressure_strategy(BackpressureStrategy::DiscardData)
+        .create()?;
+    let notifier = match &raw.event {
+        Some(event) => Some(event.notifier_builder().create()?),
+        None => None,
+    };
+    pace(cfg, |msg| {
+        publisher.loan_uninit()?.write_payload(msg).send()?;
+        if let Some(notifier) = &notifier {
+            notifier.notify()?;
+        }
+        Ok(())
+    })
 }
 
 // ------------------------------------------------------------------------------------------
@@ -349,7 +363,7 @@ pub fn run_rx(cfg: &EndConfig, core: usize) -> BoxResult<()> {
             }
         }
         Transport::RawBusy => {
-            let raw = RawTopic::open(cfg, "hop_raw_rx", false)?;
+            let raw = RawTopic::<Svc>::open(cfg, "hop_raw_rx", false)?;
             let subscriber = raw
                 .pubsub
                 .subscriber_builder()
@@ -377,38 +391,8 @@ pub fn run_rx(cfg: &EndConfig, core: usize) -> BoxResult<()> {
                 core::hint::spin_loop();
             }
         }
-        Transport::RawEvent => {
-            let raw = RawTopic::open(cfg, "hop_raw_rx", true)?;
-            let subscriber = raw
-                .pubsub
-                .subscriber_builder()
-                .buffer_size(TopicQos::default().subscriber_buffer)
-                .create()?;
-            let listener = raw
-                .event
-                .as_ref()
-                .expect("opened with the event service")
-                .listener_builder()
-                .create()?;
-            ready();
-            let mut last = Instant::now();
-            'run: loop {
-                while let Some(sample) = subscriber.receive()? {
-                    let msg = *sample.payload();
-                    drop(sample);
-                    let now = monotonic_now_ns();
-                    if rec.record(&msg, now) {
-                        break 'run;
-                    }
-                    last = Instant::now();
-                }
-                if last.elapsed() > STALL {
-                    rec.stalled = true;
-                    break;
-                }
-                listener.timed_wait(|_| {}, STALL)?;
-            }
-        }
+        Transport::RawEvent => raw_event_rx::<Svc>(cfg, &mut rec, false)?,
+        Transport::RawSemaphoreEvent => raw_event_rx::<SemaphoreIpc>(cfg, &mut rec, true)?,
         Transport::Uds | Transport::Pipe => {
             ready();
             while let Some(msg) = read_msg(HOP_FD)? {
@@ -421,6 +405,53 @@ pub fn run_rx(cfg: &EndConfig, core: usize) -> BoxResult<()> {
         Transport::Crossbeam => return Err("crossbeam runs in one process (role inproc)".into()),
     }
     println!("HOP RESULT {}", rec.result(&outcome)?);
+    Ok(())
+}
+
+/// The receiving end over plain iceoryx2 of service type `S`, blocking in the listener.
+fn raw_event_rx<S: iceoryx2::service::Service>(
+    cfg: &EndConfig,
+    rec: &mut Recorder,
+    blocking: bool,
+) -> BoxResult<()> {
+    let raw = RawTopic::<S>::open(cfg, "hop_raw_rx", true)?;
+    let subscriber = raw
+        .pubsub
+        .subscriber_builder()
+        .buffer_size(TopicQos::default().subscriber_buffer)
+        .create()?;
+    let listener = raw
+        .event
+        .as_ref()
+        .expect("opened with the event service")
+        .listener_builder()
+        .create()?;
+    ready();
+    let mut last = Instant::now();
+    'run: loop {
+        while let Some(sample) = subscriber.receive()? {
+            let msg = *sample.payload();
+            drop(sample);
+            let now = monotonic_now_ns();
+            if rec.record(&msg, now) {
+                break 'run;
+            }
+            last = Instant::now();
+        }
+        if last.elapsed() > STALL {
+            rec.stalled = true;
+            break;
+        }
+        // iceoryx2's semaphore `timed_wait` on the monotonic clock is an adaptive
+        // spin-yield-sleep poll (1.8 us across cores here, at the price of a busy core), not a
+        // sleep in the kernel; `blocking_wait` is `sem_wait`, a futex sleep, the like of the
+        // socket's blocking read. The parent kills a receiver whose sender died.
+        if blocking {
+            listener.blocking_wait(|_| {})?;
+        } else {
+            listener.timed_wait(|_| {}, STALL)?;
+        }
+    }
     Ok(())
 }
 
@@ -479,21 +510,20 @@ pub fn run_inproc(cfg: &EndConfig, tx_core: usize, rx_core: usize) -> BoxResult<
 // Plain iceoryx2, without our wrapper
 
 /// The services of a topic opened with the same limits `TopicPublisher`/`TopicSubscriber` use.
-struct RawTopic {
-    _node: iceoryx2::node::Node<Svc>,
-    pubsub:
-        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, SensorSampleMsg, ()>,
-    event: Option<iceoryx2::service::port_factory::event::PortFactory<Svc>>,
+struct RawTopic<S: iceoryx2::service::Service> {
+    _node: iceoryx2::node::Node<S>,
+    pubsub: iceoryx2::service::port_factory::publish_subscribe::PortFactory<S, SensorSampleMsg, ()>,
+    event: Option<iceoryx2::service::port_factory::event::PortFactory<S>>,
 }
 
-impl RawTopic {
+impl<S: iceoryx2::service::Service> RawTopic<S> {
     fn open(cfg: &EndConfig, node_name: &str, with_event: bool) -> BoxResult<Self> {
         let names = ServiceNames::new(&cfg.prefix)?;
         let qos = TopicQos::default();
         let node = NodeBuilder::new()
             .name(&NodeName::new(node_name)?)
             .config(&names.iceoryx_config()?)
-            .create::<Svc>()?;
+            .create::<S>()?;
         let service_name = names.service_name(&cfg.topic)?;
         let pubsub = node
             .service_builder(&service_name)
