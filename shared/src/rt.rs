@@ -227,6 +227,21 @@ pub fn current_fifo_priority() -> Option<i32> {
     (rc == 0).then_some(param.sched_priority)
 }
 
+/// Puts the calling thread back on the normal scheduler (`SCHED_OTHER`), e.g. for the work
+/// at the end of a run: encoding and writing latency files takes milliseconds, and at a
+/// real-time priority it would hold the core against the lower-priority processes there that
+/// still handle the run's last samples. A no-op for a thread that is not real-time.
+pub fn leave_real_time() -> io::Result<()> {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: `param` is valid; pid 0 is the calling thread. Lowering one's own policy needs
+    // no privilege.
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
+    if rc != 0 {
+        return Err(io::Error::last_os_error());
+    }
+    Ok(())
+}
+
 /// Sleeps until `CLOCK_MONOTONIC` reaches `deadline_monotonic_ns` (the clock of
 /// [`monotonic_now_ns`]), with `clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, ...)`.
 ///
@@ -387,6 +402,8 @@ mod tests {
                 let deadline = monotonic_now_ns() + 1_000_000;
                 sleep_until_ns(deadline);
                 println!("RT_WAKEUP_LATE_NS {}", monotonic_now_ns() - deadline);
+                leave_real_time().unwrap();
+                assert_eq!(current_fifo_priority(), None, "still SCHED_FIFO");
             }
             return;
         }

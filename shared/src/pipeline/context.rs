@@ -224,8 +224,15 @@ impl ProcessContext {
         StageLatency::new(deadline_ns, Duration::from_secs(1))
     }
 
-    /// Writes a stage's histograms (`.hgrm`, interval `.hlog`, `.json`) into the run folder.
+    /// Writes a stage's histograms (`.hgrm`, interval `.hlog`, `.json`) into the run folder,
+    /// after leaving the real-time scheduler: this is end-of-run work of several
+    /// milliseconds, and at this process's priority it would delay the run's last samples in
+    /// the processes below it on the same core (measured: the final frame reached
+    /// acquisition 15.7 ms late while the sim wrote its files at FIFO 80).
     pub fn write_latency(&self, latency: &StageLatency, stage: &str) {
+        if let Err(e) = crate::rt::leave_real_time() {
+            crate::log_line!("{}: warning: still real-time at the end: {e}", self.name);
+        }
         let dir = self.latency_dir();
         if let Err(e) =
             std::fs::create_dir_all(&dir).and_then(|_| latency.write_files(&dir, self.name, stage))
