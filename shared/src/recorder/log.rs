@@ -41,7 +41,6 @@ const MAX_TABLE_LEN: u32 = 64 * 1024;
 /// Kind byte and length before the payload.
 const RECORD_PREFIX_LEN: usize = 5;
 const CRC_LEN: usize = 4;
-const WRITE_BUFFER: usize = 1 << 20;
 
 /// One entry of the file header's type table.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -266,7 +265,7 @@ impl LogWriter {
     pub fn create(path: impl AsRef<Path>) -> Result<LogWriter, LogError> {
         let path = path.as_ref();
         let file = File::create(path).map_err(|e| io_error(path, 0, "create", e))?;
-        LogWriter::new(BufWriter::with_capacity(WRITE_BUFFER, file), path)
+        LogWriter::new(BufWriter::with_capacity(super::WRITE_CHUNK_BYTES, file), path)
     }
 
     /// Opens the log at `path` to add records after the existing ones (creating it if it is
@@ -315,7 +314,7 @@ impl LogWriter {
         file.seek(SeekFrom::Start(end))
             .map_err(|e| io_error(path, end, "seek", e))?;
         let writer = LogWriter {
-            out: BufWriter::with_capacity(WRITE_BUFFER, file),
+            out: BufWriter::with_capacity(super::WRITE_CHUNK_BYTES, file),
             path: path.to_owned(),
             offset: end,
             records: 0,

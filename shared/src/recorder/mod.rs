@@ -24,6 +24,14 @@ pub mod record;
 pub mod sink;
 pub mod summary;
 
+/// Bytes the recorder's files buffer before each `write(2)`. Small on purpose: a kernel
+/// without preemption (this VM's boots with `Dynamic Preempt: none`) finishes a system call
+/// before it lets a real-time task on the same core run, so one 1 MiB write (152 samples of
+/// records) held core 0 for about a millisecond, against the sim, acquisition and motor
+/// there, whatever their priority: at 2 kHz, 984 deadline misses in 60 s with 1 MiB, 184
+/// with 64 KiB, in runs minutes apart. 64 KiB is about a hundred writes a second at 1 kHz.
+pub const WRITE_CHUNK_BYTES: usize = 64 * 1024;
+
 pub use codec::LogMessage;
 pub use end_of_run::EndOfRun;
 pub use error::RecorderError;
