@@ -103,8 +103,11 @@ impl ProcessConfig {
 }
 
 impl Default for PipelineConfig {
-    /// An onboard computer's two cores: the hardware side on core 0, the estimation on
-    /// core 1, the recorder off the real-time priorities.
+    /// An onboard computer's two cores: every flight process on core 0 at a real-time
+    /// priority, the recorder (file writes) off the real-time priorities on core 1, with
+    /// whatever else the machine runs. A hop on one core wakes in half the time of one
+    /// across cores, and the sample-to-estimate chain is exposed to one core's stalls
+    /// instead of two (BENCHMARKS.md: 1-18 misses in 50 s against 6-326, runs interleaved).
     fn default() -> Self {
         PipelineConfig {
             time_scale: 1.0,
@@ -112,9 +115,9 @@ impl Default for PipelineConfig {
             sim: ProcessConfig::on(0, 80),
             acquisition: ProcessConfig::on(0, 75),
             motor: ProcessConfig::on(0, 70),
-            filter: ProcessConfig::on(1, 70),
-            attitude: ProcessConfig::on(1, 65),
-            recorder: ProcessConfig::on(0, 0),
+            filter: ProcessConfig::on(0, 70),
+            attitude: ProcessConfig::on(0, 65),
+            recorder: ProcessConfig::on(1, 0),
         }
     }
 }
