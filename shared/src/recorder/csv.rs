@@ -106,7 +106,11 @@ impl CsvWriter {
     pub fn create(path: impl AsRef<Path>, header: &str) -> Result<CsvWriter, RecorderError> {
         let path = path.as_ref();
         let file = File::create(path).map_err(|e| RecorderError::io("creating", path, e))?;
-        CsvWriter::new(BufWriter::with_capacity(super::WRITE_CHUNK_BYTES, file), path, header)
+        CsvWriter::new(
+            BufWriter::with_capacity(super::WRITE_CHUNK_BYTES, file),
+            path,
+            header,
+        )
     }
 }
 

@@ -265,7 +265,10 @@ impl LogWriter {
     pub fn create(path: impl AsRef<Path>) -> Result<LogWriter, LogError> {
         let path = path.as_ref();
         let file = File::create(path).map_err(|e| io_error(path, 0, "create", e))?;
-        LogWriter::new(BufWriter::with_capacity(super::WRITE_CHUNK_BYTES, file), path)
+        LogWriter::new(
+            BufWriter::with_capacity(super::WRITE_CHUNK_BYTES, file),
+            path,
+        )
     }
 
     /// Opens the log at `path` to add records after the existing ones (creating it if it is
