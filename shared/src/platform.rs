@@ -50,6 +50,19 @@ impl StealReading {
         })
     }
 
+    /// The cores this reading has a line for.
+    pub fn cores(&self) -> Vec<usize> {
+        self.per_core_ticks.iter().map(|(c, _)| *c).collect()
+    }
+
+    /// Steal of every core between `earlier` and this reading, milliseconds.
+    pub fn per_core_ms_since(&self, earlier: &Self) -> Vec<(usize, f64)> {
+        self.cores()
+            .into_iter()
+            .filter_map(|c| Some((c, self.core_ms_since(earlier, c)?)))
+            .collect()
+    }
+
     /// Steal between `earlier` and this reading, milliseconds, whole machine.
     pub fn total_ms_since(&self, earlier: &Self) -> f64 {
         ticks_to_ms(self.total_ticks.saturating_sub(earlier.total_ticks))
@@ -176,6 +189,10 @@ mod tests {
         assert_eq!(after.core_ms_since(&before, 1), Some(10.0 * tick_ms));
         assert_eq!(after.core_ms_since(&before, 0), Some(0.0));
         assert_eq!(after.core_ms_since(&before, 2), None);
+        assert_eq!(
+            after.per_core_ms_since(&before),
+            vec![(0, 0.0), (1, 10.0 * tick_ms)]
+        );
         assert_eq!(StealReading::parse("intr 1 2\n"), None);
     }
 

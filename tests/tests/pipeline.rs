@@ -77,13 +77,14 @@ fn no_leftovers(out: &std::path::Path, summary: &Value) {
 fn short_run_matches_the_offline_run_bit_for_bit() {
     let _one = exclusive();
     // A motor command that comes late on this shared machine changes the truth, and then
-    // there is nothing to compare; such a run is reported as dropped. Up to three attempts
-    // for a clean one (in practice the first).
+    // there is nothing to compare; such a run is reported as dropped. Up to five attempts
+    // for a clean one (in practice the first; three dropped runs in a row were seen once in
+    // a noisy stretch of this VM).
     let mut attempt = 0;
     let (out, summary, output) = loop {
         attempt += 1;
         let run = run_to_end("bitwise", &[]);
-        if run.1["any_sample_dropped"] == false || attempt == 3 {
+        if run.1["any_sample_dropped"] == false || attempt == 5 {
             break run;
         }
         eprintln!(
@@ -97,6 +98,19 @@ fn short_run_matches_the_offline_run_bit_for_bit() {
         String::from_utf8_lossy(&output.stderr)
     );
     assert_eq!(summary["ending"], "completed");
+    // The platform's share: the steal of every core of this machine during the run.
+    let steal = summary["steal_ms_per_core"]
+        .as_object()
+        .expect("steal per core");
+    assert_eq!(
+        steal.len(),
+        std::thread::available_parallelism().unwrap().get()
+    );
+    assert!(
+        steal
+            .values()
+            .all(|ms| ms.as_f64().is_some_and(|v| v >= 0.0))
+    );
     assert_eq!(
         summary["any_sample_dropped"], false,
         "this test needs a run without drops: {summary}"

@@ -11,6 +11,7 @@ mod supervisor;
 use crate::common::{self, ScenarioArgs};
 use anyhow::{Context, Result};
 use dual_imu::ipc::{IpcNode, RunFiles, ServiceNames, leftover_run_files};
+use dual_imu::platform::StealReading;
 use dual_imu::scenario::Scenario;
 use std::path::{Path, PathBuf};
 
@@ -69,7 +70,12 @@ pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> 
         IpcNode::new("launcher", names.clone()).context("creating the launcher's IPC node")?;
     let quiet = output != Output::Text;
     let mut supervisor = supervisor::Supervisor::new(&node, scenario, dir, &names, quiet)?;
+    let steal_before = StealReading::now();
     let ending = supervisor.run();
+    let steal_ms_per_core = StealReading::now()
+        .zip(steal_before)
+        .map(|(after, before)| after.per_core_ms_since(&before))
+        .unwrap_or_default();
     supervisor.finish_faults();
     let exits = supervisor.shut_down();
     let restarts = supervisor.restarts().to_vec();
@@ -84,6 +90,7 @@ pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> 
         exits: &exits,
         restarts: &restarts,
         leftovers: &leftovers,
+        steal_ms_per_core: &steal_ms_per_core,
         output,
     })
 }

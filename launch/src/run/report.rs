@@ -21,6 +21,8 @@ pub struct Inputs<'a> {
     pub exits: &'a [ProcessEnd],
     pub restarts: &'a [Restart],
     pub leftovers: &'a [PathBuf],
+    /// The hypervisor's steal per core while the run ran, ms (empty where unreadable).
+    pub steal_ms_per_core: &'a [(usize, f64)],
     pub output: super::Output,
 }
 
@@ -97,6 +99,7 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         "identical_to_offline": identical,
         "process_exits": inputs.exits.iter().map(|p| (p.name.to_string(), Value::from(p.exit.clone()))).collect::<serde_json::Map<_, _>>(),
         "leftover_shared_memory": inputs.leftovers,
+        "steal_ms_per_core": inputs.steal_ms_per_core.iter().map(|(c, ms)| (c.to_string(), Value::from(*ms))).collect::<serde_json::Map<_, _>>(),
         "files": {"dir": inputs.dir, "latency_svg": latency_svg, "estimates_svg": estimates_svg},
     });
     write_file(
@@ -139,6 +142,17 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
             "{flight_lost} samples were lost or late on the flight side (a late motor command \
              changes the truth), so the estimates are not compared with the offline run."
         ),
+    }
+    if !inputs.steal_ms_per_core.is_empty() {
+        let per_core: Vec<String> = inputs
+            .steal_ms_per_core
+            .iter()
+            .map(|(c, ms)| format!("core {c} {ms:.0} ms"))
+            .collect();
+        println!(
+            "Hypervisor steal during the run: {} (time the machine took from this VM;              `dimu jitter` measures the stalls it does not count).",
+            per_core.join(", ")
+        );
     }
     if let Some(losses) = recorder.as_ref().map(recorder_losses).filter(|n| *n > 0) {
         println!("The recorder lost {losses} messages of its own (off the hot path).");
