@@ -150,7 +150,7 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
             .map(|(c, ms)| format!("core {c} {ms:.0} ms"))
             .collect();
         println!(
-            "Hypervisor steal during the run: {} (time the machine took from this VM;              `dimu jitter` measures the stalls it does not count).",
+            "Hypervisor steal during the run: {} (time the machine took from this VM; `dimu jitter` measures the stalls it does not count).",
             per_core.join(", ")
         );
     }
