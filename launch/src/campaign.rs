@@ -131,12 +131,14 @@ pub fn run(args: &CampaignArgs) -> Result<bool> {
         }
     }
     let text = render(&rows);
-    println!("{text}");
+    let json = serde_json::to_string_pretty(&rows)?;
     write_file(&root.join("campaign.txt"), &text)?;
-    write_file(
-        &root.join("campaign.json"),
-        &serde_json::to_string_pretty(&rows)?,
-    )?;
+    write_file(&root.join("campaign.json"), &json)?;
+    if args.scenario.json {
+        println!("{json}");
+        return Ok(rows.iter().all(|r| r.outcome.is_some()));
+    }
+    println!("{text}");
     println!(
         "{} runs in {:.0} s; each run's files are in {}/<NN-fault>/, this table in campaign.txt and campaign.json.",
         rows.len(),
