@@ -17,9 +17,9 @@ dimu=target/release/dimu
 normal=(--set pipeline.sim.fifo_priority=0 --set pipeline.acquisition.fifo_priority=0
         --set pipeline.motor.fifo_priority=0 --set pipeline.filter.fifo_priority=0
         --set pipeline.attitude.fifo_priority=0)
-# "1": the default, every flight process on core 0 and the recorder on core 1; "2": the
-# chain split, filter and attitude on core 1 and the recorder on core 0.
-two_cores=(--set pipeline.filter.core=1 --set pipeline.attitude.core=1 --set pipeline.recorder.core=0)
+# "2": the default split, filter and attitude on core 1, the rest on core 0; "1": every
+# flight process on core 0 and the recorder on core 1.
+one_core=(--set pipeline.filter.core=0 --set pipeline.attitude.core=0 --set pipeline.recorder.core=1)
 hog=(--set 'fault=[{process="filter",kind="hog",start_s=0.0,duration_s=1000000.0}]')
 printf '%-6s %-6s %-4s %-6s %9s %9s %9s %9s %9s %8s\n' rate cores hog sched p50_us p99_us p99.9_us p99.99_us max_us misses
 for rate in ${RATES:-1000 4000}; do
@@ -27,7 +27,7 @@ for rate in ${RATES:-1000 4000}; do
     for load in ${LOADS:-none hog}; do
       for sched in ${SCHEDS:-fifo normal}; do
         args=(--set run.duration_s="$seconds" --set run.sample_rate_hz="$rate")
-        [[ $cores == 2 ]] && args+=("${two_cores[@]}")
+        [[ $cores == 1 ]] && args+=("${one_core[@]}")
         [[ $load == hog ]] && args+=("${hog[@]}")
         [[ $sched == normal ]] && args+=("${normal[@]}")
         dir="$out/${rate}hz-${cores}core-${load}-${sched}"

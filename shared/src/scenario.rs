@@ -103,11 +103,11 @@ impl ProcessConfig {
 }
 
 impl Default for PipelineConfig {
-    /// An onboard computer's two cores: every flight process on core 0 at a real-time
-    /// priority, the recorder (file writes) off the real-time priorities on core 1, with
-    /// whatever else the machine runs. A hop on one core wakes in half the time of one
-    /// across cores, and the sample-to-estimate chain is exposed to one core's stalls
-    /// instead of two (BENCHMARKS.md: 1-18 misses in 50 s against 6-326, runs interleaved).
+    /// An onboard computer's two cores: the hardware side (sim, acquisition, motor) and the
+    /// recorder on core 0, the estimation (filter, attitude) on core 1, so that a fault on
+    /// the hardware side cannot starve the estimator. All five flight processes on one core
+    /// missed fewer deadlines in plain runs but lost the estimator for 5 s when the motor or
+    /// acquisition loop was slowed (BENCHMARKS.md, FAULTS.md).
     fn default() -> Self {
         PipelineConfig {
             time_scale: 1.0,
@@ -115,9 +115,9 @@ impl Default for PipelineConfig {
             sim: ProcessConfig::on(0, 80),
             acquisition: ProcessConfig::on(0, 75),
             motor: ProcessConfig::on(0, 70),
-            filter: ProcessConfig::on(0, 70),
-            attitude: ProcessConfig::on(0, 65),
-            recorder: ProcessConfig::on(1, 0),
+            filter: ProcessConfig::on(1, 70),
+            attitude: ProcessConfig::on(1, 65),
+            recorder: ProcessConfig::on(0, 0),
         }
     }
 }

@@ -262,7 +262,7 @@ fn a_killed_filter_is_restarted_and_resumes_from_its_last_estimate() {
         &[
             "run.duration_s=30",
             "pipeline.time_scale=2",
-            "pipeline.filter={ core = 0, fifo_priority = 70, restart = \"on-failure\" }",
+            "pipeline.filter={ core = 1, fifo_priority = 70, restart = \"on-failure\" }",
         ],
     );
     let out = dir.join("run");
