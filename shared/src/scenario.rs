@@ -36,6 +36,11 @@ pub struct PipelineConfig {
     pub time_scale: f64,
     /// Lock all memory (`mlockall`) in every flight process, where permitted.
     pub lock_memory: bool,
+    /// The sim waits for every motor command (up to 200 ms) instead of one period, as a
+    /// hardware stand-in in lockstep: the truth then never depends on how the machine
+    /// scheduled the motor, so a run compares bit for bit with the offline run even on a
+    /// noisy machine. Off for real-time runs, where a late command is held and counted.
+    pub lockstep: bool,
     pub sim: ProcessConfig,
     pub acquisition: ProcessConfig,
     pub motor: ProcessConfig,
@@ -112,6 +117,7 @@ impl Default for PipelineConfig {
         PipelineConfig {
             time_scale: 1.0,
             lock_memory: true,
+            lockstep: false,
             sim: ProcessConfig::on(0, 80),
             acquisition: ProcessConfig::on(0, 75),
             motor: ProcessConfig::on(0, 70),

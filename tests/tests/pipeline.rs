@@ -11,7 +11,13 @@ const LIMIT: Duration = Duration::from_secs(120);
 
 /// 10 s of the paper's scenario at 1 kHz, twice as fast as real time (this 2-core machine
 /// sustains about four times with six processes and the recorder, without late commands).
-const SHORT_RUN: [&str; 2] = ["run.duration_s=10", "pipeline.time_scale=2"];
+/// In lockstep the sim waits for each motor command, so no run is spoilt by a command that
+/// came late on this shared machine.
+const SHORT_RUN: [&str; 3] = [
+    "run.duration_s=10",
+    "pipeline.time_scale=2",
+    "pipeline.lockstep=true",
+];
 
 /// The pipeline tests share two cores; run them one at a time so that none of them sees
 /// another's load (the twin test runs its two pipelines at once on purpose).

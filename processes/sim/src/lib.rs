@@ -16,6 +16,10 @@ use std::process::ExitCode;
 use std::rc::Rc;
 use std::time::Duration;
 
+/// How long the sim waits for a motor command in `pipeline.lockstep` (below the launcher's
+/// 500 ms heartbeat watchdog).
+const LOCKSTEP_PATIENCE_NS: u64 = 200_000_000;
+
 /// The process body; `main` of the `dimu-sim` binary and of `dimu process sim`.
 pub fn run() -> ExitCode {
     run_process("sim", |ctx| {
@@ -36,6 +40,7 @@ pub fn run() -> ExitCode {
         let period_ns = ctx.wall_period_ns();
         let mut progress = Progress::default();
         let mut last_was_late = false;
+        let lockstep = ctx.scenario.pipeline.lockstep;
         for index in 0..=last_index {
             let deadline_ns = start_ns + index * period_ns;
             sleep_until_ns(deadline_ns);
@@ -45,7 +50,14 @@ pub fn run() -> ExitCode {
             // last one is held and counted late. After a late one it is not waited for: a
             // silent motor must not slow the hardware down (a sim that falls behind catches
             // up in a burst that starves its core). Implausible commands are never applied.
-            let patience_ns = woke_ns + if last_was_late { 0 } else { period_ns };
+            let patience_ns = woke_ns
+                + if lockstep {
+                    LOCKSTEP_PATIENCE_NS
+                } else if last_was_late {
+                    0
+                } else {
+                    period_ns
+                };
             loop {
                 while let Some(c) = commands.try_take()? {
                     let findings = monitor.observe(&c, monotonic_now_ns());
