@@ -107,7 +107,8 @@ fn measure_core(
         lock_memory: true,
     });
     let mut latency = StageLatency::new(Some(period_ns), Duration::from_secs(1));
-    let mut late = Vec::with_capacity(MAX_KEPT_LATE.min(count as usize));
+    let kept = MAX_KEPT_LATE.min(count as usize);
+    let mut late = Vec::with_capacity(kept);
     for k in 0..count {
         let due = start_ns + k * period_ns;
         sleep_until_ns(due);
@@ -119,7 +120,7 @@ fn measure_core(
             sample_time_ns: due,
             output_publish_ns: woke,
         };
-        if latency.record(times) && late.len() < late.capacity() {
+        if latency.record(times) && late.len() < kept {
             late.push(LateWakeup {
                 core,
                 due_ns: due,

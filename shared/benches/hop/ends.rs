@@ -364,11 +364,7 @@ pub fn run_rx(cfg: &EndConfig, core: usize) -> BoxResult<()> {
         }
         Transport::RawBusy => {
             let raw = RawTopic::<Svc>::open(cfg, "hop_raw_rx", false)?;
-            let subscriber = raw
-                .pubsub
-                .subscriber_builder()
-                .buffer_size(TopicQos::default().subscriber_buffer)
-                .create()?;
+            let subscriber = raw.subscriber()?;
             ready();
             let mut last = Instant::now();
             let mut spins: u32 = 0;
@@ -415,11 +411,7 @@ fn raw_event_rx<S: iceoryx2::service::Service>(
     blocking: bool,
 ) -> BoxResult<()> {
     let raw = RawTopic::<S>::open(cfg, "hop_raw_rx", true)?;
-    let subscriber = raw
-        .pubsub
-        .subscriber_builder()
-        .buffer_size(TopicQos::default().subscriber_buffer)
-        .create()?;
+    let subscriber = raw.subscriber()?;
     let listener = raw
         .event
         .as_ref()
@@ -517,6 +509,17 @@ struct RawTopic<S: iceoryx2::service::Service> {
 }
 
 impl<S: iceoryx2::service::Service> RawTopic<S> {
+    /// A subscriber with the queue depth `TopicSubscriber` uses.
+    fn subscriber(
+        &self,
+    ) -> BoxResult<iceoryx2::port::subscriber::Subscriber<S, SensorSampleMsg, ()>> {
+        Ok(self
+            .pubsub
+            .subscriber_builder()
+            .buffer_size(TopicQos::default().subscriber_buffer)
+            .create()?)
+    }
+
     fn open(cfg: &EndConfig, node_name: &str, with_event: bool) -> BoxResult<Self> {
         let names = ServiceNames::new(&cfg.prefix)?;
         let qos = TopicQos::default();
