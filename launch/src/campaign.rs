@@ -6,9 +6,10 @@ use crate::run::fault_report::{COLUMNS, cells};
 use crate::run::{Output, execute};
 use anyhow::Result;
 use clap::Args;
-use dual_imu::faults::assess::FaultOutcome;
-use dual_imu::faults::{FaultKind, FaultSpec, FaultTopic, PROCESS_NAMES};
-use dual_imu::scenario::{RestartPolicy, Scenario};
+use dimu_core::scenario::{RestartPolicy, Scenario};
+use dimu_runtime::faults::assess::FaultOutcome;
+use dimu_runtime::faults::schedule::schedule;
+use dimu_runtime::faults::{FaultKind, FaultSpec, FaultTopic, PROCESS_NAMES};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -77,7 +78,8 @@ fn campaign_scenario(base: &Scenario, args: &CampaignArgs, fault: FaultSpec) -> 
     ] {
         p.restart = RestartPolicy::OnFailure;
     }
-    s.faults = vec![fault];
+    s.faults.clear();
+    schedule(&mut s, &fault);
     s
 }
 

@@ -3,7 +3,8 @@
 
 use anyhow::{Context, Result};
 use clap::Args;
-use dual_imu::scenario::Scenario;
+use dimu_core::scenario::Scenario;
+use dimu_runtime::faults::schedule::load_scenario;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 
@@ -24,7 +25,7 @@ pub struct ScenarioArgs {
 
 impl ScenarioArgs {
     pub fn load(&self) -> Result<Scenario> {
-        Ok(Scenario::load(self.scenario.as_deref(), &self.overrides)?)
+        Ok(load_scenario(self.scenario.as_deref(), &self.overrides)?)
     }
 
     /// Creates the output folder (default `runs/<command>`) and records the scenario in it.

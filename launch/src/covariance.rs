@@ -5,7 +5,7 @@ use crate::common::{ScenarioArgs, progress, table, write_file};
 use crate::plot::heatmap;
 use anyhow::{Result, bail};
 use clap::Args;
-use dual_imu::analysis::covariance::sigma_grid;
+use dimu_core::analysis::covariance::sigma_grid;
 use serde_json::json;
 use std::fmt::Write as _;
 use std::time::Instant;

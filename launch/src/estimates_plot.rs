@@ -3,7 +3,7 @@
 
 use crate::plot::{EnvelopePanel, envelope_grid};
 use anyhow::{Context, Result, bail};
-use dual_imu::state::STATES;
+use dimu_core::state::STATES;
 use std::path::Path;
 
 /// Draws every error state's error (estimate - truth) inside its +-3 sigma envelope.

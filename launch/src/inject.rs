@@ -4,10 +4,10 @@
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use dual_imu::faults::{parse_words, wire};
-use dual_imu::ipc::{IpcNode, ServiceNames, TopicPublisher};
-use dual_imu::messages::topic;
-use dual_imu::pipeline::faults::fault_qos;
+use dimu_runtime::faults::{parse_words, wire};
+use dimu_runtime::ipc::{IpcNode, ServiceNames, TopicPublisher};
+use dimu_runtime::messages::topic;
+use dimu_runtime::pipeline::faults::fault_qos;
 use std::path::PathBuf;
 use std::time::Duration;
 

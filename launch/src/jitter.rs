@@ -6,10 +6,10 @@
 use crate::common::table;
 use anyhow::{Result, bail};
 use clap::Args;
-use dual_imu::ipc::monotonic_now_ns;
-use dual_imu::latency::{StageLatency, StageTimes};
-use dual_imu::platform::{LateWakeup, StallSummary, StealReading, summarize_stalls};
-use dual_imu::rt::{RtRequest, apply, sleep_until_ns};
+use dimu_runtime::ipc::monotonic_now_ns;
+use dimu_runtime::latency::{StageLatency, StageTimes};
+use dimu_runtime::platform::{LateWakeup, StallSummary, StealReading, summarize_stalls};
+use dimu_runtime::rt::{RtRequest, apply, sleep_until_ns};
 use serde_json::json;
 use std::time::Duration;
 
@@ -49,7 +49,7 @@ pub fn run(args: &JitterArgs) -> Result<()> {
         bail!("--seconds and --period-us must be positive");
     }
     let cores = if args.cores.is_empty() {
-        dual_imu::rt::current_affinity()?
+        dimu_runtime::rt::current_affinity()?
     } else {
         args.cores.clone()
     };

@@ -5,8 +5,8 @@ use crate::common::{ScenarioArgs, num, progress, table};
 use crate::estimates_plot::plot_estimate_errors;
 use crate::plot::{Series, lines};
 use anyhow::{Context, Result};
-use dual_imu::offline::OfflineRun;
-use dual_imu::state::{STATE_COUNT, STATES};
+use dimu_core::offline::OfflineRun;
+use dimu_core::state::{STATE_COUNT, STATES};
 use serde_json::json;
 use std::fmt::Write as _;
 use std::io::Write as _;
@@ -189,6 +189,6 @@ pub fn run(args: &ScenarioArgs) -> Result<()> {
     Ok(())
 }
 
-fn run_len(s: &dual_imu::scenario::Scenario) -> usize {
+fn run_len(s: &dimu_core::scenario::Scenario) -> usize {
     s.sample_count() + 1
 }

@@ -1,7 +1,7 @@
 //! Helpers for the cross-process integration tests: find (or build) the `dimu` executable,
 //! write a scenario, start `dimu run` and read what it wrote.
 
-use dual_imu::scenario::Scenario;
+use dimu_core::scenario::Scenario;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};

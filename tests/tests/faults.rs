@@ -6,12 +6,13 @@
 //!
 //! 12 s of the scenario at five times real time: about 3 s of wall-clock time per run.
 
+use dimu_core::scenario::Scenario;
+use dimu_core::state::STATE_COUNT;
 use dimu_integration_tests::*;
-use dual_imu::faults::{FaultKind, FaultSpec, FaultTopic};
-use dual_imu::messages::{EstimateMsg, flags};
-use dual_imu::recorder::{Record, read_log};
-use dual_imu::scenario::Scenario;
-use dual_imu::state::STATE_COUNT;
+use dimu_runtime::faults::schedule::schedule;
+use dimu_runtime::faults::{FaultKind, FaultSpec, FaultTopic};
+use dimu_runtime::messages::{EstimateMsg, flags};
+use dimu_runtime::recorder::{Record, read_log};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, MutexGuard};
@@ -60,7 +61,7 @@ fn run_with_fault(test: &str, fault: FaultSpec) -> (PathBuf, Value) {
     let dir = fresh_dir(test);
     let overrides: Vec<String> = OVERRIDES.iter().map(|s| s.to_string()).collect();
     let mut scenario = Scenario::load(None, &overrides).expect("valid test scenario");
-    scenario.faults.push(fault.clone());
+    schedule(&mut scenario, &fault);
     let path = dir.join("scenario.toml");
     std::fs::write(&path, scenario.to_toml_string()).expect("writing the scenario");
     let out = dir.join("run");

@@ -4,10 +4,10 @@
 use super::supervisor::Restart;
 use crate::common::{table, write_file};
 use anyhow::{Context, Result};
-use dual_imu::faults::assess::{FaultLog, FaultOutcome, Timeline, assess};
-use dual_imu::recorder::log::LogReader;
-use dual_imu::recorder::sink::LOG_FILE;
-use dual_imu::scenario::Scenario;
+use dimu_core::scenario::Scenario;
+use dimu_runtime::faults::assess::{FaultLog, FaultOutcome, Timeline, assess};
+use dimu_runtime::recorder::log::LogReader;
+use dimu_runtime::recorder::sink::LOG_FILE;
 use std::path::Path;
 
 /// The outcome of every fault of the run in `dir`; empty if it had none.
@@ -55,7 +55,7 @@ fn read_timeline(dir: &Path, period_s: f64) -> Timeline {
                     match record {
                         Ok(r) => timeline.add(&r),
                         Err(e) => {
-                            dual_imu::log_line!(
+                            dimu_runtime::log_line!(
                                 "warning: {e} (the fault report uses what came before)"
                             );
                             break;
@@ -63,7 +63,7 @@ fn read_timeline(dir: &Path, period_s: f64) -> Timeline {
                     }
                 }
             }
-            Err(e) => dual_imu::log_line!("warning: {e}"),
+            Err(e) => dimu_runtime::log_line!("warning: {e}"),
         }
     }
     timeline

@@ -4,11 +4,11 @@
 //! fault events into `faults.json`.
 
 use anyhow::{Context, Result};
-use dual_imu::faults::assess::{EventRecord, FaultLog, FaultRecord};
-use dual_imu::faults::{Detection, FaultKind, FaultSpec, FaultTopic, PROCESS_NAMES, wire};
-use dual_imu::ipc::{IpcNode, TopicPublisher, TopicSubscriber, monotonic_now_ns};
-use dual_imu::messages::{FaultCommandMsg, FaultEventMsg, fault_event, topic};
-use dual_imu::pipeline::faults::fault_qos;
+use dimu_runtime::faults::assess::{EventRecord, FaultLog, FaultRecord};
+use dimu_runtime::faults::{Detection, FaultKind, FaultSpec, FaultTopic, PROCESS_NAMES, wire};
+use dimu_runtime::ipc::{IpcNode, TopicPublisher, TopicSubscriber, monotonic_now_ns};
+use dimu_runtime::messages::{FaultCommandMsg, FaultEventMsg, fault_event, topic};
+use dimu_runtime::pipeline::faults::fault_qos;
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -140,16 +140,18 @@ impl FaultDesk {
         while let Ok(Some(request)) = self.requests.try_take() {
             match wire::from_message(&request) {
                 Ok(spec) => {
-                    dual_imu::log_line!(
+                    dimu_runtime::log_line!(
                         "launcher: live fault: {} {}",
                         spec.target(),
                         spec.kind.name()
                     );
                     if let Err(e) = self.add(spec, "live") {
-                        dual_imu::log_line!("launcher: warning: live fault not injected: {e:#}");
+                        dimu_runtime::log_line!(
+                            "launcher: warning: live fault not injected: {e:#}"
+                        );
                     }
                 }
-                Err(e) => dual_imu::log_line!("launcher: warning: fault request refused: {e}"),
+                Err(e) => dimu_runtime::log_line!("launcher: warning: fault request refused: {e}"),
             }
         }
         for i in 0..self.events.len() {
@@ -249,7 +251,7 @@ impl FaultDesk {
                 spec.start_s = Some(injected.time_s);
             }
             if let Err(e) = self.commands.publish(wire::to_message(f.id, &spec)) {
-                dual_imu::log_line!("launcher: warning: fault {} not sent again: {e}", f.id);
+                dimu_runtime::log_line!("launcher: warning: fault {} not sent again: {e}", f.id);
             }
         }
     }

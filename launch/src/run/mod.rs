@@ -10,9 +10,9 @@ mod supervisor;
 
 use crate::common::{self, ScenarioArgs};
 use anyhow::{Context, Result};
-use dual_imu::ipc::{IpcNode, RunFiles, ServiceNames, leftover_run_files};
-use dual_imu::platform::StealReading;
-use dual_imu::scenario::Scenario;
+use dimu_core::scenario::Scenario;
+use dimu_runtime::ipc::{IpcNode, RunFiles, ServiceNames, leftover_run_files};
+use dimu_runtime::platform::StealReading;
 use std::path::{Path, PathBuf};
 
 pub use processes::run_process_by_name;

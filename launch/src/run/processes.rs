@@ -8,7 +8,7 @@
 use std::process::ExitCode;
 
 /// Start order: consumers before producers, so nothing is published before it is heard.
-pub const PROCESSES: [&str; 6] = dual_imu::faults::PROCESS_NAMES;
+pub const PROCESSES: [&str; 6] = dimu_runtime::faults::PROCESS_NAMES;
 
 /// Runs the process `name` in this OS process (the hidden `dimu process` subcommand).
 pub fn run_process_by_name(name: &str) -> ExitCode {
@@ -20,7 +20,7 @@ pub fn run_process_by_name(name: &str) -> ExitCode {
         "attitude" => dimu_attitude::run(),
         "recorder" => dimu_recorder::run(),
         other => {
-            dual_imu::log_line!(
+            dimu_runtime::log_line!(
                 "error: no pipeline process is called `{other}` (known: {})",
                 PROCESSES.join(", ")
             );

@@ -7,10 +7,10 @@ use crate::common::{num, table, write_file};
 use crate::estimates_plot::plot_estimate_errors;
 use crate::plot::{Series, lines};
 use anyhow::{Context, Result};
-use dual_imu::latency::{StageSummary, read_summary};
-use dual_imu::offline::OfflineRun;
-use dual_imu::pipeline::convert::{FINGERPRINT_SEED, chain_fingerprint};
-use dual_imu::scenario::Scenario;
+use dimu_core::offline::OfflineRun;
+use dimu_core::scenario::Scenario;
+use dimu_runtime::latency::{StageSummary, read_summary};
+use dimu_runtime::pipeline::convert::{FINGERPRINT_SEED, chain_fingerprint};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 
@@ -40,7 +40,7 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         &estimates_svg,
         "Pipeline: estimate error inside +-3 sigma",
     ) {
-        dual_imu::log_line!("warning: no estimate plot: {e:#}");
+        dimu_runtime::log_line!("warning: no estimate plot: {e:#}");
     }
 
     let ending = match inputs.ending {
@@ -74,7 +74,7 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
     let estimates_lost = recorder.as_ref().is_none_or(estimates_incomplete);
     let faults = super::fault_report::outcomes(inputs.dir, inputs.scenario, inputs.restarts)
         .unwrap_or_else(|e| {
-            dual_imu::log_line!("warning: no fault report: {e:#}");
+            dimu_runtime::log_line!("warning: no fault report: {e:#}");
             Vec::new()
         });
     let injected = !faults.is_empty();
@@ -205,7 +205,7 @@ fn read_stages(dir: &Path) -> Vec<(String, StageSummary)> {
             match read_summary(e.path()) {
                 Ok(s) => Some((name, s)),
                 Err(err) => {
-                    dual_imu::log_line!("warning: {err}");
+                    dimu_runtime::log_line!("warning: {err}");
                     None
                 }
             }

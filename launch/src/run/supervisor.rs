@@ -4,12 +4,13 @@ use super::Ending;
 use super::faults::{Action, FaultDesk};
 use super::processes::PROCESSES;
 use anyhow::{Context, Result};
-use dual_imu::faults::{Detection, FaultSpec};
-use dual_imu::ipc::{IpcNode, ServiceNames, TopicPublisher, TopicSubscriber, monotonic_now_ns};
-use dual_imu::messages::{ControlMsg, EstimateMsg, StatusMsg, control, process_state, topic};
-use dual_imu::pipeline::resume::ResumePoint;
-use dual_imu::pipeline::{ProcessArgs, pipeline_qos};
-use dual_imu::scenario::{ProcessConfig, RestartPolicy, Scenario};
+use dimu_core::scenario::{ProcessConfig, RestartPolicy, Scenario};
+use dimu_runtime::faults::schedule::scheduled;
+use dimu_runtime::faults::{Detection, FaultSpec};
+use dimu_runtime::ipc::{IpcNode, ServiceNames, TopicPublisher, TopicSubscriber, monotonic_now_ns};
+use dimu_runtime::messages::{ControlMsg, EstimateMsg, StatusMsg, control, process_state, topic};
+use dimu_runtime::pipeline::resume::ResumePoint;
+use dimu_runtime::pipeline::{ProcessArgs, pipeline_qos};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
@@ -222,7 +223,7 @@ impl<'n> Supervisor<'n> {
             sample_rate_hz: scenario.run.sample_rate_hz,
             bar,
             faults,
-            scheduled_faults: scenario.faults.clone(),
+            scheduled_faults: scheduled(scenario)?,
         })
     }
 
@@ -355,7 +356,7 @@ impl<'n> Supervisor<'n> {
                 self.faults
                     .detected(p.name, Detection::HeartbeatLost, index);
                 if p.name != "sim" && p.placement.restart != RestartPolicy::Never {
-                    dual_imu::log_line!(
+                    dimu_runtime::log_line!(
                         "launcher: {} lost its heartbeat: killed to restart it",
                         p.name
                     );
@@ -454,7 +455,7 @@ impl<'n> Supervisor<'n> {
                     (process, pid, libc::SIGCONT)
                 }
             };
-            dual_imu::log_line!("launcher: fault: signal {signal} to {name} (pid {pid})");
+            dimu_runtime::log_line!("launcher: fault: signal {signal} to {name} (pid {pid})");
             // SAFETY: kill(2) on our own child's pid.
             unsafe { libc::kill(pid as libc::pid_t, signal) };
         }
@@ -466,7 +467,7 @@ impl<'n> Supervisor<'n> {
         self.apply(&actions);
         self.poll_faults();
         if let Err(e) = self.faults.write(&self.dir) {
-            dual_imu::log_line!("warning: {e:#}");
+            dimu_runtime::log_line!("warning: {e:#}");
         }
     }
 

@@ -1,11 +1,11 @@
 //! `acquisition`: the device driver. Reads device frames, checks them, and publishes
 //! synchronised sensor samples (both triads and both encoders at one sample time).
 
-use dual_imu::faults::FaultTopic;
-use dual_imu::ipc::monotonic_now_ns;
-use dual_imu::latency::StageTimes;
-use dual_imu::messages::{DeviceFrame, SensorSampleMsg, flags, topic};
-use dual_imu::pipeline::{Flow, Progress, run_process, serve};
+use dimu_runtime::faults::FaultTopic;
+use dimu_runtime::ipc::monotonic_now_ns;
+use dimu_runtime::latency::StageTimes;
+use dimu_runtime::messages::{DeviceFrame, SensorSampleMsg, flags, topic};
+use dimu_runtime::pipeline::{Flow, Progress, run_process, serve};
 use std::process::ExitCode;
 
 /// The process body; `main` of the `dimu-acquisition` binary and of `dimu process acquisition`.

@@ -3,12 +3,12 @@
 //! periods late, or is rejected (implausible, stuck, or a jump its covariance forbids), it
 //! goes on with the last good estimate and flags itself degraded.
 
-use dual_imu::faults::{Detection, FaultTopic, estimate_jumped};
-use dual_imu::ipc::monotonic_now_ns;
-use dual_imu::latency::StageTimes;
-use dual_imu::messages::{AttitudeMsg, EstimateMsg, SensorSampleMsg, flags};
-use dual_imu::pipeline::attitude_task::AttitudeTask;
-use dual_imu::pipeline::{Flow, Progress, run_process, serve};
+use dimu_runtime::faults::{Detection, FaultTopic, estimate_jumped};
+use dimu_runtime::ipc::monotonic_now_ns;
+use dimu_runtime::latency::StageTimes;
+use dimu_runtime::messages::{AttitudeMsg, EstimateMsg, SensorSampleMsg, flags};
+use dimu_runtime::pipeline::attitude_task::AttitudeTask;
+use dimu_runtime::pipeline::{Flow, Progress, run_process, serve};
 use std::process::ExitCode;
 
 /// Periods a sample may wait for its estimate before it is integrated degraded.

@@ -6,14 +6,15 @@
 //! plausible data) rewinds the filter to a checkpoint from before it and quarantines the
 //! input ([`InnovationGuard`]).
 
-use dual_imu::faults::{Detection, FaultTopic, Findings, InnovationGuard};
-use dual_imu::filter::{FilterSettings, ModulationFilter, StepOutcome};
-use dual_imu::ipc::monotonic_now_ns;
-use dual_imu::latency::StageTimes;
-use dual_imu::messages::{EstimateMsg, SensorSampleMsg, flags};
-use dual_imu::pipeline::convert::{fill_estimate, message_to_sample};
-use dual_imu::pipeline::resume::ResumePoint;
-use dual_imu::pipeline::{Flow, Progress, run_process, serve};
+use dimu_core::filter::{FilterSettings, ModulationFilter, StepOutcome};
+use dimu_core::guard::InnovationGuard;
+use dimu_runtime::faults::{Detection, FaultTopic, Findings};
+use dimu_runtime::ipc::monotonic_now_ns;
+use dimu_runtime::latency::StageTimes;
+use dimu_runtime::messages::{EstimateMsg, SensorSampleMsg, flags};
+use dimu_runtime::pipeline::convert::{fill_estimate, message_to_sample};
+use dimu_runtime::pipeline::resume::ResumePoint;
+use dimu_runtime::pipeline::{Flow, Progress, run_process, serve};
 use std::process::ExitCode;
 
 /// The process body; `main` of the `dimu-filter` binary and of `dimu process filter`.
@@ -29,7 +30,7 @@ pub fn run() -> ExitCode {
         let mut filter = match &ctx.args.resume {
             Some(path) => {
                 let (index, x, p) = ResumePoint::read(path)?;
-                dual_imu::log_line!("filter: resuming from the estimate of sample {index}");
+                dimu_runtime::log_line!("filter: resuming from the estimate of sample {index}");
                 ModulationFilter::resume(settings, x, p)
             }
             None => ModulationFilter::new(settings),

@@ -2,13 +2,13 @@
 //! modulation profile. A sample whose encoders cannot be used gets the open-loop
 //! feed-forward command, so the platforms keep following the profile.
 
-use dual_imu::faults::FaultTopic;
-use dual_imu::ipc::monotonic_now_ns;
-use dual_imu::latency::StageTimes;
-use dual_imu::messages::{MotorCommandMsg, SensorSampleMsg, flags};
-use dual_imu::motion::ModulationProfile;
-use dual_imu::motor::MotorController;
-use dual_imu::pipeline::{Flow, Progress, run_process, serve};
+use dimu_core::motion::ModulationProfile;
+use dimu_core::motor::MotorController;
+use dimu_runtime::faults::FaultTopic;
+use dimu_runtime::ipc::monotonic_now_ns;
+use dimu_runtime::latency::StageTimes;
+use dimu_runtime::messages::{MotorCommandMsg, SensorSampleMsg, flags};
+use dimu_runtime::pipeline::{Flow, Progress, run_process, serve};
 use std::process::ExitCode;
 
 /// The process body; `main` of the `dimu-motor` binary and of `dimu process motor`.

@@ -8,14 +8,16 @@
 //! on SIGINT/SIGTERM, or on the launcher's shutdown; in every case what is queued is written and
 //! the summary completed before the process reports FINISHED.
 
-use dual_imu::faults::{FaultTopic, InputMonitor};
-use dual_imu::ipc::{IpcError, Message, TopicSubscriber, WaitOutcome, Waiter, monotonic_now_ns};
-use dual_imu::messages::{
+use dimu_runtime::faults::{FaultTopic, InputMonitor};
+use dimu_runtime::ipc::{
+    IpcError, Message, TopicSubscriber, WaitOutcome, Waiter, monotonic_now_ns,
+};
+use dimu_runtime::messages::{
     AttitudeMsg, DeviceFrame, EstimateMsg, MotorCommandMsg, SensorSampleMsg, TruthMsg, topic,
 };
-use dual_imu::pipeline::{ProcessContext, Progress, run_process};
-use dual_imu::recorder::csv::{ESTIMATE_RATE_HZ, decimation};
-use dual_imu::recorder::{
+use dimu_runtime::pipeline::{ProcessContext, Progress, run_process};
+use dimu_runtime::recorder::csv::{ESTIMATE_RATE_HZ, decimation};
+use dimu_runtime::recorder::{
     EndOfRun, InputStats, PerTopic, Record, RecordKind, RecordQueue, RecorderOptions, RunRecorder,
     StopReason, TopicInput,
 };
@@ -85,7 +87,7 @@ pub fn run() -> ExitCode {
         let progress = intake.progress(&inputs);
         let stats = intake.stats(&inputs, stop);
         let summary = intake.queue.finish(stats)?;
-        dual_imu::log_line!(
+        dimu_runtime::log_line!(
             "recorder: {:?}: {} records, {} estimates (fingerprint {}), {} dropped by the recorder",
             summary.stop_reason,
             summary.files.log_records,

@@ -3,15 +3,15 @@
 //! and drives both platforms with the motor's commands (each acts one sample after the
 //! sample it answers).
 
-use dual_imu::faults::FaultTopic;
-use dual_imu::ipc::{Waiter, WakeMode, monotonic_now_ns};
-use dual_imu::latency::StageTimes;
-use dual_imu::messages::{DeviceFrame, MotorCommandMsg, TruthMsg, flags, topic};
-use dual_imu::motor::MotorCommand;
-use dual_imu::pipeline::convert::truth_to_message;
-use dual_imu::pipeline::{Progress, run_process};
-use dual_imu::rt::sleep_until_ns;
-use dual_imu::simulator::Simulator;
+use dimu_core::motor::MotorCommand;
+use dimu_core::simulator::Simulator;
+use dimu_runtime::faults::FaultTopic;
+use dimu_runtime::ipc::{Waiter, WakeMode, monotonic_now_ns};
+use dimu_runtime::latency::StageTimes;
+use dimu_runtime::messages::{DeviceFrame, MotorCommandMsg, TruthMsg, flags, topic};
+use dimu_runtime::pipeline::convert::truth_to_message;
+use dimu_runtime::pipeline::{Progress, run_process};
+use dimu_runtime::rt::sleep_until_ns;
 use std::process::ExitCode;
 use std::rc::Rc;
 use std::time::Duration;

@@ -1,0 +1,26 @@
+//! Estimation core of the dual rotating-IMU attitude system: plain functions and types, no
+//! IPC, real-time, histogram or OS dependency, so that tests, the offline commands and the
+//! pipeline's processes run the same code.
+//!
+//! * Scenario and units: [`scenario`] (the file model, datasheet units converted once, at
+//!   load), [`units`].
+//! * Frames and the truth model: [`frames`], [`motion`], [`sensors`], [`simulator`], and the
+//!   platforms' position loop [`motor`].
+//! * The 27-state filter: [`state`], [`regressor`], [`filter`], and its innovation
+//!   [`guard`] against wrong but plausible data.
+//! * Attitude integration: [`attitude`].
+//! * Offline runs and their analysis: [`offline`], [`analysis`].
+pub mod analysis;
+pub mod attitude;
+pub mod filter;
+pub mod frames;
+pub mod guard;
+pub mod motion;
+pub mod motor;
+pub mod offline;
+pub mod regressor;
+pub mod scenario;
+pub mod sensors;
+pub mod simulator;
+pub mod state;
+pub mod units;

@@ -1,0 +1,606 @@
+//! Scenario configuration: what the user writes (TOML, datasheet units), how it is
+//! checked, and `--set key=value` overrides.
+//!
+//! Deserialisation rejects unknown fields and wrong types with the field's path and line;
+//! [`Scenario::validate`] then rejects out-of-range values with the field's name and reason.
+
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::path::Path;
+
+/// The paper's simulation, embedded so that a fresh checkout runs with no file at all.
+pub const DEFAULT_SCENARIO_TOML: &str = include_str!("../../scenarios/paper.toml");
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    pub run: RunConfig,
+    pub motion: MotionConfig,
+    pub platform: PlatformConfig,
+    pub gyro: GyroConfig,
+    pub mounting: MountingConfig,
+    pub encoder: EncoderConfig,
+    pub filter: FilterConfig,
+    #[serde(default)]
+    pub pipeline: PipelineConfig,
+    /// Faults to inject during a pipeline run: the `[[fault]]` tables as written. They name
+    /// the pipeline's topics and processes, which the core does not know: the runtime's
+    /// fault schedule (`dimu_runtime::faults::schedule`) reads and checks them.
+    #[serde(default, rename = "fault", skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<toml::Table>,
+}
+
+/// How the real-time pipeline runs: speed, cores, priorities, waking.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PipelineConfig {
+    /// Simulated seconds per wall-clock second (1 = real time).
+    pub time_scale: f64,
+    /// Lock all memory (`mlockall`) in every flight process, where permitted.
+    pub lock_memory: bool,
+    /// The sim waits for every motor command (up to 200 ms) instead of one period, as a
+    /// hardware stand-in in lockstep: the truth then never depends on how the machine
+    /// scheduled the motor, so a run compares bit for bit with the offline run even on a
+    /// noisy machine. Off for real-time runs, where a late command is held and counted.
+    pub lockstep: bool,
+    pub sim: ProcessConfig,
+    pub acquisition: ProcessConfig,
+    pub motor: ProcessConfig,
+    pub filter: ProcessConfig,
+    pub attitude: ProcessConfig,
+    pub recorder: ProcessConfig,
+}
+
+/// Placement of one process.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProcessConfig {
+    /// CPU core to pin the process to; none leaves it to the scheduler.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub core: Option<usize>,
+    /// `SCHED_FIFO` priority (1..=99); 0 keeps the normal scheduler.
+    #[serde(default)]
+    pub fifo_priority: i32,
+    /// Spin on the inputs instead of sleeping on events; only on a core of its own.
+    #[serde(default)]
+    pub busy_poll: bool,
+    /// What the launcher does when the process ends before the run does.
+    #[serde(default)]
+    pub restart: RestartPolicy,
+    /// Restarts allowed in one run.
+    #[serde(default = "default_max_restarts")]
+    pub max_restarts: u32,
+    /// Wait before the first restart; it doubles with every further one.
+    #[serde(default = "default_restart_backoff_ms")]
+    pub restart_backoff_ms: u64,
+}
+
+/// Restart policy of a supervised process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartPolicy {
+    /// A process that ends early stops the run.
+    #[default]
+    Never,
+    /// Restart it if it failed (non-zero status or killed by a signal).
+    OnFailure,
+    /// Restart it whenever it ends before the run does.
+    Always,
+}
+
+fn default_max_restarts() -> u32 {
+    3
+}
+
+fn default_restart_backoff_ms() -> u64 {
+    100
+}
+
+impl ProcessConfig {
+    fn on(core: usize, fifo_priority: i32) -> ProcessConfig {
+        ProcessConfig {
+            core: Some(core),
+            fifo_priority,
+            busy_poll: false,
+            restart: RestartPolicy::Never,
+            max_restarts: default_max_restarts(),
+            restart_backoff_ms: default_restart_backoff_ms(),
+        }
+    }
+}
+
+impl Default for PipelineConfig {
+    /// An onboard computer's two cores: the hardware side (sim, acquisition, motor) and the
+    /// recorder on core 0, the estimation (filter, attitude) on core 1, so that a fault on
+    /// the hardware side cannot starve the estimator. All five flight processes on one core
+    /// missed fewer deadlines in plain runs but lost the estimator for 5 s when the motor or
+    /// acquisition loop was slowed (BENCHMARKS.md, FAULTS.md).
+    fn default() -> Self {
+        PipelineConfig {
+            time_scale: 1.0,
+            lock_memory: true,
+            lockstep: false,
+            sim: ProcessConfig::on(0, 80),
+            acquisition: ProcessConfig::on(0, 75),
+            motor: ProcessConfig::on(0, 70),
+            filter: ProcessConfig::on(1, 70),
+            attitude: ProcessConfig::on(1, 65),
+            recorder: ProcessConfig::on(0, 0),
+        }
+    }
+}
+
+impl PipelineConfig {
+    /// The placement of each process by name, in start order.
+    pub fn processes(&self) -> [(&'static str, &ProcessConfig); 6] {
+        [
+            ("recorder", &self.recorder),
+            ("attitude", &self.attitude),
+            ("filter", &self.filter),
+            ("motor", &self.motor),
+            ("acquisition", &self.acquisition),
+            ("sim", &self.sim),
+        ]
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    pub duration_s: f64,
+    pub sample_rate_hz: f64,
+    pub seed: u64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MotionConfig {
+    pub body_rate_amplitude_rad_s: [f64; 3],
+    pub body_rate_frequency_hz: [f64; 3],
+    pub body_rate_phase_deg: [f64; 3],
+    pub initial_attitude_xyz_deg: [f64; 3],
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlatformConfig {
+    pub amplitude_deg: f64,
+    pub period_s: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GyroConfig {
+    pub arw_deg_sqrt_h: f64,
+    pub bias_deg_h: f64,
+    pub scale_factor_ppm: f64,
+    pub misalignment_mrad: f64,
+    #[serde(default)]
+    pub bias_instability_deg_h: f64,
+    #[serde(default = "default_bias_correlation_time_s")]
+    pub bias_correlation_time_s: f64,
+}
+
+fn default_bias_correlation_time_s() -> f64 {
+    100.0
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MountingConfig {
+    pub delta_mrad: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EncoderConfig {
+    /// Constant error of encoder A and encoder B.
+    pub constant_error_arcsec: [f64; 2],
+    pub noise_arcsec: f64,
+    /// 0 means unquantised.
+    pub resolution_bits: u32,
+    #[serde(default)]
+    pub harmonics: Vec<HarmonicConfig>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HarmonicConfig {
+    pub order: u32,
+    pub amplitude_arcsec: f64,
+    pub phase_deg: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FilterConfig {
+    pub prior_scale_factor_ppm: f64,
+    pub prior_bias_deg_h: f64,
+    pub prior_misalignment_mrad: f64,
+    pub prior_delta_mrad: f64,
+    /// NIS above which an innovation is refused; 0 disables the gate.
+    pub gate_nis: f64,
+    pub regressor_window: usize,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gyro_arw_deg_sqrt_h: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub encoder_noise_arcsec: Option<f64>,
+}
+
+/// What is wrong with a scenario, and where.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ScenarioError {
+    /// The file could not be read.
+    Io { path: String, reason: String },
+    /// The text is not valid TOML or does not match the schema (the message names the
+    /// field and the line).
+    Parse { source_name: String, reason: String },
+    /// A `--set key=value` override could not be applied.
+    Override { assignment: String, reason: String },
+    /// A value is out of range.
+    Invalid { field: &'static str, reason: String },
+}
+
+impl fmt::Display for ScenarioError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ScenarioError::Io { path, reason } => {
+                write!(f, "cannot read scenario {path}: {reason}")
+            }
+            ScenarioError::Parse {
+                source_name,
+                reason,
+            } => {
+                write!(f, "scenario {source_name} is malformed: {reason}")
+            }
+            ScenarioError::Override { assignment, reason } => {
+                write!(f, "cannot apply --set {assignment}: {reason}")
+            }
+            ScenarioError::Invalid { field, reason } => {
+                write!(f, "scenario field `{field}` is out of range: {reason}")
+            }
+        }
+    }
+}
+
+impl std::error::Error for ScenarioError {}
+
+impl Default for Scenario {
+    fn default() -> Self {
+        Scenario::from_toml_str(DEFAULT_SCENARIO_TOML, "<embedded default>", &[])
+            .expect("the embedded default scenario is valid")
+    }
+}
+
+impl Scenario {
+    /// Loads a scenario file (or the embedded default when `path` is `None`) and applies
+    /// `key=value` overrides, e.g. `gyro.arw_deg_sqrt_h=0.5`.
+    pub fn load(path: Option<&Path>, overrides: &[String]) -> Result<Scenario, ScenarioError> {
+        match path {
+            None => Scenario::from_toml_str(DEFAULT_SCENARIO_TOML, "<embedded default>", overrides),
+            Some(path) => {
+                let text = std::fs::read_to_string(path).map_err(|e| ScenarioError::Io {
+                    path: path.display().to_string(),
+                    reason: e.to_string(),
+                })?;
+                Scenario::from_toml_str(&text, &path.display().to_string(), overrides)
+            }
+        }
+    }
+
+    /// Parses TOML text, applies overrides, and validates the result.
+    pub fn from_toml_str(
+        text: &str,
+        source_name: &str,
+        overrides: &[String],
+    ) -> Result<Scenario, ScenarioError> {
+        let parse_error = |reason: String| ScenarioError::Parse {
+            source_name: source_name.to_string(),
+            reason,
+        };
+        let mut table: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| parse_error(e.to_string()))?;
+        for assignment in overrides {
+            apply_override(&mut table, assignment)?;
+        }
+        let scenario: Scenario = table
+            .try_into()
+            .map_err(|e: toml::de::Error| parse_error(e.to_string()))?;
+        scenario.validate()?;
+        Ok(scenario)
+    }
+
+    /// The scenario as TOML, for recording next to results.
+    pub fn to_toml_string(&self) -> String {
+        toml::to_string(self).expect("a scenario always serialises")
+    }
+
+    /// Number of IMU samples in the run.
+    pub fn sample_count(&self) -> usize {
+        (self.run.duration_s * self.run.sample_rate_hz).round() as usize
+    }
+
+    pub fn sample_period_s(&self) -> f64 {
+        1.0 / self.run.sample_rate_hz
+    }
+
+    /// Checks every value's range; the error names the field.
+    pub fn validate(&self) -> Result<(), ScenarioError> {
+        let s = self;
+        positive("run.duration_s", s.run.duration_s)?;
+        positive("run.sample_rate_hz", s.run.sample_rate_hz)?;
+        at_most("run.sample_rate_hz", s.run.sample_rate_hz, 100_000.0)?;
+        if s.sample_count() < 2 {
+            return invalid(
+                "run.duration_s",
+                "the run must hold at least two samples".into(),
+            );
+        }
+        for i in 0..3 {
+            non_negative(
+                "motion.body_rate_amplitude_rad_s",
+                s.motion.body_rate_amplitude_rad_s[i],
+            )?;
+            non_negative(
+                "motion.body_rate_frequency_hz",
+                s.motion.body_rate_frequency_hz[i],
+            )?;
+            finite(
+                "motion.body_rate_phase_deg",
+                s.motion.body_rate_phase_deg[i],
+            )?;
+            finite(
+                "motion.initial_attitude_xyz_deg",
+                s.motion.initial_attitude_xyz_deg[i],
+            )?;
+        }
+        let nyquist = s.run.sample_rate_hz / 2.0;
+        for f in s.motion.body_rate_frequency_hz {
+            at_most("motion.body_rate_frequency_hz", f, nyquist)?;
+        }
+        non_negative("platform.amplitude_deg", s.platform.amplitude_deg)?;
+        at_most("platform.amplitude_deg", s.platform.amplitude_deg, 180.0)?;
+        positive("platform.period_s", s.platform.period_s)?;
+        non_negative("gyro.arw_deg_sqrt_h", s.gyro.arw_deg_sqrt_h)?;
+        at_most("gyro.arw_deg_sqrt_h", s.gyro.arw_deg_sqrt_h, 100.0)?;
+        non_negative("gyro.bias_deg_h", s.gyro.bias_deg_h)?;
+        at_most("gyro.bias_deg_h", s.gyro.bias_deg_h, 36_000.0)?;
+        non_negative("gyro.scale_factor_ppm", s.gyro.scale_factor_ppm)?;
+        at_most("gyro.scale_factor_ppm", s.gyro.scale_factor_ppm, 50_000.0)?;
+        non_negative("gyro.misalignment_mrad", s.gyro.misalignment_mrad)?;
+        at_most("gyro.misalignment_mrad", s.gyro.misalignment_mrad, 50.0)?;
+        non_negative("gyro.bias_instability_deg_h", s.gyro.bias_instability_deg_h)?;
+        positive(
+            "gyro.bias_correlation_time_s",
+            s.gyro.bias_correlation_time_s,
+        )?;
+        non_negative("mounting.delta_mrad", s.mounting.delta_mrad)?;
+        at_most("mounting.delta_mrad", s.mounting.delta_mrad, 50.0)?;
+        for e in s.encoder.constant_error_arcsec {
+            finite("encoder.constant_error_arcsec", e)?;
+            at_most("encoder.constant_error_arcsec", e.abs(), 36_000.0)?;
+        }
+        non_negative("encoder.noise_arcsec", s.encoder.noise_arcsec)?;
+        at_most("encoder.noise_arcsec", s.encoder.noise_arcsec, 36_000.0)?;
+        if s.encoder.resolution_bits > 40 {
+            return invalid(
+                "encoder.resolution_bits",
+                format!(
+                    "{} bits is beyond any encoder (0 = ideal, at most 40)",
+                    s.encoder.resolution_bits
+                ),
+            );
+        }
+        for h in &s.encoder.harmonics {
+            if h.order == 0 || h.order > 64 {
+                return invalid(
+                    "encoder.harmonics.order",
+                    format!("{} is not in 1..=64", h.order),
+                );
+            }
+            non_negative("encoder.harmonics.amplitude_arcsec", h.amplitude_arcsec)?;
+            finite("encoder.harmonics.phase_deg", h.phase_deg)?;
+        }
+        positive(
+            "filter.prior_scale_factor_ppm",
+            s.filter.prior_scale_factor_ppm,
+        )?;
+        positive("filter.prior_bias_deg_h", s.filter.prior_bias_deg_h)?;
+        positive(
+            "filter.prior_misalignment_mrad",
+            s.filter.prior_misalignment_mrad,
+        )?;
+        positive("filter.prior_delta_mrad", s.filter.prior_delta_mrad)?;
+        non_negative("filter.gate_nis", s.filter.gate_nis)?;
+        if !(2..=1024).contains(&s.filter.regressor_window) {
+            return invalid(
+                "filter.regressor_window",
+                format!("{} is not in 2..=1024 samples", s.filter.regressor_window),
+            );
+        }
+        if let Some(v) = s.filter.gyro_arw_deg_sqrt_h {
+            positive("filter.gyro_arw_deg_sqrt_h", v)?;
+        }
+        if let Some(v) = s.filter.encoder_noise_arcsec {
+            positive("filter.encoder_noise_arcsec", v)?;
+        }
+        positive("pipeline.time_scale", s.pipeline.time_scale)?;
+        at_most("pipeline.time_scale", s.pipeline.time_scale, 1000.0)?;
+        let mut busy_cores = Vec::new();
+        for (name, p) in s.pipeline.processes() {
+            if !(0..=99).contains(&p.fifo_priority) {
+                return Err(ScenarioError::Invalid {
+                    field: "pipeline.<process>.fifo_priority",
+                    reason: format!("{name}: {} is not in 0..=99", p.fifo_priority),
+                });
+            }
+            if p.busy_poll {
+                let Some(core) = p.core else {
+                    return Err(ScenarioError::Invalid {
+                        field: "pipeline.<process>.busy_poll",
+                        reason: format!(
+                            "{name} busy-polls but is not pinned: a busy poller needs a core of its own"
+                        ),
+                    });
+                };
+                busy_cores.push((name, core));
+            }
+        }
+        // Two busy pollers on one core livelock; a busy poller also starves whatever else
+        // shares its core.
+        for (name, core) in &busy_cores {
+            for (other, p) in s.pipeline.processes() {
+                if other != *name && p.core == Some(*core) {
+                    return Err(ScenarioError::Invalid {
+                        field: "pipeline.<process>.busy_poll",
+                        reason: format!(
+                            "{name} busy-polls on core {core}, which {other} shares: a busy poller needs a core to itself"
+                        ),
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+fn invalid(field: &'static str, reason: String) -> Result<(), ScenarioError> {
+    Err(ScenarioError::Invalid { field, reason })
+}
+
+fn finite(field: &'static str, v: f64) -> Result<(), ScenarioError> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        invalid(field, format!("{v} is not a finite number"))
+    }
+}
+
+fn non_negative(field: &'static str, v: f64) -> Result<(), ScenarioError> {
+    finite(field, v)?;
+    if v >= 0.0 {
+        Ok(())
+    } else {
+        invalid(field, format!("{v} is negative"))
+    }
+}
+
+fn positive(field: &'static str, v: f64) -> Result<(), ScenarioError> {
+    finite(field, v)?;
+    if v > 0.0 {
+        Ok(())
+    } else {
+        invalid(field, format!("{v} must be greater than zero"))
+    }
+}
+
+fn at_most(field: &'static str, v: f64, max: f64) -> Result<(), ScenarioError> {
+    if v <= max {
+        Ok(())
+    } else {
+        invalid(field, format!("{v} exceeds the limit {max}"))
+    }
+}
+
+/// Applies `a.b.c=value` to a TOML table. The value is parsed as a TOML value (number,
+/// boolean, array, quoted string); a bare word is taken as a string.
+pub fn apply_override(table: &mut toml::Table, assignment: &str) -> Result<(), ScenarioError> {
+    let fail = |reason: String| ScenarioError::Override {
+        assignment: assignment.to_string(),
+        reason,
+    };
+    let (key, value_text) = assignment
+        .split_once('=')
+        .ok_or_else(|| fail("expected key=value, for example gyro.arw_deg_sqrt_h=0.5".into()))?;
+    let key = key.trim();
+    let value_text = value_text.trim();
+    let value: toml::Value = match format!("v = {value_text}").parse::<toml::Table>() {
+        Ok(mut t) => t.remove("v").expect("parsed table holds v"),
+        Err(_) => toml::Value::String(value_text.to_string()),
+    };
+    let parts: Vec<&str> = key.split('.').collect();
+    if parts.iter().any(|p| p.is_empty()) {
+        return Err(fail(format!("`{key}` is not a dotted key")));
+    }
+    let (last, parents) = parts.split_last().expect("split yields at least one part");
+    let mut current = table;
+    for part in parents {
+        current = current
+            .entry(part.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+            .as_table_mut()
+            .ok_or_else(|| fail(format!("`{part}` is not a section")))?;
+    }
+    current.insert(last.to_string(), value);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_is_the_paper() {
+        let s = Scenario::default();
+        assert_eq!(s.run.duration_s, 50.0);
+        assert_eq!(s.run.sample_rate_hz, 1000.0);
+        assert_eq!(s.sample_count(), 50_000);
+        assert_eq!(s.motion.body_rate_frequency_hz, [0.1, 0.12, 0.13]);
+        assert_eq!(s.platform.period_s, 15.0);
+    }
+
+    #[test]
+    fn override_changes_a_value() {
+        let s = Scenario::load(
+            None,
+            &["gyro.arw_deg_sqrt_h=0.5".into(), "run.seed=7".into()],
+        )
+        .unwrap();
+        assert_eq!(s.gyro.arw_deg_sqrt_h, 0.5);
+        assert_eq!(s.run.seed, 7);
+    }
+
+    #[test]
+    fn out_of_range_names_the_field() {
+        let err = Scenario::load(None, &["gyro.arw_deg_sqrt_h=-1".into()]).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                ScenarioError::Invalid {
+                    field: "gyro.arw_deg_sqrt_h",
+                    ..
+                }
+            ),
+            "{err}"
+        );
+        assert!(err.to_string().contains("negative"));
+    }
+
+    #[test]
+    fn unknown_field_is_rejected_with_its_name() {
+        let err = Scenario::load(None, &["gyro.arw_deg_per_h=1".into()]).unwrap_err();
+        let text = err.to_string();
+        assert!(text.contains("arw_deg_per_h"), "{text}");
+    }
+
+    #[test]
+    fn malformed_text_is_rejected_with_a_line() {
+        let err = Scenario::from_toml_str("[run\nduration_s = 1", "bad.toml", &[]).unwrap_err();
+        let text = err.to_string();
+        assert!(text.contains("bad.toml") && text.contains("line"), "{text}");
+    }
+
+    #[test]
+    fn wrong_type_is_rejected() {
+        let err = Scenario::load(None, &["run.sample_rate_hz=fast".into()]).unwrap_err();
+        assert!(err.to_string().contains("sample_rate_hz"), "{err}");
+    }
+
+    #[test]
+    fn round_trips_through_toml() {
+        let s = Scenario::default();
+        let back = Scenario::from_toml_str(&s.to_toml_string(), "round trip", &[]).unwrap();
+        assert_eq!(s, back);
+    }
+}

@@ -1,0 +1,18 @@
+//! Fault injection and detection: what a fault is ([`spec`]), how it acts on a topic at its
+//! publisher ([`inject`]), what a message offers faults and checks ([`payload`]), and what
+//! the flight processes check to find faults ([`detect`]).
+pub mod assess;
+pub mod detect;
+pub mod inject;
+pub mod payload;
+pub mod schedule;
+pub mod spec;
+pub mod wire;
+
+pub use detect::{Detection, Findings, InputMonitor, MonitorConfig, estimate_jumped};
+pub use inject::{TopicInjector, Transition};
+pub use payload::{DataLimits, DataProblem, FaultPayload};
+pub use spec::{
+    FaultKind, FaultParams, FaultSpec, FaultSpecError, FaultTopic, PROCESS_NAMES, parse_words,
+    process_code,
+};

@@ -1,0 +1,254 @@
+//! What faults and checks need from a message: its sample index and time, and its data
+//! (the physical values, not the header or counters) to freeze, garble, bias and check.
+
+use super::spec::FaultParams;
+use crate::ipc::Message;
+use crate::messages::{AttitudeMsg, DeviceFrame, EstimateMsg, MotorCommandMsg, SensorSampleMsg};
+use dimu_core::state::{EPS_B, ERROR_STATE_COUNT};
+use rand::RngExt;
+use rand_chacha::ChaCha8Rng;
+
+/// The most physical values any message has (the estimate's state).
+const MAX_VALUES: usize = 32;
+
+/// Bounds beyond which a value is implausible (out of range), per message kind.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DataLimits {
+    pub max_rate_rad_s: f64,
+    pub max_angle_rad: f64,
+    pub max_accel_rad_s2: f64,
+    /// The prior one-sigma of each error state; an estimate beyond `estimate_sigmas` of
+    /// them is implausible.
+    pub prior_sigma: [f64; ERROR_STATE_COUNT],
+    pub estimate_sigmas: f64,
+}
+
+/// Why a message's data is unusable.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DataProblem {
+    NonFinite,
+    OutOfRange,
+}
+
+/// A message that faults can act on and checks can judge.
+pub trait FaultPayload: Message + Copy {
+    fn sample_index(&self) -> u64;
+    fn time_s(&self) -> f64;
+    /// The message's [`crate::messages::flags`].
+    fn flags(&self) -> u32;
+    fn set_time_s(&mut self, time_s: f64);
+    /// Moves the sample's timestamp by `dt_s` (a clock fault).
+    fn shift_time(&mut self, dt_s: f64, _period_s: f64) {
+        self.set_time_s(self.time_s() + dt_s);
+    }
+    /// Visits every physical value of the message.
+    fn for_each_value(&mut self, visit: &mut dyn FnMut(&mut f64));
+    /// Plausible but wrong: biased or scaled as `params` say.
+    fn make_wrong(&mut self, params: &FaultParams);
+    /// Range checks beyond finiteness.
+    fn in_range(&self, limits: &DataLimits) -> bool;
+
+    /// Takes `frozen`'s data, keeping this message's header, index and time (a stuck
+    /// sensor: fresh samples, frozen values).
+    fn freeze_to(&mut self, frozen: &Self) {
+        let mut values = [0.0; MAX_VALUES];
+        let mut n = 0;
+        let mut copy = *frozen;
+        copy.for_each_value(&mut |v| {
+            values[n.min(MAX_VALUES - 1)] = *v;
+            n += 1;
+        });
+        let mut i = 0;
+        self.for_each_value(&mut |v| {
+            *v = values[i.min(MAX_VALUES - 1)];
+            i += 1;
+        });
+    }
+
+    /// Random values: one in eight NaN, one in eight +-Inf, the rest uniform over +-1e3.
+    fn garble(&mut self, rng: &mut ChaCha8Rng) {
+        self.for_each_value(&mut |v| {
+            *v = match rng.random_range(0..8) {
+                0 => f64::NAN,
+                1 => {
+                    if rng.random_bool(0.5) {
+                        f64::INFINITY
+                    } else {
+                        f64::NEG_INFINITY
+                    }
+                }
+                _ => rng.random_range(-1e3..1e3),
+            }
+        });
+    }
+
+    /// A hash of the data's bits: equal for a stuck sensor's repeated values.
+    fn data_signature(&self) -> u64 {
+        let mut hash = 0xcbf2_9ce4_8422_2325u64;
+        let mut copy = *self;
+        copy.for_each_value(&mut |v| {
+            hash ^= v.to_bits();
+            hash = hash.wrapping_mul(0x0100_0000_01b3);
+        });
+        hash
+    }
+
+    /// Non-finite values first, then the range checks.
+    fn check_data(&self, limits: &DataLimits) -> Result<(), DataProblem> {
+        let mut finite = true;
+        let mut copy = *self;
+        copy.for_each_value(&mut |v| finite &= v.is_finite());
+        if !finite || !self.time_s().is_finite() {
+            Err(DataProblem::NonFinite)
+        } else if !self.in_range(limits) {
+            Err(DataProblem::OutOfRange)
+        } else {
+            Ok(())
+        }
+    }
+}
+
+macro_rules! indexed {
+    () => {
+        fn sample_index(&self) -> u64 {
+            self.sample_index
+        }
+        fn time_s(&self) -> f64 {
+            self.time_s
+        }
+        fn flags(&self) -> u32 {
+            self.flags
+        }
+        fn set_time_s(&mut self, time_s: f64) {
+            self.time_s = time_s;
+        }
+    };
+}
+
+fn sensor_in_range(gyros: [&[f64; 3]; 2], encoders: [f64; 2], limits: &DataLimits) -> bool {
+    gyros
+        .iter()
+        .all(|g| g.iter().all(|w| w.abs() <= limits.max_rate_rad_s))
+        && encoders.iter().all(|e| e.abs() <= limits.max_angle_rad)
+}
+
+/// Device frames and sensor samples carry the same readings in the same fields.
+macro_rules! sensor_payload {
+    ($($t:ty),*) => {$(
+        impl FaultPayload for $t {
+            indexed!();
+            fn for_each_value(&mut self, visit: &mut dyn FnMut(&mut f64)) {
+                self.gyro_a_rad_s.iter_mut().for_each(&mut *visit);
+                self.gyro_b_rad_s.iter_mut().for_each(&mut *visit);
+                visit(&mut self.encoder_a_rad);
+                visit(&mut self.encoder_b_rad);
+            }
+            fn make_wrong(&mut self, params: &FaultParams) {
+                self.gyro_a_rad_s
+                    .iter_mut()
+                    .for_each(|w| *w += params.bias_rad_s);
+            }
+            fn in_range(&self, limits: &DataLimits) -> bool {
+                let encoders = [self.encoder_a_rad, self.encoder_b_rad];
+                sensor_in_range([&self.gyro_a_rad_s, &self.gyro_b_rad_s], encoders, limits)
+            }
+        }
+    )*};
+}
+
+sensor_payload!(DeviceFrame, SensorSampleMsg);
+
+impl FaultPayload for MotorCommandMsg {
+    fn sample_index(&self) -> u64 {
+        self.from_sample
+    }
+    /// Commands carry no time of their own; faults move the header's sample time only.
+    fn time_s(&self) -> f64 {
+        0.0
+    }
+    fn flags(&self) -> u32 {
+        self.flags
+    }
+    fn set_time_s(&mut self, _time_s: f64) {}
+    /// A command's time is the sample it answers.
+    fn shift_time(&mut self, dt_s: f64, period_s: f64) {
+        let samples = (dt_s / period_s).round() as i64;
+        self.from_sample = self.from_sample.saturating_add_signed(samples);
+    }
+    fn for_each_value(&mut self, visit: &mut dyn FnMut(&mut f64)) {
+        visit(&mut self.accel_a_rad_s2);
+        visit(&mut self.accel_b_rad_s2);
+    }
+    fn make_wrong(&mut self, params: &FaultParams) {
+        self.accel_a_rad_s2 *= 1.0 + params.scale;
+        self.accel_b_rad_s2 *= 1.0 + params.scale;
+    }
+    fn in_range(&self, limits: &DataLimits) -> bool {
+        self.accel_a_rad_s2.abs() <= limits.max_accel_rad_s2
+            && self.accel_b_rad_s2.abs() <= limits.max_accel_rad_s2
+    }
+}
+
+impl FaultPayload for EstimateMsg {
+    indexed!();
+    /// The state; the covariance is garbled with it but not hashed (a stuck estimate shows
+    /// in its state), and the NIS is NaN by design when a sample was refused.
+    fn for_each_value(&mut self, visit: &mut dyn FnMut(&mut f64)) {
+        self.state.iter_mut().for_each(&mut *visit);
+    }
+    fn make_wrong(&mut self, params: &FaultParams) {
+        for axis in 0..3 {
+            self.state[EPS_B + axis] += params.bias_rad_s;
+        }
+    }
+    fn in_range(&self, limits: &DataLimits) -> bool {
+        let angles_ok = self.state[..2]
+            .iter()
+            .all(|a| a.abs() <= limits.max_angle_rad * 2.0);
+        let errors_ok = self.state[2..]
+            .iter()
+            .zip(&limits.prior_sigma)
+            .all(|(x, sigma)| x.abs() <= limits.estimate_sigmas * sigma);
+        let n = dimu_core::state::STATE_COUNT;
+        let diagonal_ok = (0..n).all(|i| {
+            let v = self.covariance[i * n + i];
+            v.is_finite() && v >= 0.0
+        });
+        angles_ok && errors_ok && diagonal_ok
+    }
+    fn garble(&mut self, rng: &mut ChaCha8Rng) {
+        let mut garbled = 0.0;
+        self.for_each_value(&mut |v| {
+            *v = match rng.random_range(0..8) {
+                0 => f64::NAN,
+                1 => f64::INFINITY,
+                _ => rng.random_range(-1e3..1e3),
+            };
+            garbled = *v;
+        });
+        self.covariance
+            .iter_mut()
+            .step_by(29)
+            .for_each(|v| *v = garbled);
+    }
+}
+
+impl FaultPayload for AttitudeMsg {
+    indexed!();
+    fn for_each_value(&mut self, visit: &mut dyn FnMut(&mut f64)) {
+        self.compensated_wxyz.iter_mut().for_each(&mut *visit);
+        self.raw_wxyz.iter_mut().for_each(&mut *visit);
+    }
+    /// Rotates the compensated attitude by `angle_rad` about body z.
+    fn make_wrong(&mut self, params: &FaultParams) {
+        let [w, x, y, z] = self.compensated_wxyz;
+        let (s, c) = (0.5 * params.angle_rad).sin_cos();
+        // q * (c, 0, 0, s)
+        self.compensated_wxyz = [w * c - z * s, x * c + y * s, y * c - x * s, z * c + w * s];
+    }
+    /// Both attitudes unit quaternions.
+    fn in_range(&self, _limits: &DataLimits) -> bool {
+        let unit = |q: &[f64; 4]| (q.iter().map(|v| v * v).sum::<f64>() - 1.0).abs() < 1e-6;
+        unit(&self.compensated_wxyz) && unit(&self.raw_wxyz)
+    }
+}

@@ -1,0 +1,19 @@
+//! Runtime of the dual rotating-IMU pipeline, on top of [`dimu_core`]: everything a process
+//! needs around the math, and nothing of the math itself.
+//!
+//! * [`messages`]: the fixed-size `#[repr(C)]` samples the processes exchange.
+//! * [`ipc`]: iceoryx2 shared memory (nodes, typed publishers and subscribers, waiting).
+//! * [`rt`]: pinning, `SCHED_FIFO`, `mlockall`, absolute-deadline sleeps; [`platform`]: what
+//!   the machine did meanwhile (the hypervisor's steal).
+//! * [`latency`]: per-stage HdrHistograms and deadline misses.
+//! * [`faults`]: fault schedules, their injection at a topic's publisher, the input checks.
+//! * [`recorder`]: the run's log, CSV files and summary.
+//! * [`pipeline`]: a process's run context and event loop.
+pub mod faults;
+pub mod ipc;
+pub mod latency;
+pub mod messages;
+pub mod pipeline;
+pub mod platform;
+pub mod recorder;
+pub mod rt;

@@ -1,0 +1,280 @@
+//! The pipeline's messages: fixed-size `#[repr(C)]` samples with a [`Header`], zero-copy
+//! through iceoryx2 shared memory. Type names are versioned: change a layout, bump its name.
+
+use crate::ipc::{Header, Message, ZeroCopySend};
+use dimu_core::state::STATE_COUNT;
+
+/// Topic names, under the run's prefix.
+pub mod topic {
+    pub const DEVICE_FRAME: &str = "device_frame";
+    pub const TRUTH: &str = "truth";
+    pub const SENSOR_SAMPLE: &str = "sensor_sample";
+    pub const MOTOR_COMMAND: &str = "motor_command";
+    pub const ESTIMATE: &str = "estimate";
+    pub const ATTITUDE: &str = "attitude";
+    pub const CONTROL: &str = "control";
+    /// `status/<process>`: one status topic per process.
+    pub const STATUS: &str = "status";
+    /// `dimu inject` to the launcher: a fault to inject into the live run.
+    pub const FAULT_REQUESTS: &str = "fault_requests";
+    /// The launcher to every process: the faults of the run, scheduled and live.
+    pub const FAULT_COMMANDS: &str = "fault_commands";
+    /// `fault_events/<process>`: faults a process injected, and what it detected.
+    pub const FAULT_EVENTS: &str = "fault_events";
+}
+
+/// Flag bits shared by the sample messages.
+pub mod flags {
+    /// The last sample of the run: downstream processes finish after it.
+    pub const END_OF_RUN: u32 = 1;
+    /// The filter refused this sample (the estimate is the previous one, unchanged).
+    pub const REFUSED: u32 = 2;
+    /// The attitude process integrated with a stale estimate (the filter was away).
+    pub const DEGRADED: u32 = 4;
+    /// The acquisition's checks found this sample unusable (see
+    /// [`crate::faults::Detection::makes_unusable`]); it is passed on so that every consumer
+    /// answers for its sample time, and no consumer uses its values.
+    pub const SUSPECT: u32 = 8;
+}
+
+macro_rules! impl_message {
+    ($($t:ty),*) => {$(
+        impl Message for $t {
+            fn header(&self) -> &Header { &self.header }
+            fn header_mut(&mut self) -> &mut Header { &mut self.header }
+        }
+    )*};
+}
+
+/// What the hardware (or `sim`) delivers for one sample time.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("dimu_device_frame_v1")]
+pub struct DeviceFrame {
+    pub header: Header,
+    pub sample_index: u64,
+    /// `sample_index * dt`, s.
+    pub time_s: f64,
+    pub gyro_a_rad_s: [f64; 3],
+    pub gyro_b_rad_s: [f64; 3],
+    pub encoder_a_rad: f64,
+    pub encoder_b_rad: f64,
+    pub flags: u32,
+    pub _pad: u32,
+}
+
+/// A validated, synchronised sensor sample: both triads and both encoders at one time.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("dimu_sensor_sample_v1")]
+pub struct SensorSampleMsg {
+    pub header: Header,
+    pub sample_index: u64,
+    pub time_s: f64,
+    pub gyro_a_rad_s: [f64; 3],
+    pub gyro_b_rad_s: [f64; 3],
+    pub encoder_a_rad: f64,
+    pub encoder_b_rad: f64,
+    pub flags: u32,
+    pub _pad: u32,
+}
+
+/// The truth of one sample time; only the recorder and the report read it.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("dimu_truth_v1")]
+pub struct TruthMsg {
+    pub header: Header,
+    pub sample_index: u64,
+    pub time_s: f64,
+    /// Body to reference, `[w, x, y, z]`.
+    pub attitude_wxyz: [f64; 4],
+    /// The true state in the filter's order and units (SI).
+    pub state: [f64; STATE_COUNT],
+    pub late_motor_commands: u64,
+    pub flags: u32,
+    pub _pad: u32,
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("dimu_motor_command_v1")]
+pub struct MotorCommandMsg {
+    pub header: Header,
+    /// The sample whose encoder angles produced this command.
+    pub from_sample: u64,
+    pub accel_a_rad_s2: f64,
+    pub accel_b_rad_s2: f64,
+    pub flags: u32,
+    pub _pad: u32,
+}
+
+/// The filter's full estimate: state and covariance, so that a consumer or a restarted
+/// filter has everything.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("dimu_estimate_v1")]
+pub struct EstimateMsg {
+    pub header: Header,
+    pub sample_index: u64,
+    pub time_s: f64,
+    pub state: [f64; STATE_COUNT],
+    /// Row-major `P`.
+    pub covariance: [f64; STATE_COUNT * STATE_COUNT],
+    pub nis: f64,
+    /// `StepOutcome` as a number: 0 initialised, 1 updated, 2 gated, 3 re-anchored, 4 refused.
+    pub outcome: u32,
+    pub flags: u32,
+    pub updated: u64,
+    pub gated: u64,
+    pub reanchored: u64,
+    pub refused: u64,
+}
+
+impl Default for EstimateMsg {
+    fn default() -> Self {
+        EstimateMsg {
+            header: Header::default(),
+            sample_index: 0,
+            time_s: 0.0,
+            state: [0.0; STATE_COUNT],
+            covariance: [0.0; STATE_COUNT * STATE_COUNT],
+            nis: 0.0,
+            outcome: 0,
+            flags: 0,
+            updated: 0,
+            gated: 0,
+            reanchored: 0,
+            refused: 0,
+        }
+    }
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("dimu_attitude_v1")]
+pub struct AttitudeMsg {
+    pub header: Header,
+    pub sample_index: u64,
+    pub time_s: f64,
+    /// Integrated with the compensated IMU B rate, body to reference `[w, x, y, z]`.
+    pub compensated_wxyz: [f64; 4],
+    /// Integrated with the raw IMU B rate.
+    pub raw_wxyz: [f64; 4],
+    /// The estimate that compensated this sample.
+    pub estimate_index: u64,
+    pub flags: u32,
+    pub _pad: u32,
+}
+
+/// Launcher to processes.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("dimu_control_v1")]
+pub struct ControlMsg {
+    pub header: Header,
+    /// One of [`control`].
+    pub command: u32,
+    pub _pad: u32,
+    /// For `START`: monotonic ns of sample 0.
+    pub start_time_ns: u64,
+}
+
+/// Control commands.
+pub mod control {
+    pub const START: u32 = 1;
+    pub const SHUTDOWN: u32 = 2;
+}
+
+/// A fault to inject, as [`crate::faults::FaultSpec`] says it (see
+/// [`crate::faults::wire`] for the encoding).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("dimu_fault_command_v1")]
+pub struct FaultCommandMsg {
+    pub header: Header,
+    /// The launcher's number for the fault (requests carry 0).
+    pub fault_id: u32,
+    /// [`crate::faults::FaultTopic::code`], or `u32::MAX` for a process fault.
+    pub topic: u32,
+    /// Index in [`crate::faults::PROCESS_NAMES`], or `u32::MAX` for a topic fault.
+    pub process: u32,
+    /// [`crate::faults::FaultKind::code`].
+    pub kind: u32,
+    /// Sample time the fault begins, s; NaN: at once.
+    pub start_s: f64,
+    pub duration_s: f64,
+    /// The optional parameters in [`crate::faults::wire::PARAMETERS`] order, NaN when not given.
+    pub params: [f64; 8],
+}
+
+/// Something a process did or saw about faults: injected, cleared, detected.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("dimu_fault_event_v1")]
+pub struct FaultEventMsg {
+    pub header: Header,
+    /// One of [`fault_event`].
+    pub event: u32,
+    /// The fault, for injected and cleared; `u32::MAX` for detections.
+    pub fault_id: u32,
+    /// Index in [`crate::faults::PROCESS_NAMES`] of the process that reports (the launcher:
+    /// `u32::MAX`).
+    pub process: u32,
+    /// The topic (a detection's input topic), or `u32::MAX`.
+    pub topic: u32,
+    /// [`crate::faults::FaultKind::code`] for injected and cleared,
+    /// [`crate::faults::Detection::code`] for detected.
+    pub code: u32,
+    pub _pad: u32,
+    pub sample_index: u64,
+    pub time_s: f64,
+    /// Detections of this kind on this topic by this process so far.
+    pub count: u64,
+    /// Monotonic ns of the event.
+    pub at_ns: u64,
+}
+
+pub mod fault_event {
+    pub const INJECTED: u32 = 1;
+    pub const CLEARED: u32 = 2;
+    pub const DETECTED: u32 = 3;
+}
+
+/// A process's heartbeat: its state and counters.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("dimu_status_v1")]
+pub struct StatusMsg {
+    pub header: Header,
+    /// One of [`process_state`].
+    pub state: u32,
+    pub _pad: u32,
+    pub pid: u64,
+    pub samples: u64,
+    pub last_sample_index: u64,
+    /// Input samples that never arrived (sequence gaps) or came late.
+    pub lost: u64,
+    pub deadline_misses: u64,
+}
+
+pub mod process_state {
+    pub const STARTING: u32 = 0;
+    pub const READY: u32 = 1;
+    pub const RUNNING: u32 = 2;
+    pub const FINISHED: u32 = 3;
+    pub const FAILED: u32 = 4;
+}
+
+impl_message!(
+    DeviceFrame,
+    SensorSampleMsg,
+    TruthMsg,
+    MotorCommandMsg,
+    EstimateMsg,
+    AttitudeMsg,
+    ControlMsg,
+    StatusMsg,
+    FaultCommandMsg,
+    FaultEventMsg
+);

@@ -1,0 +1,423 @@
+//! A pipeline process's run context: its scenario, node, real-time setup, status heartbeats,
+//! and the launcher's start and shutdown commands.
+
+use super::ProcessArgs;
+use super::faults::{FaultHub, FaultyPublisher};
+use crate::faults::{FaultPayload, FaultTopic, Findings, InputMonitor};
+use crate::ipc::{
+    BoxError, IpcError, IpcNode, Message, ServiceNames, TopicPublisher, TopicQos, TopicSubscriber,
+    WaitOutcome, Waiter, WakeMode, WakeSource, monotonic_now_ns,
+};
+use crate::latency::{StageLatency, StageTimes};
+use crate::messages::{ControlMsg, StatusMsg, control, process_state, topic};
+use crate::rt::{RtRequest, apply};
+use dimu_core::scenario::{ProcessConfig, Scenario};
+use std::cell::RefCell;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::rc::Rc;
+use std::time::Duration;
+
+/// Heartbeats go out at most this often.
+const HEARTBEAT_PERIOD_NS: u64 = 100_000_000;
+/// After finishing, a process waits this long for the launcher's shutdown before leaving.
+const LINGER: Duration = Duration::from_secs(10);
+
+/// One QoS for every topic of the pipeline (every participant must agree on it): a flight
+/// process's queue of 256 samples absorbs a quarter second of stall at 1 kHz before the
+/// oldest are dropped; the recorder, which runs off the real-time priorities, may queue
+/// [`RECORDER_BUFFER`].
+pub fn pipeline_qos() -> TopicQos {
+    TopicQos {
+        subscriber_buffer: 256,
+        max_subscriber_buffer: RECORDER_BUFFER,
+        ..TopicQos::default()
+    }
+}
+
+/// The recorder's queue per topic: a second at 1 kHz (200 ms at 5x) of being starved by the
+/// real-time processes on its core before it loses anything.
+pub const RECORDER_BUFFER: usize = 1024;
+
+/// What a process's counters report in its heartbeats.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Progress {
+    pub samples: u64,
+    pub last_sample_index: u64,
+    pub lost: u64,
+    pub deadline_misses: u64,
+}
+
+impl Progress {
+    /// One more sample handled, `sample_index` the latest, `lost` inputs in all so far.
+    pub fn next(self, sample_index: u64, lost: u64) -> Progress {
+        Progress {
+            samples: self.samples + 1,
+            last_sample_index: sample_index,
+            lost,
+            ..self
+        }
+    }
+}
+
+pub struct ProcessContext {
+    pub name: &'static str,
+    pub args: ProcessArgs,
+    pub scenario: Scenario,
+    pub placement: ProcessConfig,
+    pub node: Rc<IpcNode>,
+    status: TopicPublisher<StatusMsg>,
+    control: TopicSubscriber<ControlMsg>,
+    last_heartbeat_ns: u64,
+    start_time_ns: Option<u64>,
+    shutdown_requested: bool,
+    faults: Rc<RefCell<FaultHub>>,
+    /// The last progress accounted, for heartbeats while idle.
+    progress: Progress,
+}
+
+/// Runs a process body with its context; any error ends the process with a message naming
+/// it and exit status 1.
+pub fn run_process(
+    name: &'static str,
+    body: impl FnOnce(&mut ProcessContext) -> Result<(), BoxError>,
+) -> ExitCode {
+    let result = ProcessContext::new(name).and_then(|mut ctx| {
+        let outcome = body(&mut ctx);
+        if outcome.is_err() {
+            ctx.publish_state(process_state::FAILED, Progress::default());
+        }
+        outcome
+    });
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            crate::log_line!("{name}: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+impl ProcessContext {
+    fn new(name: &'static str) -> Result<ProcessContext, BoxError> {
+        // Skip the program name and, under `dimu process <name>`, the subcommand words.
+        let args = ProcessArgs::parse(
+            std::env::args()
+                .skip(1)
+                .skip_while(|a| !a.starts_with("--")),
+        )?;
+        let scenario = Scenario::load(Some(&args.run_dir.join("scenario.toml")), &[])?;
+        let placement = placement_of(&scenario, name).clone();
+        let rt = apply(&RtRequest {
+            core: placement.core,
+            fifo_priority: (placement.fifo_priority > 0).then_some(placement.fifo_priority),
+            lock_memory: scenario.pipeline.lock_memory && placement.fifo_priority > 0,
+        });
+        for warning in &rt.warnings {
+            crate::log_line!("{name}: warning: {warning}");
+        }
+        if placement.busy_poll
+            && placement.fifo_priority > 0
+            && let Some(ms) = crate::rt::rt_throttling_ms_per_s()
+        {
+            crate::log_line!(
+                "{name}: warning: busy-polling at SCHED_FIFO: the kernel's RT throttling stops this \
+                 process for {ms:.0} ms every second (set /proc/sys/kernel/sched_rt_runtime_us to -1, \
+                 or give it fifo_priority = 0)"
+            );
+        }
+        let node = Rc::new(IpcNode::new(name, ServiceNames::new(&args.prefix)?)?);
+        let qos = pipeline_qos();
+        let control = TopicSubscriber::new(&node, topic::CONTROL, &qos)?;
+        let status = TopicPublisher::new(&node, &format!("{}/{name}", topic::STATUS), &qos)?;
+        let wall_period_ns =
+            (scenario.sample_period_s() / scenario.pipeline.time_scale * 1e9).round() as u64;
+        let faults = Rc::new(RefCell::new(FaultHub::new(
+            &node,
+            name,
+            &scenario,
+            wall_period_ns,
+        )?));
+        Ok(ProcessContext {
+            name,
+            args,
+            scenario,
+            placement,
+            node,
+            status,
+            control,
+            last_heartbeat_ns: 0,
+            start_time_ns: None,
+            shutdown_requested: false,
+            faults,
+            progress: Progress::default(),
+        })
+    }
+
+    /// A publisher of `topic` that applies the faults the launcher sends for it.
+    pub fn fault_publisher<T: FaultPayload>(
+        &self,
+        topic: FaultTopic,
+    ) -> Result<FaultyPublisher<T>, IpcError> {
+        let inner = self.publisher(topic.name())?;
+        Ok(FaultyPublisher::new(inner, topic, Rc::clone(&self.faults)))
+    }
+
+    /// A monitor for one input; `check_time` where the messages carry a sample time.
+    pub fn monitor(&self, check_time: bool) -> InputMonitor {
+        self.faults.borrow().monitor(check_time)
+    }
+
+    /// Counts findings on `input` (None: the process's own checks) and reports new episodes.
+    pub fn report(&self, input: Option<FaultTopic>, findings: Findings, sample_index: u64) {
+        self.faults
+            .borrow_mut()
+            .report(input, findings, sample_index);
+    }
+
+    /// Checks `monitor` for silence now and reports it.
+    pub fn check_silence(&self, input: FaultTopic, monitor: &mut InputMonitor) {
+        let found = monitor.check_silence(monotonic_now_ns());
+        self.report(Some(input), found, self.progress.last_sample_index);
+    }
+
+    pub fn publisher<T: Message>(&self, topic: &str) -> Result<TopicPublisher<T>, IpcError> {
+        TopicPublisher::new(&self.node, topic, &pipeline_qos())
+    }
+
+    pub fn subscriber<T: Message>(&self, topic: &str) -> Result<TopicSubscriber<T>, IpcError> {
+        TopicSubscriber::new(&self.node, topic, &pipeline_qos())
+    }
+
+    /// A subscriber with the recorder's long queue ([`RECORDER_BUFFER`]).
+    pub fn lagging_subscriber<T: Message>(
+        &self,
+        topic: &str,
+    ) -> Result<TopicSubscriber<T>, IpcError> {
+        let qos = TopicQos {
+            subscriber_buffer: RECORDER_BUFFER,
+            ..pipeline_qos()
+        };
+        TopicSubscriber::new(&self.node, topic, &qos)
+    }
+
+    pub fn wake_mode(&self) -> WakeMode {
+        if self.placement.busy_poll {
+            WakeMode::BusyPoll
+        } else {
+            WakeMode::Event
+        }
+    }
+
+    /// One sample period in wall-clock time, ns (the filter's deadline).
+    pub fn wall_period_ns(&self) -> u64 {
+        (self.scenario.sample_period_s() / self.scenario.pipeline.time_scale * 1e9).round() as u64
+    }
+
+    /// Where latency files go.
+    pub fn latency_dir(&self) -> PathBuf {
+        self.args.run_dir.join("latency")
+    }
+
+    /// A latency recorder for one stage of this process, with 1 s intervals.
+    pub fn stage_latency(&self, deadline_ns: Option<u64>) -> StageLatency {
+        StageLatency::new(deadline_ns, Duration::from_secs(1))
+    }
+
+    /// Writes a stage's histograms (`.hgrm`, interval `.hlog`, `.json`) into the run folder,
+    /// after leaving the real-time scheduler: this is end-of-run work of several
+    /// milliseconds, and at this process's priority it would delay the run's last samples in
+    /// the processes below it on the same core (measured: the final frame reached
+    /// acquisition 15.7 ms late while the sim wrote its files at FIFO 80).
+    pub fn write_latency(&self, latency: &StageLatency, stage: &str) {
+        if let Err(e) = crate::rt::leave_real_time() {
+            crate::log_line!("{}: warning: still real-time at the end: {e}", self.name);
+        }
+        let dir = self.latency_dir();
+        if let Err(e) =
+            std::fs::create_dir_all(&dir).and_then(|_| latency.write_files(&dir, self.name, stage))
+        {
+            crate::log_line!(
+                "{}: warning: latency files for stage {stage} not written to {}: {e}",
+                self.name,
+                dir.display()
+            );
+        }
+    }
+
+    /// Records one sample's times in `latency`, closes its interval when due, and sends a
+    /// heartbeat with `progress` (its deadline misses taken from `latency`). Returns the
+    /// progress sent.
+    pub fn account(
+        &mut self,
+        latency: &mut StageLatency,
+        times: StageTimes,
+        progress: Progress,
+    ) -> Progress {
+        self.faults
+            .borrow_mut()
+            .slow_loop(progress.last_sample_index);
+        latency.record(times);
+        latency.end_interval_if_due(times.output_publish_ns);
+        let progress = Progress {
+            deadline_misses: latency.deadline_misses(),
+            ..progress
+        };
+        self.progress = progress;
+        self.heartbeat(progress);
+        progress
+    }
+
+    /// Tells the launcher that every port exists: the run may start.
+    pub fn ready(&mut self) {
+        self.publish_state(process_state::READY, Progress::default());
+    }
+
+    /// Publishes a RUNNING heartbeat if the last one is older than 100 ms; also reads
+    /// control commands, and applies a `slow_loop` fault on this process. Cheap to call
+    /// every sample.
+    pub fn heartbeat(&mut self, progress: Progress) {
+        // Every process calls this once per sample: where a slowed loop spends its time.
+        if progress.last_sample_index != self.progress.last_sample_index {
+            self.faults
+                .borrow_mut()
+                .slow_loop(progress.last_sample_index);
+        }
+        self.progress = progress;
+        let now = monotonic_now_ns();
+        if now.saturating_sub(self.last_heartbeat_ns) >= HEARTBEAT_PERIOD_NS {
+            self.last_heartbeat_ns = now;
+            self.publish_state(process_state::RUNNING, progress);
+            self.poll_control();
+        }
+    }
+
+    /// Reads pending control commands.
+    pub fn poll_control(&mut self) {
+        self.faults.borrow_mut().poll();
+        while let Ok(Some(command)) = self.control.try_take() {
+            match command.command {
+                control::START => self.start_time_ns = Some(command.start_time_ns),
+                control::SHUTDOWN => self.shutdown_requested = true,
+                _ => {}
+            }
+        }
+    }
+
+    pub fn shutdown_requested(&self) -> bool {
+        self.shutdown_requested || self.node.termination_requested()
+    }
+
+    /// Blocks until the launcher's START (returns the monotonic time of sample 0) or a
+    /// termination request (returns None).
+    pub fn wait_for_start(&mut self) -> Option<u64> {
+        self.wait_for_control(u64::MAX, |ctx| ctx.start_time_ns.is_some());
+        self.start_time_ns.filter(|_| !self.shutdown_requested())
+    }
+
+    /// Sleeps on the control topic's event until `done(self)`, a shutdown or termination
+    /// request, or the monotonic `deadline_ns`.
+    fn wait_for_control(&mut self, deadline_ns: u64, done: impl Fn(&ProcessContext) -> bool) {
+        let node = Rc::clone(&self.node);
+        let waiter = Waiter::new(&node, WakeMode::Event);
+        loop {
+            self.poll_control();
+            let now = monotonic_now_ns();
+            if done(self) || self.shutdown_requested() || now >= deadline_ns {
+                return;
+            }
+            let timeout =
+                Duration::from_nanos((deadline_ns - now).min(IDLE_TIMEOUT.as_nanos() as u64));
+            let waited = waiter
+                .as_ref()
+                .ok()
+                .and_then(|w| w.attach(&[&self.control]).ok())
+                .map(|a| a.wait(timeout));
+            if !matches!(waited, Some(Ok(_))) {
+                // No event to sleep on: fall back to a short sleep rather than spin.
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        }
+    }
+
+    /// Publishes FINISHED and waits (bounded) for the launcher's shutdown, so that nothing
+    /// downstream loses samples still in shared memory when this process's ports go away.
+    pub fn finish(&mut self, progress: Progress) {
+        self.publish_state(process_state::FINISHED, progress);
+        let deadline = monotonic_now_ns() + LINGER.as_nanos() as u64;
+        self.wait_for_control(deadline, |_| false);
+    }
+
+    fn publish_state(&mut self, state: u32, p: Progress) {
+        let status = StatusMsg {
+            state,
+            pid: std::process::id() as u64,
+            samples: p.samples,
+            last_sample_index: p.last_sample_index,
+            lost: p.lost,
+            deadline_misses: p.deadline_misses,
+            ..Default::default()
+        };
+        if let Err(e) = self.status.publish(status) {
+            crate::log_line!("{}: warning: status not published: {e}", self.name);
+        }
+    }
+}
+
+fn placement_of<'s>(scenario: &'s Scenario, name: &str) -> &'s ProcessConfig {
+    scenario
+        .pipeline
+        .processes()
+        .into_iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, p)| p)
+        .unwrap_or(&scenario.pipeline.recorder)
+}
+
+/// What a process's handler says after a wake-up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Flow {
+    Continue,
+    /// The run's last sample went through: leave the loop.
+    Finished,
+}
+
+/// The event loop every flight process shares: wait on `inputs` (event-driven or
+/// busy-polling, as placed), call `on_ready` whenever one has data and after every idle
+/// timeout, read the launcher's control commands when idle, and return on the end of the
+/// run, a shutdown command, or SIGINT/SIGTERM.
+pub fn serve(
+    ctx: &mut ProcessContext,
+    inputs: &[&dyn WakeSource],
+    mut on_ready: impl FnMut(&mut ProcessContext) -> Result<Flow, BoxError>,
+) -> Result<(), BoxError> {
+    let node = Rc::clone(&ctx.node);
+    let waiter = Waiter::new(&node, ctx.wake_mode())?;
+    let attached = waiter.attach(inputs)?;
+    loop {
+        match attached.wait(IDLE_TIMEOUT)? {
+            WaitOutcome::Terminate => return Ok(()),
+            WaitOutcome::Timeout => {
+                // Heartbeats go on while the inputs are silent: idle is not hung.
+                ctx.heartbeat(ctx.progress);
+                ctx.poll_control();
+                // Handlers also run when idle, so time-based decisions (a late input) are
+                // taken even when nothing arrives any more.
+                if ctx.shutdown_requested() || on_ready(ctx)? == Flow::Finished {
+                    return Ok(());
+                }
+            }
+            WaitOutcome::Ready => {
+                if on_ready(ctx)? == Flow::Finished || ctx.shutdown_requested() {
+                    return Ok(());
+                }
+                // Inputs that produce no output (a process waiting out a gap) still beat.
+                ctx.heartbeat(ctx.progress);
+            }
+        }
+    }
+}
+
+/// How long a process waits for input before it reads control commands and checks its
+/// inputs for silence.
+const IDLE_TIMEOUT: Duration = Duration::from_millis(20);

@@ -1,0 +1,111 @@
+//! Library types to messages and back. Values are copied bit for bit, which is what makes
+//! the pipeline's estimates identical to the offline run's.
+
+use crate::messages::{EstimateMsg, SensorSampleMsg, TruthMsg, flags};
+use dimu_core::filter::{ModulationFilter, Refusal, StepOutcome, StepReport};
+use dimu_core::frames::Vec3;
+use dimu_core::offline::true_state;
+use dimu_core::simulator::{SensorSample, TruthSample};
+use dimu_core::state::{STATE_COUNT, StateMatrix, StateVector};
+
+pub fn sample_to_message(s: &SensorSample, sample_time_ns: u64, flag_bits: u32) -> SensorSampleMsg {
+    SensorSampleMsg {
+        sample_index: s.index,
+        time_s: s.time_s,
+        gyro_a_rad_s: s.gyro_a_rad_s.into(),
+        gyro_b_rad_s: s.gyro_b_rad_s.into(),
+        encoder_a_rad: s.encoder_a_rad,
+        encoder_b_rad: s.encoder_b_rad,
+        flags: flag_bits,
+        header: crate::ipc::Header {
+            sample_time_ns,
+            ..Default::default()
+        },
+        _pad: 0,
+    }
+}
+
+pub fn message_to_sample(m: &SensorSampleMsg) -> SensorSample {
+    SensorSample {
+        index: m.sample_index,
+        time_s: m.time_s,
+        gyro_a_rad_s: Vec3::from(m.gyro_a_rad_s),
+        gyro_b_rad_s: Vec3::from(m.gyro_b_rad_s),
+        encoder_a_rad: m.encoder_a_rad,
+        encoder_b_rad: m.encoder_b_rad,
+    }
+}
+
+pub fn truth_to_message(t: &TruthSample, late_motor_commands: u64, flag_bits: u32) -> TruthMsg {
+    let q = t.attitude.quaternion();
+    let x = true_state(t);
+    TruthMsg {
+        sample_index: t.index,
+        time_s: t.time_s,
+        attitude_wxyz: [q.w, q.i, q.j, q.k],
+        state: std::array::from_fn(|i| x[i]),
+        late_motor_commands,
+        flags: flag_bits,
+        ..Default::default()
+    }
+}
+
+pub fn outcome_code(report: &Result<StepReport, Refusal>) -> u32 {
+    match report {
+        Ok(r) => match r.outcome {
+            StepOutcome::Initialised => 0,
+            StepOutcome::Updated => 1,
+            StepOutcome::Gated => 2,
+            StepOutcome::Reanchored => 3,
+        },
+        Err(_) => 4,
+    }
+}
+
+/// Fills `out` (pre-allocated, 6 KB) with the filter's state after `sample`.
+pub fn fill_estimate(
+    out: &mut EstimateMsg,
+    filter: &ModulationFilter,
+    sample: &SensorSampleMsg,
+    report: &Result<StepReport, Refusal>,
+) {
+    let x = filter.state();
+    let p = filter.covariance();
+    out.sample_index = sample.sample_index;
+    out.time_s = sample.time_s;
+    out.header.sample_time_ns = sample.header.sample_time_ns;
+    for i in 0..STATE_COUNT {
+        out.state[i] = x[i];
+        for j in 0..STATE_COUNT {
+            out.covariance[i * STATE_COUNT + j] = p[(i, j)];
+        }
+    }
+    out.nis = report.as_ref().map_or(f64::NAN, |r| r.nis);
+    out.outcome = outcome_code(report);
+    out.flags =
+        (sample.flags & flags::END_OF_RUN) | if report.is_err() { flags::REFUSED } else { 0 };
+    let c = filter.counters();
+    (out.updated, out.gated, out.reanchored, out.refused) =
+        (c.updated, c.gated, c.reanchored, c.refused);
+}
+
+pub fn estimate_state(m: &EstimateMsg) -> StateVector {
+    StateVector::from_column_slice(&m.state)
+}
+
+pub fn estimate_covariance(m: &EstimateMsg) -> StateMatrix {
+    StateMatrix::from_row_slice(&m.covariance)
+}
+
+/// FNV-1a over the bits of a state vector, chained: the fingerprint of a run's estimates that
+/// the offline run and the pipeline must share bit for bit.
+pub fn chain_fingerprint(previous: u64, state: &[f64]) -> u64 {
+    state
+        .iter()
+        .flat_map(|v| v.to_bits().to_le_bytes())
+        .fold(previous, |h, b| {
+            (h ^ b as u64).wrapping_mul(0x100_0000_01b3)
+        })
+}
+
+pub const FINGERPRINT_SEED: u64 = 0xcbf2_9ce4_8422_2325;

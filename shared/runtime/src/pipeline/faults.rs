@@ -1,0 +1,320 @@
+//! A process's side of fault injection and detection: the faults the launcher sends, the
+//! publishers that apply them ([`FaultyPublisher`]), the monitors of its inputs, and the
+//! events it reports (`fault_events/<process>`).
+
+use crate::faults::{
+    DataLimits, Detection, FaultKind, FaultPayload, FaultSpec, FaultTopic, Findings, InputMonitor,
+    MonitorConfig, TopicInjector, Transition, process_code, wire,
+};
+use crate::ipc::{IpcError, IpcNode, TopicPublisher, TopicQos, TopicSubscriber, monotonic_now_ns};
+use crate::messages::{FaultCommandMsg, FaultEventMsg, fault_event, topic};
+use dimu_core::filter::FilterSettings;
+use dimu_core::scenario::Scenario;
+use std::cell::RefCell;
+use std::rc::Rc;
+
+/// A detection of the same kind on the same topic within this much sample time of the last
+/// one belongs to the same episode and sends no new event.
+const EPISODE_GAP_S: f64 = 0.5;
+/// Largest plausible platform acceleration command, rad/s^2 (the profile needs 0.3, the
+/// loop's start-up transient a few).
+const MAX_ACCEL_RAD_S2: f64 = 100.0;
+/// An estimate beyond this many prior sigmas is implausible.
+const ESTIMATE_SIGMAS: f64 = 20.0;
+
+/// The fault topics' QoS: one publisher (the launcher, or `dimu inject`) and every process
+/// listening, with room for restarted processes.
+pub fn fault_qos() -> TopicQos {
+    TopicQos {
+        subscriber_buffer: 64,
+        max_subscriber_buffer: 64,
+        max_publishers: 4,
+        max_subscribers: 16,
+        ..TopicQos::default()
+    }
+}
+
+/// What one process knows about faults.
+pub struct FaultHub {
+    process: &'static str,
+    process_code: u32,
+    period_s: f64,
+    wall_period_ns: u64,
+    seed: u64,
+    commands: TopicSubscriber<FaultCommandMsg>,
+    events: TopicPublisher<FaultEventMsg>,
+    /// Every fault received, in order; publishers take those of their topic.
+    received: Vec<(u32, FaultSpec)>,
+    slow_loops: Vec<SlowLoop>,
+    /// Per (topic or none, detection): sample time of the last detection and the count.
+    last_detection_s: [[f64; Detection::COUNT]; FaultTopic::ALL.len() + 1],
+    counts: [[u64; Detection::COUNT]; FaultTopic::ALL.len() + 1],
+    limits: DataLimits,
+}
+
+struct SlowLoop {
+    id: u32,
+    start_s: Option<f64>,
+    duration_s: f64,
+    extra_work_ns: u64,
+    active: bool,
+    done: bool,
+}
+
+impl FaultHub {
+    pub fn new(
+        node: &IpcNode,
+        process: &'static str,
+        scenario: &Scenario,
+        wall_period_ns: u64,
+    ) -> Result<FaultHub, IpcError> {
+        let qos = fault_qos();
+        let settings = FilterSettings::from_scenario(scenario);
+        Ok(FaultHub {
+            process,
+            process_code: process_code(process).unwrap_or(wire::NONE),
+            period_s: scenario.sample_period_s(),
+            wall_period_ns,
+            seed: scenario.run.seed,
+            commands: TopicSubscriber::new(node, topic::FAULT_COMMANDS, &qos)?,
+            events: TopicPublisher::new(node, &format!("{}/{process}", topic::FAULT_EVENTS), &qos)?,
+            received: Vec::new(),
+            slow_loops: Vec::new(),
+            last_detection_s: [[f64::NEG_INFINITY; Detection::COUNT]; FaultTopic::ALL.len() + 1],
+            counts: [[0; Detection::COUNT]; FaultTopic::ALL.len() + 1],
+            limits: DataLimits {
+                max_rate_rad_s: settings.max_rate_rad_s,
+                max_angle_rad: settings.max_angle_rad,
+                max_accel_rad_s2: MAX_ACCEL_RAD_S2,
+                prior_sigma: settings.prior_sigma,
+                estimate_sigmas: ESTIMATE_SIGMAS,
+            },
+        })
+    }
+
+    /// Reads the launcher's fault commands; a malformed one is reported and skipped.
+    pub fn poll(&mut self) {
+        while let Ok(Some(command)) = self.commands.try_take() {
+            match wire::from_message(&command) {
+                Ok(spec) => self.accept(command.fault_id, spec),
+                Err(e) => crate::log_line!(
+                    "{}: warning: fault command {} ignored: {e}",
+                    self.process,
+                    command.fault_id
+                ),
+            }
+        }
+    }
+
+    fn accept(&mut self, id: u32, spec: FaultSpec) {
+        if spec.kind == FaultKind::SlowLoop && spec.process.as_deref() == Some(self.process) {
+            let p = spec.params();
+            self.slow_loops.push(SlowLoop {
+                id,
+                start_s: spec.start_s,
+                duration_s: spec.duration_s,
+                extra_work_ns: if p.extra_work_ns > 0 {
+                    p.extra_work_ns
+                } else {
+                    2 * self.wall_period_ns
+                },
+                active: false,
+                done: false,
+            });
+        } else if spec.topic.is_some_and(|t| t.publisher() == self.process) {
+            self.received.push((id, spec));
+        }
+    }
+
+    /// A monitor for an input topic, with the pipeline's thresholds.
+    pub fn monitor(&self, check_time: bool) -> InputMonitor {
+        let mut config = MonitorConfig::for_period(self.period_s, self.wall_period_ns, self.limits);
+        config.check_time = check_time;
+        InputMonitor::new(config)
+    }
+
+    /// Counts what a monitor found on `input` at `sample_index`, and reports each new
+    /// episode as an event.
+    pub fn report(&mut self, input: Option<FaultTopic>, findings: Findings, sample_index: u64) {
+        if findings.is_empty() {
+            return;
+        }
+        let t = input.map_or(FaultTopic::ALL.len(), |t| t.code() as usize);
+        let time_s = sample_index as f64 * self.period_s;
+        for d in findings.iter() {
+            let i = d.code() as usize;
+            self.counts[t][i] += 1;
+            let last = self.last_detection_s[t][i];
+            self.last_detection_s[t][i] = time_s;
+            if (time_s - last).abs() > EPISODE_GAP_S {
+                self.send(FaultEventMsg {
+                    event: fault_event::DETECTED,
+                    fault_id: wire::NONE,
+                    topic: input.map_or(wire::NONE, FaultTopic::code),
+                    code: d.code(),
+                    sample_index,
+                    time_s,
+                    count: self.counts[t][i],
+                    ..Default::default()
+                });
+            }
+        }
+    }
+
+    /// Detections of `d` on `input` so far.
+    pub fn count_of(&self, input: Option<FaultTopic>, d: Detection) -> u64 {
+        let t = input.map_or(FaultTopic::ALL.len(), |t| t.code() as usize);
+        self.counts[t][d.code() as usize]
+    }
+
+    fn transition(&mut self, topic: Option<FaultTopic>, kind: FaultKind, t: Transition) {
+        let (event, fault_id, sample_index, time_s) = match t {
+            Transition::Injected {
+                fault_id,
+                sample_index,
+                time_s,
+            } => (fault_event::INJECTED, fault_id, sample_index, time_s),
+            Transition::Cleared {
+                fault_id,
+                sample_index,
+                time_s,
+            } => (fault_event::CLEARED, fault_id, sample_index, time_s),
+        };
+        self.send(FaultEventMsg {
+            event,
+            fault_id,
+            topic: topic.map_or(wire::NONE, FaultTopic::code),
+            code: kind.code(),
+            sample_index,
+            time_s,
+            ..Default::default()
+        });
+    }
+
+    fn send(&mut self, mut event: FaultEventMsg) {
+        event.process = self.process_code;
+        event.at_ns = monotonic_now_ns();
+        if let Err(e) = self.events.publish(event) {
+            crate::log_line!("{}: warning: fault event not published: {e}", self.process);
+        }
+    }
+
+    /// A slowed loop: spins for the extra work of every active `slow_loop` fault at
+    /// `sample_index`.
+    pub fn slow_loop(&mut self, sample_index: u64) {
+        let t = sample_index as f64 * self.period_s;
+        let mut extra_ns = 0;
+        let mut transitions = Vec::new();
+        for s in self.slow_loops.iter_mut().filter(|s| !s.done) {
+            let start = *s.start_s.get_or_insert(t);
+            let active = t >= start && t < start + s.duration_s;
+            if active != s.active {
+                s.active = active;
+                s.done = !active;
+                let tr = if active {
+                    Transition::Injected {
+                        fault_id: s.id,
+                        sample_index,
+                        time_s: t,
+                    }
+                } else {
+                    Transition::Cleared {
+                        fault_id: s.id,
+                        sample_index,
+                        time_s: t,
+                    }
+                };
+                transitions.push(tr);
+            }
+            if s.active {
+                extra_ns += s.extra_work_ns;
+            }
+        }
+        for tr in transitions {
+            self.transition(None, FaultKind::SlowLoop, tr);
+        }
+        if extra_ns > 0 {
+            let until = monotonic_now_ns() + extra_ns;
+            while monotonic_now_ns() < until {
+                std::hint::spin_loop();
+            }
+        }
+    }
+}
+
+/// A publisher that passes every sample through its topic's faults.
+pub struct FaultyPublisher<T: FaultPayload> {
+    inner: TopicPublisher<T>,
+    topic: FaultTopic,
+    injector: TopicInjector<T>,
+    hub: Rc<RefCell<FaultHub>>,
+    taken: usize,
+}
+
+impl<T: FaultPayload> FaultyPublisher<T> {
+    pub fn new(inner: TopicPublisher<T>, topic: FaultTopic, hub: Rc<RefCell<FaultHub>>) -> Self {
+        let (period_s, seed) = {
+            let h = hub.borrow();
+            (
+                h.period_s,
+                h.seed ^ (0x9e37_79b9 * (topic.code() as u64 + 1)),
+            )
+        };
+        FaultyPublisher {
+            inner,
+            topic,
+            injector: TopicInjector::new(period_s, seed),
+            hub,
+            taken: 0,
+        }
+    }
+
+    /// Publishes `value` through the active faults; returns the publish time of the last
+    /// sample that went out (now, if the faults swallowed it).
+    pub fn publish(&mut self, value: T) -> Result<u64, IpcError> {
+        let mut hub = self.hub.borrow_mut();
+        while self.taken < hub.received.len() {
+            let (id, spec) = &hub.received[self.taken];
+            if spec.topic == Some(self.topic) && !self.injector.add(*id, spec) {
+                crate::log_line!(
+                    "{}: warning: fault {id} ignored: too many faults on {}",
+                    hub.process,
+                    self.topic.name()
+                );
+            }
+            self.taken += 1;
+        }
+        let mut kinds = Vec::new();
+        let mut published_ns = None;
+        let mut failure = None;
+        let inner = &mut self.inner;
+        let mut emit = |m: T| match inner.publish(m) {
+            Ok(ns) => published_ns = Some(ns),
+            Err(e) => failure = Some(e),
+        };
+        let received = &hub.received;
+        self.injector.apply(value, &mut emit, &mut |t| {
+            let id = match t {
+                Transition::Injected { fault_id, .. } | Transition::Cleared { fault_id, .. } => {
+                    fault_id
+                }
+            };
+            let kind = received
+                .iter()
+                .find(|(i, _)| *i == id)
+                .map_or(FaultKind::Off, |(_, s)| s.kind);
+            kinds.push((kind, t));
+        });
+        for (kind, t) in kinds {
+            hub.transition(Some(self.topic), kind, t);
+        }
+        match failure {
+            Some(e) => Err(e),
+            None => Ok(published_ns.unwrap_or_else(monotonic_now_ns)),
+        }
+    }
+
+    pub fn published(&self) -> u64 {
+        self.inner.published()
+    }
+}

@@ -1,0 +1,307 @@
+//! The byte encoding of a message in the log: its `#[repr(C)]` memory image, written field by
+//! field in little-endian order, without `unsafe`.
+//!
+//! Every message is plain old data (only `u32`, `u64`, `f64` and arrays of them, with explicit
+//! padding fields). For each type, `plain_fields!` lists the fields in declaration order and
+//! checks at compile time that each one sits at the offset the running sum of the previous
+//! sizes gives and that the sizes add up to `size_of`, so the encoding has no gaps, misses no
+//! field and is byte for byte the in-memory layout on a little-endian machine (and portable to
+//! a big-endian one). The struct literal in `take` makes the compiler reject a list that
+//! forgets or misnames a field; decoding accepts any bit pattern, as every field type does.
+
+use super::record::{Record, RecordKind};
+use crate::ipc::{Header, Message, ZeroCopySend};
+use crate::messages::{
+    AttitudeMsg, DeviceFrame, EstimateMsg, MotorCommandMsg, SensorSampleMsg, TruthMsg,
+};
+
+/// A message the log can hold.
+pub trait LogMessage: Message {
+    /// The record kind this type is stored as.
+    const KIND: RecordKind;
+    /// Bytes of one encoded message (equal to `size_of::<Self>()`).
+    const ENCODED_SIZE: usize;
+    /// Appends the encoding of `self` to `out`.
+    fn encode(&self, out: &mut Vec<u8>);
+    /// The message encoded in `bytes`; `None` unless `bytes` is exactly `ENCODED_SIZE` long.
+    fn decode(bytes: &[u8]) -> Option<Self>;
+    /// Wraps the message in a [`Record`].
+    fn into_record(self) -> Record;
+}
+
+/// The name iceoryx2 checks when two processes open a topic (`#[type_name("...")]`), which the
+/// log header records next to the size.
+pub fn registered_type_name<T: ZeroCopySend>() -> &'static str {
+    // SAFETY: `type_name` has no precondition for its caller: the `unsafe` states the
+    // implementer's promise that every definition with this name has the same layout, which the
+    // derive and the `plain_fields!` checks uphold. It only returns a string.
+    unsafe { <T as ZeroCopySend>::type_name() }
+}
+
+/// A fixed-size value with a little-endian byte encoding.
+trait Field: Sized {
+    const SIZE: usize;
+    fn put(&self, out: &mut Vec<u8>);
+    /// Takes `SIZE` bytes from the front of `input`; `None` if there are fewer.
+    fn take(input: &mut &[u8]) -> Option<Self>;
+}
+
+macro_rules! primitive_field {
+    ($($t:ty),*) => {$(
+        impl Field for $t {
+            const SIZE: usize = core::mem::size_of::<$t>();
+            fn put(&self, out: &mut Vec<u8>) {
+                out.extend_from_slice(&self.to_le_bytes());
+            }
+            fn take(input: &mut &[u8]) -> Option<Self> {
+                let (head, rest) = input.split_first_chunk::<{ core::mem::size_of::<$t>() }>()?;
+                *input = rest;
+                Some(<$t>::from_le_bytes(*head))
+            }
+        }
+    )*};
+}
+
+primitive_field!(u32, u64, f64);
+
+impl<T: Field + Copy + Default, const N: usize> Field for [T; N] {
+    const SIZE: usize = T::SIZE * N;
+    fn put(&self, out: &mut Vec<u8>) {
+        self.iter().for_each(|v| v.put(out));
+    }
+    fn take(input: &mut &[u8]) -> Option<Self> {
+        let mut values = [T::default(); N];
+        for v in &mut values {
+            *v = T::take(input)?;
+        }
+        Some(values)
+    }
+}
+
+/// Implements [`Field`] for a struct from its field list, with the layout checks described in
+/// the module documentation.
+macro_rules! plain_fields {
+    ($t:ty { $($field:ident: $ft:ty),* $(,)? }) => {
+        impl Field for $t {
+            const SIZE: usize = 0 $(+ <$ft as Field>::SIZE)*;
+            fn put(&self, out: &mut Vec<u8>) {
+                $(Field::put(&self.$field, out);)*
+            }
+            fn take(input: &mut &[u8]) -> Option<Self> {
+                Some(Self { $($field: <$ft as Field>::take(input)?,)* })
+            }
+        }
+        const _: () = {
+            let mut offset = 0;
+            $(
+                assert!(
+                    core::mem::offset_of!($t, $field) == offset,
+                    concat!(stringify!($t), ".", stringify!($field), " is out of order or preceded by implicit padding")
+                );
+                offset += <$ft as Field>::SIZE;
+            )*
+            assert!(
+                offset == core::mem::size_of::<$t>(),
+                concat!(stringify!($t), " has trailing padding")
+            );
+        };
+    };
+}
+
+/// Implements [`LogMessage`] on top of [`Field`].
+macro_rules! log_message {
+    ($t:ty, $kind:ident, $wrap:expr) => {
+        impl LogMessage for $t {
+            const KIND: RecordKind = RecordKind::$kind;
+            const ENCODED_SIZE: usize = <$t as Field>::SIZE;
+            fn encode(&self, out: &mut Vec<u8>) {
+                out.reserve(Self::ENCODED_SIZE);
+                Field::put(self, out);
+            }
+            fn decode(mut bytes: &[u8]) -> Option<Self> {
+                if bytes.len() != Self::ENCODED_SIZE {
+                    return None;
+                }
+                <$t as Field>::take(&mut bytes)
+            }
+            fn into_record(self) -> Record {
+                $wrap(self)
+            }
+        }
+    };
+}
+
+plain_fields!(Header {
+    sequence: u64,
+    sample_time_ns: u64,
+    publish_time_ns: u64
+});
+
+plain_fields!(DeviceFrame {
+    header: Header,
+    sample_index: u64,
+    time_s: f64,
+    gyro_a_rad_s: [f64; 3],
+    gyro_b_rad_s: [f64; 3],
+    encoder_a_rad: f64,
+    encoder_b_rad: f64,
+    flags: u32,
+    _pad: u32,
+});
+
+plain_fields!(SensorSampleMsg {
+    header: Header,
+    sample_index: u64,
+    time_s: f64,
+    gyro_a_rad_s: [f64; 3],
+    gyro_b_rad_s: [f64; 3],
+    encoder_a_rad: f64,
+    encoder_b_rad: f64,
+    flags: u32,
+    _pad: u32,
+});
+
+plain_fields!(TruthMsg {
+    header: Header,
+    sample_index: u64,
+    time_s: f64,
+    attitude_wxyz: [f64; 4],
+    state: [f64; dimu_core::state::STATE_COUNT],
+    late_motor_commands: u64,
+    flags: u32,
+    _pad: u32,
+});
+
+plain_fields!(MotorCommandMsg {
+    header: Header,
+    from_sample: u64,
+    accel_a_rad_s2: f64,
+    accel_b_rad_s2: f64,
+    flags: u32,
+    _pad: u32,
+});
+
+plain_fields!(EstimateMsg {
+    header: Header,
+    sample_index: u64,
+    time_s: f64,
+    state: [f64; dimu_core::state::STATE_COUNT],
+    covariance: [f64; dimu_core::state::STATE_COUNT * dimu_core::state::STATE_COUNT],
+    nis: f64,
+    outcome: u32,
+    flags: u32,
+    updated: u64,
+    gated: u64,
+    reanchored: u64,
+    refused: u64,
+});
+
+plain_fields!(AttitudeMsg {
+    header: Header,
+    sample_index: u64,
+    time_s: f64,
+    compensated_wxyz: [f64; 4],
+    raw_wxyz: [f64; 4],
+    estimate_index: u64,
+    flags: u32,
+    _pad: u32,
+});
+
+log_message!(DeviceFrame, DeviceFrame, Record::DeviceFrame);
+log_message!(TruthMsg, Truth, Record::Truth);
+log_message!(SensorSampleMsg, SensorSample, Record::SensorSample);
+log_message!(MotorCommandMsg, MotorCommand, Record::MotorCommand);
+log_message!(EstimateMsg, Estimate, |m| Record::Estimate(Box::new(m)));
+log_message!(AttitudeMsg, Attitude, Record::Attitude);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Decoding then encoding again gives the same bytes (NaN payloads included).
+    fn round_trip<T: LogMessage>(value: T) {
+        let mut bytes = Vec::new();
+        value.encode(&mut bytes);
+        assert_eq!(bytes.len(), core::mem::size_of::<T>());
+        let mut again = Vec::new();
+        T::decode(&bytes).expect("decodes").encode(&mut again);
+        assert_eq!(again, bytes);
+        assert!(T::decode(&bytes[1..]).is_none());
+    }
+
+    #[test]
+    fn every_message_round_trips_bit_for_bit() {
+        let header = Header {
+            sequence: 7,
+            sample_time_ns: 8,
+            publish_time_ns: 9,
+        };
+        round_trip(DeviceFrame {
+            header,
+            sample_index: 3,
+            time_s: 0.003,
+            gyro_a_rad_s: [1.0, -2.0, f64::NAN],
+            flags: 1,
+            ..Default::default()
+        });
+        round_trip(SensorSampleMsg {
+            header,
+            encoder_b_rad: -0.5,
+            _pad: 0xdead,
+            ..Default::default()
+        });
+        round_trip(TruthMsg {
+            header,
+            attitude_wxyz: [1.0, 0.0, 0.0, 0.0],
+            state: std::array::from_fn(|i| i as f64),
+            late_motor_commands: 4,
+            ..Default::default()
+        });
+        round_trip(MotorCommandMsg {
+            header,
+            from_sample: 11,
+            accel_a_rad_s2: 1e-300,
+            ..Default::default()
+        });
+        let mut estimate = EstimateMsg {
+            header,
+            nis: 2.5,
+            outcome: 1,
+            refused: 3,
+            ..Default::default()
+        };
+        estimate.covariance[728] = 42.0;
+        round_trip(estimate);
+        round_trip(AttitudeMsg {
+            header,
+            compensated_wxyz: [0.5; 4],
+            estimate_index: 99,
+            ..Default::default()
+        });
+    }
+
+    #[test]
+    fn encoding_is_little_endian_field_order() {
+        let m = MotorCommandMsg {
+            header: Header {
+                sequence: 0x0102,
+                ..Default::default()
+            },
+            flags: 0xAABBCCDD,
+            ..Default::default()
+        };
+        let mut bytes = Vec::new();
+        m.encode(&mut bytes);
+        assert_eq!(&bytes[..2], &[0x02, 0x01]);
+        assert_eq!(&bytes[48..52], &[0xDD, 0xCC, 0xBB, 0xAA]);
+    }
+
+    #[test]
+    fn type_names_are_the_versioned_ones() {
+        assert_eq!(registered_type_name::<EstimateMsg>(), "dimu_estimate_v1");
+        assert_eq!(
+            registered_type_name::<DeviceFrame>(),
+            "dimu_device_frame_v1"
+        );
+    }
+}
