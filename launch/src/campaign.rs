@@ -6,10 +6,13 @@ use crate::run::fault_report::{COLUMNS, cells};
 use crate::run::{Output, execute};
 use anyhow::Result;
 use clap::Args;
-use dimu_core::scenario::{RestartPolicy, Scenario};
+use dimu_core::scenario::{ProcessConfig, RestartPolicy, Scenario};
 use dimu_runtime::faults::assess::FaultOutcome;
 use dimu_runtime::faults::schedule::schedule;
-use dimu_runtime::faults::{FaultKind, FaultSpec, FaultTopic, PROCESS_NAMES};
+use dimu_runtime::faults::{FaultKind, FaultSpec};
+use dimu_runtime::graph::ProcessId;
+use dimu_runtime::graph::TopicId;
+use dimu_runtime::placement::{place, placement};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -50,12 +53,12 @@ struct CampaignRow {
 
 /// Every fault of the campaign: topic kinds on every topic, process kinds on every process.
 pub fn faults(at_s: f64, duration_s: f64) -> Vec<FaultSpec> {
-    let topics = FaultTopic::ALL.into_iter().flat_map(|topic| {
+    let topics = TopicId::faultable_topics().flat_map(|topic| {
         FaultKind::TOPIC_KINDS
             .into_iter()
             .map(move |kind| FaultSpec::on_topic(topic, kind, at_s, duration_s))
     });
-    let processes = PROCESS_NAMES.into_iter().flat_map(|process| {
+    let processes = ProcessId::ALL.into_iter().flat_map(|process| {
         FaultKind::PROCESS_KINDS
             .into_iter()
             .map(move |kind| FaultSpec::on_process(process, kind, at_s, duration_s))
@@ -63,20 +66,18 @@ pub fn faults(at_s: f64, duration_s: f64) -> Vec<FaultSpec> {
     topics.chain(processes).collect()
 }
 
-/// The scenario of one campaign run: sped up, shortened, every process but the sim
+/// The scenario of one campaign run: sped up, shortened, every restartable process
 /// restarted when it fails, and this one fault.
 fn campaign_scenario(base: &Scenario, args: &CampaignArgs, fault: FaultSpec) -> Scenario {
     let mut s = base.clone();
     s.run.duration_s = args.duration_s;
     s.pipeline.time_scale = args.time_scale;
-    for p in [
-        &mut s.pipeline.acquisition,
-        &mut s.pipeline.motor,
-        &mut s.pipeline.filter,
-        &mut s.pipeline.attitude,
-        &mut s.pipeline.recorder,
-    ] {
-        p.restart = RestartPolicy::OnFailure;
+    for process in ProcessId::ALL.into_iter().filter(|p| p.spec().restartable) {
+        let config = ProcessConfig {
+            restart: RestartPolicy::OnFailure,
+            ..placement(&s, process)
+        };
+        place(&mut s, process, config);
     }
     s.faults.clear();
     schedule(&mut s, &fault);

@@ -4,7 +4,7 @@
 use anyhow::{Context, Result};
 use clap::Args;
 use dimu_core::scenario::Scenario;
-use dimu_runtime::faults::schedule::load_scenario;
+use dimu_runtime::placement::load_scenario;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 

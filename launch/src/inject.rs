@@ -5,8 +5,8 @@
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use dimu_runtime::faults::{parse_words, wire};
+use dimu_runtime::graph::control_topic;
 use dimu_runtime::ipc::{IpcNode, ServiceNames, TopicPublisher};
-use dimu_runtime::messages::topic;
 use dimu_runtime::pipeline::faults::fault_qos;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -47,7 +47,7 @@ pub fn run(args: &InjectArgs) -> Result<()> {
         );
     }
     let node = IpcNode::new("inject", ServiceNames::new(prefix)?)?;
-    let mut requests = TopicPublisher::new(&node, topic::FAULT_REQUESTS, &fault_qos())?;
+    let mut requests = TopicPublisher::new(&node, control_topic::FAULT_REQUESTS, &fault_qos())?;
     requests.publish(wire::to_message(0, &spec))?;
     std::thread::sleep(LINGER);
     println!(

@@ -10,7 +10,8 @@ use dimu_core::scenario::Scenario;
 use dimu_core::state::STATE_COUNT;
 use dimu_integration_tests::*;
 use dimu_runtime::faults::schedule::schedule;
-use dimu_runtime::faults::{FaultKind, FaultSpec, FaultTopic};
+use dimu_runtime::faults::{FaultKind, FaultSpec};
+use dimu_runtime::graph::{ProcessId, TopicId};
 use dimu_runtime::messages::{EstimateMsg, flags};
 use dimu_runtime::recorder::{Record, read_log};
 use serde_json::Value;
@@ -232,12 +233,7 @@ fn assert_refusals_leave_the_state(out: &Path, what: &str) -> usize {
 /// A topic fault on `sensor_sample`: completed, detected, refusals harmless, recovered.
 fn topic_fault(kind: FaultKind) {
     let _one = exclusive();
-    let fault = FaultSpec::on_topic(
-        FaultTopic::SensorSample,
-        kind,
-        FAULT_START_S,
-        FAULT_DURATION_S,
-    );
+    let fault = FaultSpec::on_topic(TopicId::SensorSample, kind, FAULT_START_S, FAULT_DURATION_S);
     let target = fault.target();
     let (out, summary) = run_with_fault(&format!("sensor_sample-{}", kind.name()), fault);
     let outcome = outcome(&summary, kind, &target);
@@ -252,7 +248,7 @@ fn topic_fault(kind: FaultKind) {
 /// recovered.
 fn filter_fault(kind: FaultKind, detection: bool) -> (PathBuf, Value) {
     let _one = exclusive();
-    let fault = FaultSpec::on_process("filter", kind, FAULT_START_S, FAULT_DURATION_S);
+    let fault = FaultSpec::on_process(ProcessId::Filter, kind, FAULT_START_S, FAULT_DURATION_S);
     let target = fault.target();
     let (out, summary) = run_with_fault(&format!("filter-{}", kind.name()), fault);
     let outcome = outcome(&summary, kind, &target).clone();

@@ -5,10 +5,11 @@
 
 use anyhow::{Context, Result};
 use dimu_runtime::faults::assess::{EventRecord, FaultLog, FaultRecord};
-use dimu_runtime::faults::{Detection, FaultKind, FaultSpec, FaultTopic, PROCESS_NAMES, wire};
+use dimu_runtime::faults::{Detection, FaultKind, FaultSpec, wire};
+use dimu_runtime::graph::{ProcessId, TopicId, control_topic};
 use dimu_runtime::ipc::{IpcNode, TopicPublisher, TopicSubscriber, monotonic_now_ns};
-use dimu_runtime::messages::{FaultCommandMsg, FaultEventMsg, fault_event, topic};
-use dimu_runtime::pipeline::faults::fault_qos;
+use dimu_runtime::messages::{FaultCommandMsg, FaultEventMsg, fault_event};
+use dimu_runtime::pipeline::faults::{fault_events_topic, fault_qos};
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -17,7 +18,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 #[derive(Debug)]
 struct ProcessFault {
     id: u32,
-    process: &'static str,
+    process: ProcessId,
     kind: FaultKind,
     start_s: Option<f64>,
     duration_s: f64,
@@ -41,12 +42,12 @@ enum Phase {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Action {
     Signal {
-        process: &'static str,
+        process: ProcessId,
         signal: i32,
     },
     /// SIGCONT to this pid, if it is still the process's.
     Continue {
-        process: &'static str,
+        process: ProcessId,
         pid: u32,
     },
 }
@@ -54,14 +55,14 @@ pub enum Action {
 pub struct FaultDesk {
     commands: TopicPublisher<FaultCommandMsg>,
     requests: TopicSubscriber<FaultCommandMsg>,
-    events: Vec<(&'static str, TopicSubscriber<FaultEventMsg>)>,
+    events: Vec<(ProcessId, TopicSubscriber<FaultEventMsg>)>,
     faults: Vec<FaultRecord>,
     process_faults: Vec<ProcessFault>,
     log: Vec<EventRecord>,
     period_s: f64,
     time_scale: f64,
     start_ns: u64,
-    core_of: Vec<(&'static str, Option<usize>)>,
+    core_of: Vec<(ProcessId, Option<usize>)>,
 }
 
 impl FaultDesk {
@@ -69,17 +70,17 @@ impl FaultDesk {
         node: &IpcNode,
         period_s: f64,
         time_scale: f64,
-        core_of: Vec<(&'static str, Option<usize>)>,
+        core_of: Vec<(ProcessId, Option<usize>)>,
     ) -> Result<FaultDesk> {
         let qos = fault_qos();
         let mut events = Vec::new();
-        for name in PROCESS_NAMES {
-            let topic = format!("{}/{name}", topic::FAULT_EVENTS);
-            events.push((name, TopicSubscriber::new(node, &topic, &qos)?));
+        for process in ProcessId::ALL {
+            let topic = fault_events_topic(process);
+            events.push((process, TopicSubscriber::new(node, &topic, &qos)?));
         }
         Ok(FaultDesk {
-            commands: TopicPublisher::new(node, topic::FAULT_COMMANDS, &qos)?,
-            requests: TopicSubscriber::new(node, topic::FAULT_REQUESTS, &qos)?,
+            commands: TopicPublisher::new(node, control_topic::FAULT_COMMANDS, &qos)?,
+            requests: TopicSubscriber::new(node, control_topic::FAULT_REQUESTS, &qos)?,
             events,
             faults: Vec::new(),
             process_faults: Vec::new(),
@@ -104,12 +105,7 @@ impl FaultDesk {
         let id = self.faults.len() as u32;
         let launcher_applies = spec.applied_by().is_none();
         if launcher_applies {
-            let process = spec
-                .process
-                .as_deref()
-                .and_then(|p| PROCESS_NAMES.iter().find(|n| **n == p))
-                .copied()
-                .context("a process fault names no known process")?;
+            let process = spec.process.context("a process fault names no process")?;
             self.process_faults.push(ProcessFault {
                 id,
                 process,
@@ -136,7 +132,11 @@ impl FaultDesk {
 
     /// Takes live requests and events, and says what to do to which process at sample
     /// `sample_index` (the latest the launcher knows of). `pid_of` gives a process's pid.
-    pub fn poll(&mut self, sample_index: u64, pid_of: &dyn Fn(&str) -> Option<u32>) -> Vec<Action> {
+    pub fn poll(
+        &mut self,
+        sample_index: u64,
+        pid_of: &dyn Fn(ProcessId) -> Option<u32>,
+    ) -> Vec<Action> {
         while let Ok(Some(request)) = self.requests.try_take() {
             match wire::from_message(&request) {
                 Ok(spec) => {
@@ -233,7 +233,7 @@ impl FaultDesk {
 
     /// Sends a restarted `process` the faults it applies that have not ended, from the
     /// time they began (its predecessor took them along).
-    pub fn resend_for(&mut self, process: &str) {
+    pub fn resend_for(&mut self, process: ProcessId) {
         for f in &self.faults {
             if f.spec.applied_by() != Some(process) {
                 continue;
@@ -257,7 +257,7 @@ impl FaultDesk {
     }
 
     /// The launcher's own detection (a lost heartbeat, an exit) of `process`.
-    pub fn detected(&mut self, process: &str, detection: Detection, sample_index: u64) {
+    pub fn detected(&mut self, process: ProcessId, detection: Detection, sample_index: u64) {
         self.note(
             fault_event::DETECTED,
             None,
@@ -271,7 +271,7 @@ impl FaultDesk {
         &mut self,
         event: u32,
         fault_id: Option<u32>,
-        process: Option<&str>,
+        process: Option<ProcessId>,
         what: String,
         sample_index: u64,
     ) {
@@ -279,7 +279,7 @@ impl FaultDesk {
             event: event_name(event).into(),
             fault_id,
             by: match process {
-                Some(p) if event == fault_event::DETECTED => format!("launcher ({p})"),
+                Some(p) if event == fault_event::DETECTED => format!("launcher ({})", p.name()),
                 _ => "launcher".into(),
             },
             topic: None,
@@ -291,7 +291,7 @@ impl FaultDesk {
         });
     }
 
-    fn decode(&self, by: &str, e: &FaultEventMsg) -> EventRecord {
+    fn decode(&self, by: ProcessId, e: &FaultEventMsg) -> EventRecord {
         let what = if e.event == fault_event::DETECTED {
             Detection::from_code(e.code).map_or("unknown", Detection::name)
         } else {
@@ -300,8 +300,8 @@ impl FaultDesk {
         EventRecord {
             event: event_name(e.event).into(),
             fault_id: (e.fault_id != wire::NONE).then_some(e.fault_id),
-            by: by.to_string(),
-            topic: FaultTopic::from_code(e.topic).map(|t| t.name().to_string()),
+            by: by.name().to_string(),
+            topic: TopicId::from_fault_code(e.topic).map(|t| t.name().to_string()),
             what: what.to_string(),
             sample_index: e.sample_index,
             time_s: e.time_s,

@@ -5,26 +5,25 @@
 //! build speaking a different message layout. The per-process binaries in `processes/` run
 //! the same code for standalone deployment.
 
+use dimu_runtime::graph::ProcessId;
 use std::process::ExitCode;
-
-/// Start order: consumers before producers, so nothing is published before it is heard.
-pub const PROCESSES: [&str; 6] = dimu_runtime::faults::PROCESS_NAMES;
 
 /// Runs the process `name` in this OS process (the hidden `dimu process` subcommand).
 pub fn run_process_by_name(name: &str) -> ExitCode {
-    match name {
-        "sim" => dimu_sim::run(),
-        "acquisition" => dimu_acquisition::run(),
-        "motor" => dimu_motor::run(),
-        "filter" => dimu_filter::run(),
-        "attitude" => dimu_attitude::run(),
-        "recorder" => dimu_recorder::run(),
-        other => {
-            dimu_runtime::log_line!(
-                "error: no pipeline process is called `{other}` (known: {})",
-                PROCESSES.join(", ")
-            );
-            ExitCode::FAILURE
-        }
+    let Some(process) = ProcessId::from_name(name) else {
+        dimu_runtime::log_line!(
+            "error: no pipeline process is called `{name}` (known: {})",
+            ProcessId::names()
+        );
+        return ExitCode::FAILURE;
+    };
+    // One arm per process of the graph: a new process without its body does not compile.
+    match process {
+        ProcessId::Sim => dimu_sim::run(),
+        ProcessId::Acquisition => dimu_acquisition::run(),
+        ProcessId::Motor => dimu_motor::run(),
+        ProcessId::Filter => dimu_filter::run(),
+        ProcessId::Attitude => dimu_attitude::run(),
+        ProcessId::Recorder => dimu_recorder::run(),
     }
 }

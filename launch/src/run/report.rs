@@ -9,6 +9,7 @@ use crate::plot::{Series, lines};
 use anyhow::{Context, Result};
 use dimu_core::offline::OfflineRun;
 use dimu_core::scenario::Scenario;
+use dimu_runtime::graph::ProcessId;
 use dimu_runtime::latency::{StageSummary, read_summary};
 use dimu_runtime::pipeline::convert::{FINGERPRINT_SEED, chain_fingerprint};
 use serde_json::{Value, json};
@@ -51,10 +52,16 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         Ending::Interrupted => "interrupted (Ctrl-C or SIGTERM)".to_string(),
         Ending::Timeout(what) => format!("stopped: {what}"),
     };
+    let deadline_keys: Vec<String> = ProcessId::ALL
+        .into_iter()
+        .filter(|p| p.spec().has_deadline)
+        .filter_map(ProcessId::stage_key)
+        .collect();
     let filter_misses = stages
         .iter()
-        .find(|(name, _)| name == "filter_estimate")
-        .map(|(_, s)| s.deadline_misses);
+        .filter(|(name, _)| deadline_keys.contains(name))
+        .map(|(_, s)| s.deadline_misses)
+        .reduce(|a, b| a + b);
     let recorder_fingerprint = recorder
         .as_ref()
         .and_then(|r| r.get("estimate_fingerprint"))
@@ -68,7 +75,7 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
     let flight_lost: u64 = inputs
         .exits
         .iter()
-        .filter(|p| p.name != "recorder")
+        .filter(|p| p.id.spec().flight)
         .map(|p| p.last_status.lost)
         .sum();
     let estimates_lost = recorder.as_ref().is_none_or(estimates_incomplete);
@@ -93,7 +100,7 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         "restarts": inputs.restarts,
         "any_sample_dropped": dropped,
         "flight_samples_lost": flight_lost,
-        "late_motor_commands": inputs.exits.iter().find(|p| p.name == "sim").map_or(0, |p| p.last_status.lost),
+        "late_motor_commands": inputs.exits.iter().find(|p| p.id.spec().clock).map_or(0, |p| p.last_status.lost),
         "recorder_messages_lost": recorder.as_ref().map_or(0, recorder_losses),
         "offline_fingerprint": offline.0,
         "identical_to_offline": identical,
@@ -211,14 +218,8 @@ fn read_stages(dir: &Path) -> Vec<(String, StageSummary)> {
             }
         })
         .collect();
-    let order = [
-        "sim",
-        "acquisition",
-        "motor",
-        "filter",
-        "attitude",
-        "recorder",
-    ];
+    // In the order data flows: the start order reversed.
+    let order: Vec<&str> = ProcessId::ALL.iter().rev().map(|p| p.name()).collect();
     stages.sort_by_key(|(n, _)| {
         order
             .iter()

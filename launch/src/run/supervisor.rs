@@ -2,15 +2,17 @@
 
 use super::Ending;
 use super::faults::{Action, FaultDesk};
-use super::processes::PROCESSES;
 use anyhow::{Context, Result};
 use dimu_core::scenario::{ProcessConfig, RestartPolicy, Scenario};
 use dimu_runtime::faults::schedule::scheduled;
 use dimu_runtime::faults::{Detection, FaultSpec};
+use dimu_runtime::graph::{self, ProcessId, control_topic};
 use dimu_runtime::ipc::{IpcNode, ServiceNames, TopicPublisher, TopicSubscriber, monotonic_now_ns};
-use dimu_runtime::messages::{ControlMsg, EstimateMsg, StatusMsg, control, process_state, topic};
+use dimu_runtime::messages::{ControlMsg, EstimateMsg, StatusMsg, control, process_state};
 use dimu_runtime::pipeline::resume::ResumePoint;
+use dimu_runtime::pipeline::status_topic;
 use dimu_runtime::pipeline::{ProcessArgs, pipeline_qos};
+use dimu_runtime::placement::placement;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
@@ -23,21 +25,17 @@ const EXIT_TIMEOUT: Duration = Duration::from_secs(5);
 const START_LEAD: Duration = Duration::from_millis(50);
 /// Beyond the scenario's wall-clock length, how long a run may take to end.
 const RUN_MARGIN: Duration = Duration::from_secs(30);
-/// A running process silent for this long has lost its heartbeat (they come every 100 ms).
-const HEARTBEAT_TIMEOUT: Duration = Duration::from_millis(500);
-/// The recorder runs at the normal priority and flushes its files at the end: it may be
-/// starved or busy for longer without being hung.
-const RECORDER_HEARTBEAT_TIMEOUT: Duration = Duration::from_secs(5);
-
 /// How a process ended, with its last heartbeat.
 #[derive(Debug, Clone)]
 pub struct ProcessEnd {
+    pub id: ProcessId,
     pub name: &'static str,
     pub exit: String,
     pub last_status: StatusMsg,
 }
 
 struct Supervised {
+    id: ProcessId,
     name: &'static str,
     child: Child,
     status: TopicSubscriber<StatusMsg>,
@@ -73,7 +71,8 @@ struct Spawner {
 }
 
 impl Spawner {
-    fn spawn(&self, name: &str, resume: Option<PathBuf>) -> Result<Child> {
+    fn spawn(&self, process: ProcessId, resume: Option<PathBuf>) -> Result<Child> {
+        let name = process.name();
         let log_path = self.args.run_dir.join("logs").join(format!("{name}.log"));
         let log = std::fs::OpenOptions::new()
             .create(true)
@@ -105,12 +104,6 @@ impl Spawner {
             .spawn()
             .with_context(|| format!("starting process {name} ({})", self.exe.display()))
     }
-}
-
-fn placement_of(scenario: &Scenario, name: &str) -> ProcessConfig {
-    let processes = scenario.pipeline.processes();
-    let found = processes.iter().find(|(n, _)| *n == name);
-    found.map_or_else(|| scenario.pipeline.recorder.clone(), |(_, p)| (*p).clone())
 }
 
 fn write_pids(dir: &Path, processes: &[Supervised]) -> Result<()> {
@@ -154,7 +147,7 @@ impl<'n> Supervisor<'n> {
         quiet: bool,
     ) -> Result<Supervisor<'n>> {
         let qos = pipeline_qos();
-        let control = TopicPublisher::new(node, topic::CONTROL, &qos)?;
+        let control = TopicPublisher::new(node, control_topic::CONTROL, &qos)?;
         let spawner = Spawner {
             exe: std::env::current_exe()
                 .context("finding the dimu executable to start the processes")?,
@@ -167,15 +160,16 @@ impl<'n> Supervisor<'n> {
         std::fs::create_dir_all(dir.join("logs"))
             .with_context(|| format!("creating {}", dir.join("logs").display()))?;
         let mut processes = Vec::new();
-        for name in PROCESSES {
-            let status = TopicSubscriber::new(node, &format!("{}/{name}", topic::STATUS), &qos)?;
+        for id in ProcessId::ALL {
+            let status = TopicSubscriber::new(node, &status_topic(id), &qos)?;
             processes.push(Supervised {
-                name,
-                child: spawner.spawn(name, None)?,
+                id,
+                name: id.name(),
+                child: spawner.spawn(id, None)?,
                 status,
                 last: StatusMsg::default(),
                 exit: None,
-                placement: placement_of(scenario, name),
+                placement: placement(scenario, id),
                 restarts: 0,
                 restart_at: None,
                 last_heard: Instant::now(),
@@ -184,17 +178,14 @@ impl<'n> Supervisor<'n> {
             });
         }
         write_pids(dir, &processes)?;
-        let cores = processes
-            .iter()
-            .map(|p| (p.name, p.placement.core))
-            .collect();
+        let cores = processes.iter().map(|p| (p.id, p.placement.core)).collect();
         let faults = FaultDesk::new(
             node,
             scenario.sample_period_s(),
             scenario.pipeline.time_scale,
             cores,
         )?;
-        let estimates = TopicSubscriber::new(node, topic::ESTIMATE, &qos)?;
+        let estimates = TopicSubscriber::new(node, graph::ESTIMATE.name(), &qos)?;
         let bar = if quiet {
             ProgressBar::hidden()
         } else {
@@ -284,7 +275,7 @@ impl<'n> Supervisor<'n> {
             let recorder_done = self
                 .processes
                 .iter()
-                .any(|p| p.name == "recorder" && p.last.state == process_state::FINISHED);
+                .any(|p| p.id.spec().completes_run && p.last.state == process_state::FINISHED);
             let all_done = self
                 .processes
                 .iter()
@@ -295,9 +286,14 @@ impl<'n> Supervisor<'n> {
             }
             self.bar.set_position(self.last_sample_index);
             let t = self.last_sample_index as f64 / self.sample_rate_hz;
-            let misses = self.status_of("filter").map_or(0, |s| s.deadline_misses);
+            let misses: u64 = self
+                .processes
+                .iter()
+                .filter(|p| p.id.spec().has_deadline)
+                .map(|p| p.last.deadline_misses)
+                .sum();
             self.bar
-                .set_message(format!("t = {t:6.1} s, filter deadline misses {misses}"));
+                .set_message(format!("t = {t:6.1} s, deadline misses {misses}"));
             std::thread::sleep(Duration::from_millis(20));
         }
     }
@@ -305,13 +301,6 @@ impl<'n> Supervisor<'n> {
     fn unfinished(&self) -> Vec<&'static str> {
         let open = |p: &&Supervised| p.last.state != process_state::FINISHED;
         self.processes.iter().filter(open).map(|p| p.name).collect()
-    }
-
-    fn status_of(&self, name: &str) -> Option<&StatusMsg> {
-        self.processes
-            .iter()
-            .find(|p| p.name == name)
-            .map(|p| &p.last)
     }
 
     /// Reads statuses and child exits; Some(ending) if the run cannot go on.
@@ -335,27 +324,26 @@ impl<'n> Supervisor<'n> {
                 p.last = status;
                 p.last_heard = now;
                 p.heartbeat_lost = false;
-                if p.name == "sim" {
+                if p.id.spec().clock {
                     self.last_sample_index = status.last_sample_index;
                 }
             }
             if p.resend_faults && p.last.state >= process_state::READY {
                 p.resend_faults = false;
-                self.faults.resend_for(p.name);
+                self.faults.resend_for(p.id);
             }
             if self.run_started.is_some()
                 && p.exit.is_none()
                 && p.last.state == process_state::RUNNING
                 && !p.heartbeat_lost
-                && now.duration_since(p.last_heard) > heartbeat_timeout(p.name)
+                && now.duration_since(p.last_heard) > p.id.spec().heartbeat_patience
             {
                 // The watchdog: a hung process is killed so that its restart policy applies
-                // (the sim is the hardware: it is only reported).
+                // (one that cannot be restarted, the run's clock, is only reported).
                 p.heartbeat_lost = true;
                 let index = self.last_sample_index;
-                self.faults
-                    .detected(p.name, Detection::HeartbeatLost, index);
-                if p.name != "sim" && p.placement.restart != RestartPolicy::Never {
+                self.faults.detected(p.id, Detection::HeartbeatLost, index);
+                if p.id.spec().restartable && p.placement.restart != RestartPolicy::Never {
                     dimu_runtime::log_line!(
                         "launcher: {} lost its heartbeat: killed to restart it",
                         p.name
@@ -371,7 +359,7 @@ impl<'n> Supervisor<'n> {
                 if p.last.state != process_state::FINISHED {
                     let index =
                         current_index(self.last_estimate.as_deref(), self.last_sample_index);
-                    self.faults.detected(p.name, Detection::ProcessExit, index);
+                    self.faults.detected(p.id, Detection::ProcessExit, index);
                 }
                 if p.last.state == process_state::FINISHED {
                     continue;
@@ -381,8 +369,8 @@ impl<'n> Supervisor<'n> {
                     RestartPolicy::OnFailure => !exit.success(),
                     RestartPolicy::Always => true,
                 };
-                // The sim is the hardware: it cannot come back mid-run.
-                let allowed = wanted && p.name != "sim" && self.run_started.is_some();
+                // The run's clock (the hardware) cannot come back mid-run.
+                let allowed = wanted && p.id.spec().restartable && self.run_started.is_some();
                 if !allowed || p.restarts >= p.placement.max_restarts {
                     let limit = if allowed {
                         format!(" (after {} restarts)", p.restarts)
@@ -421,10 +409,10 @@ impl<'n> Supervisor<'n> {
     fn poll_faults(&mut self) {
         let index = current_index(self.last_estimate.as_deref(), self.last_sample_index);
         let processes = &self.processes;
-        let pid_of = |name: &str| {
+        let pid_of = |id: ProcessId| {
             processes
                 .iter()
-                .find(|p| p.name == name && p.exit.is_none())
+                .find(|p| p.id == id && p.exit.is_none())
                 .map(|p| p.child.id())
         };
         let actions = self.faults.poll(index, &pid_of);
@@ -435,7 +423,7 @@ impl<'n> Supervisor<'n> {
         for action in actions {
             let (name, pid, signal) = match *action {
                 Action::Signal { process, signal } => {
-                    let Some(p) = self.processes.iter().find(|p| p.name == process) else {
+                    let Some(p) = self.processes.iter().find(|p| p.id == process) else {
                         continue;
                     };
                     if p.exit.is_some() {
@@ -448,13 +436,14 @@ impl<'n> Supervisor<'n> {
                     let current = self
                         .processes
                         .iter()
-                        .any(|p| p.name == process && p.exit.is_none() && p.child.id() == pid);
+                        .any(|p| p.id == process && p.exit.is_none() && p.child.id() == pid);
                     if !current {
                         continue;
                     }
                     (process, pid, libc::SIGCONT)
                 }
             };
+            let name = name.name();
             dimu_runtime::log_line!("launcher: fault: signal {signal} to {name} (pid {pid})");
             // SAFETY: kill(2) on our own child's pid.
             unsafe { libc::kill(pid as libc::pid_t, signal) };
@@ -471,12 +460,14 @@ impl<'n> Supervisor<'n> {
         }
     }
 
-    /// Starts process `i` again; a filter resumes from the last published estimate.
+    /// Starts process `i` again; one that resumes (the filter) starts from the last
+    /// published estimate.
     fn restart(&mut self, i: usize, run_s: f64) -> Result<()> {
-        let name = self.processes[i].name;
+        let id = self.processes[i].id;
+        let name = id.name();
         let mut resume = None;
         let mut resumed_from_sample = None;
-        if name == "filter"
+        if id.spec().resumes
             && let Some(estimate) = &self.last_estimate
         {
             let path = self
@@ -489,7 +480,7 @@ impl<'n> Supervisor<'n> {
             resumed_from_sample = Some(estimate.sample_index);
         }
         let p = &mut self.processes[i];
-        p.child = self.spawner.spawn(name, resume)?;
+        p.child = self.spawner.spawn(id, resume)?;
         p.exit = None;
         p.last_heard = Instant::now();
         p.heartbeat_lost = false;
@@ -534,6 +525,7 @@ impl<'n> Supervisor<'n> {
             }
         }
         let end = |p: &Supervised| ProcessEnd {
+            id: p.id,
             name: p.name,
             exit: p.exit.clone().unwrap_or_else(|| "did not exit".into()),
             last_status: p.last,
@@ -558,14 +550,6 @@ impl<'n> Supervisor<'n> {
             }
             std::thread::sleep(Duration::from_millis(10));
         }
-    }
-}
-
-fn heartbeat_timeout(process: &str) -> Duration {
-    if process == "recorder" {
-        RECORDER_HEARTBEAT_TIMEOUT
-    } else {
-        HEARTBEAT_TIMEOUT
     }
 }
 

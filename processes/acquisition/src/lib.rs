@@ -1,18 +1,18 @@
 //! `acquisition`: the device driver. Reads device frames, checks them, and publishes
 //! synchronised sensor samples (both triads and both encoders at one sample time).
 
-use dimu_runtime::faults::FaultTopic;
+use dimu_runtime::graph::{self, ProcessId, TopicId};
 use dimu_runtime::ipc::monotonic_now_ns;
 use dimu_runtime::latency::StageTimes;
-use dimu_runtime::messages::{DeviceFrame, SensorSampleMsg, flags, topic};
+use dimu_runtime::messages::{DeviceFrame, SensorSampleMsg, flags};
 use dimu_runtime::pipeline::{Flow, Progress, run_process, serve};
 use std::process::ExitCode;
 
 /// The process body; `main` of the `dimu-acquisition` binary and of `dimu process acquisition`.
 pub fn run() -> ExitCode {
-    run_process("acquisition", |ctx| {
-        let frames = ctx.subscriber::<DeviceFrame>(topic::DEVICE_FRAME)?;
-        let mut samples = ctx.fault_publisher::<SensorSampleMsg>(FaultTopic::SensorSample)?;
+    run_process(ProcessId::Acquisition, |ctx| {
+        let frames = ctx.subscriber(graph::DEVICE_FRAME)?;
+        let mut samples = ctx.fault_publisher(graph::SENSOR_SAMPLE)?;
         let mut monitor = ctx.monitor(true);
         let mut latency = ctx.stage_latency(None);
         let mut progress = Progress::default();
@@ -21,7 +21,7 @@ pub fn run() -> ExitCode {
             while let Some(frame) = frames.try_take()? {
                 let receive_ns = monotonic_now_ns();
                 let findings = monitor.observe(&frame, receive_ns);
-                ctx.report(Some(FaultTopic::DeviceFrame), findings, frame.sample_index);
+                ctx.report(Some(TopicId::DeviceFrame), findings, frame.sample_index);
                 let suspect = if findings.usable() { 0 } else { flags::SUSPECT };
                 let sample = to_sample(&frame, suspect);
                 let work_done_ns = monotonic_now_ns();
@@ -37,7 +37,7 @@ pub fn run() -> ExitCode {
                     return Ok(Flow::Finished);
                 }
             }
-            ctx.check_silence(FaultTopic::DeviceFrame, &mut monitor);
+            ctx.check_silence(TopicId::DeviceFrame, &mut monitor);
             Ok(Flow::Continue)
         })?;
         ctx.write_latency(&latency, "sample");

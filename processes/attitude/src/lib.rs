@@ -3,10 +3,11 @@
 //! periods late, or is rejected (implausible, stuck, or a jump its covariance forbids), it
 //! goes on with the last good estimate and flags itself degraded.
 
-use dimu_runtime::faults::{Detection, FaultTopic, estimate_jumped};
+use dimu_runtime::faults::{Detection, estimate_jumped};
+use dimu_runtime::graph::{self, ProcessId, TopicId};
 use dimu_runtime::ipc::monotonic_now_ns;
 use dimu_runtime::latency::StageTimes;
-use dimu_runtime::messages::{AttitudeMsg, EstimateMsg, SensorSampleMsg, flags};
+use dimu_runtime::messages::{EstimateMsg, flags};
 use dimu_runtime::pipeline::attitude_task::AttitudeTask;
 use dimu_runtime::pipeline::{Flow, Progress, run_process, serve};
 use std::process::ExitCode;
@@ -18,15 +19,15 @@ const ESTIMATE_JUMP_SIGMAS: f64 = 10.0;
 
 /// The process body; `main` of the `dimu-attitude` binary and of `dimu process attitude`.
 pub fn run() -> ExitCode {
-    run_process("attitude", |ctx| {
-        let samples = ctx.subscriber::<SensorSampleMsg>(FaultTopic::SensorSample.name())?;
-        let estimates = ctx.subscriber::<EstimateMsg>(FaultTopic::Estimate.name())?;
-        let mut attitudes = ctx.fault_publisher::<AttitudeMsg>(FaultTopic::Attitude)?;
+    run_process(ProcessId::Attitude, |ctx| {
+        let samples = ctx.subscriber(graph::SENSOR_SAMPLE)?;
+        let estimates = ctx.subscriber(graph::ESTIMATE)?;
+        let mut attitudes = ctx.fault_publisher(graph::ATTITUDE)?;
         let mut sample_monitor = ctx.monitor(true);
         let mut estimate_monitor = ctx.monitor(true);
         let mut accepted: Option<Box<EstimateMsg>> = None;
         let mut task = AttitudeTask::new(&ctx.scenario);
-        let patience_ns = ESTIMATE_PATIENCE_PERIODS * ctx.wall_period_ns();
+        let patience_ns = ESTIMATE_PATIENCE_PERIODS * ctx.timing.wall_period_ns;
         let mut latency = ctx.stage_latency(None);
         let mut progress = Progress::default();
         let mut degraded = 0;
@@ -35,11 +36,7 @@ pub fn run() -> ExitCode {
             let mut last_input_publish_ns = 0;
             while let Some(sample) = samples.try_take()? {
                 let findings = sample_monitor.observe(&sample, monotonic_now_ns());
-                ctx.report(
-                    Some(FaultTopic::SensorSample),
-                    findings,
-                    sample.sample_index,
-                );
+                ctx.report(Some(TopicId::SensorSample), findings, sample.sample_index);
                 // Pairing by index over the nominal period: only the values matter here.
                 if findings.values_usable() {
                     task.on_sample(&sample);
@@ -61,7 +58,7 @@ pub fn run() -> ExitCode {
                 {
                     findings.insert(Detection::EstimateJump);
                 }
-                ctx.report(Some(FaultTopic::Estimate), findings, estimate.sample_index);
+                ctx.report(Some(TopicId::Estimate), findings, estimate.sample_index);
                 if findings.usable() && !findings.contains(Detection::EstimateJump) {
                     task.on_estimate(&estimate);
                     **accepted.get_or_insert_with(Box::default) = estimate;
@@ -102,8 +99,8 @@ pub fn run() -> ExitCode {
                 }
                 task.skip_missing(receive_ns, patience_ns);
             }
-            ctx.check_silence(FaultTopic::SensorSample, &mut sample_monitor);
-            ctx.check_silence(FaultTopic::Estimate, &mut estimate_monitor);
+            ctx.check_silence(TopicId::SensorSample, &mut sample_monitor);
+            ctx.check_silence(TopicId::Estimate, &mut estimate_monitor);
             Ok(Flow::Continue)
         })?;
         ctx.write_latency(&latency, "attitude");

@@ -8,10 +8,11 @@
 
 use dimu_core::filter::{FilterSettings, ModulationFilter, StepOutcome};
 use dimu_core::guard::InnovationGuard;
-use dimu_runtime::faults::{Detection, FaultTopic, Findings};
+use dimu_runtime::faults::{Detection, Findings};
+use dimu_runtime::graph::{self, ProcessId, TopicId};
 use dimu_runtime::ipc::monotonic_now_ns;
 use dimu_runtime::latency::StageTimes;
-use dimu_runtime::messages::{EstimateMsg, SensorSampleMsg, flags};
+use dimu_runtime::messages::{EstimateMsg, flags};
 use dimu_runtime::pipeline::convert::{fill_estimate, message_to_sample};
 use dimu_runtime::pipeline::resume::ResumePoint;
 use dimu_runtime::pipeline::{Flow, Progress, run_process, serve};
@@ -19,9 +20,9 @@ use std::process::ExitCode;
 
 /// The process body; `main` of the `dimu-filter` binary and of `dimu process filter`.
 pub fn run() -> ExitCode {
-    run_process("filter", |ctx| {
-        let samples = ctx.subscriber::<SensorSampleMsg>(FaultTopic::SensorSample.name())?;
-        let mut estimates = ctx.fault_publisher::<EstimateMsg>(FaultTopic::Estimate)?;
+    run_process(ProcessId::Filter, |ctx| {
+        let samples = ctx.subscriber(graph::SENSOR_SAMPLE)?;
+        let mut estimates = ctx.fault_publisher(graph::ESTIMATE)?;
         let mut monitor = ctx.monitor(true);
         let mut guard = InnovationGuard::new();
         let settings = FilterSettings::from_scenario(&ctx.scenario);
@@ -36,7 +37,7 @@ pub fn run() -> ExitCode {
             None => ModulationFilter::new(settings),
         };
         let mut estimate = Box::new(EstimateMsg::default());
-        let mut latency = ctx.stage_latency(Some(ctx.wall_period_ns()));
+        let mut latency = ctx.stage_latency(Some(ctx.timing.wall_period_ns));
         let mut progress = Progress::default();
         ctx.ready();
         serve(ctx, &[&samples], |ctx| {
@@ -44,7 +45,7 @@ pub fn run() -> ExitCode {
                 let receive_ns = monotonic_now_ns();
                 let index = sample.sample_index;
                 let findings = monitor.observe(&sample, receive_ns);
-                ctx.report(Some(FaultTopic::SensorSample), findings, index);
+                ctx.report(Some(TopicId::SensorSample), findings, index);
                 let report = if !findings.usable() {
                     Err(filter.refuse_unusable(index, "input checks"))
                 } else if sample.flags & flags::SUSPECT != 0 {
@@ -78,7 +79,7 @@ pub fn run() -> ExitCode {
                     return Ok(Flow::Finished);
                 }
             }
-            ctx.check_silence(FaultTopic::SensorSample, &mut monitor);
+            ctx.check_silence(TopicId::SensorSample, &mut monitor);
             Ok(Flow::Continue)
         })?;
         ctx.write_latency(&latency, "estimate");

@@ -4,18 +4,18 @@
 
 use dimu_core::motion::ModulationProfile;
 use dimu_core::motor::MotorController;
-use dimu_runtime::faults::FaultTopic;
+use dimu_runtime::graph::{self, ProcessId, TopicId};
 use dimu_runtime::ipc::monotonic_now_ns;
 use dimu_runtime::latency::StageTimes;
-use dimu_runtime::messages::{MotorCommandMsg, SensorSampleMsg, flags};
+use dimu_runtime::messages::{MotorCommandMsg, flags};
 use dimu_runtime::pipeline::{Flow, Progress, run_process, serve};
 use std::process::ExitCode;
 
 /// The process body; `main` of the `dimu-motor` binary and of `dimu process motor`.
 pub fn run() -> ExitCode {
-    run_process("motor", |ctx| {
-        let samples = ctx.subscriber::<SensorSampleMsg>(FaultTopic::SensorSample.name())?;
-        let mut commands = ctx.fault_publisher::<MotorCommandMsg>(FaultTopic::MotorCommand)?;
+    run_process(ProcessId::Motor, |ctx| {
+        let samples = ctx.subscriber(graph::SENSOR_SAMPLE)?;
+        let mut commands = ctx.fault_publisher(graph::MOTOR_COMMAND)?;
         let mut monitor = ctx.monitor(true);
         let mut controller = MotorController::new(
             ModulationProfile::from_scenario(&ctx.scenario),
@@ -28,11 +28,7 @@ pub fn run() -> ExitCode {
             while let Some(sample) = samples.try_take()? {
                 let receive_ns = monotonic_now_ns();
                 let findings = monitor.observe(&sample, receive_ns);
-                ctx.report(
-                    Some(FaultTopic::SensorSample),
-                    findings,
-                    sample.sample_index,
-                );
+                ctx.report(Some(TopicId::SensorSample), findings, sample.sample_index);
                 let c = if findings.usable() && sample.flags & flags::SUSPECT == 0 {
                     controller.command(
                         sample.sample_index,
@@ -63,7 +59,7 @@ pub fn run() -> ExitCode {
                     return Ok(Flow::Finished);
                 }
             }
-            ctx.check_silence(FaultTopic::SensorSample, &mut monitor);
+            ctx.check_silence(TopicId::SensorSample, &mut monitor);
             Ok(Flow::Continue)
         })?;
         ctx.write_latency(&latency, "command");

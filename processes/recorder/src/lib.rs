@@ -8,18 +8,19 @@
 //! on SIGINT/SIGTERM, or on the launcher's shutdown; in every case what is queued is written and
 //! the summary completed before the process reports FINISHED.
 
-use dimu_runtime::faults::{FaultTopic, InputMonitor};
+use dimu_runtime::faults::InputMonitor;
+use dimu_runtime::graph::{self, ProcessId, TopicId};
 use dimu_runtime::ipc::{
     IpcError, Message, TopicSubscriber, WaitOutcome, Waiter, monotonic_now_ns,
 };
 use dimu_runtime::messages::{
-    AttitudeMsg, DeviceFrame, EstimateMsg, MotorCommandMsg, SensorSampleMsg, TruthMsg, topic,
+    AttitudeMsg, DeviceFrame, EstimateMsg, MotorCommandMsg, SensorSampleMsg, TruthMsg,
 };
 use dimu_runtime::pipeline::{ProcessContext, Progress, run_process};
 use dimu_runtime::recorder::csv::{ESTIMATE_RATE_HZ, decimation};
 use dimu_runtime::recorder::{
-    EndOfRun, InputStats, PerTopic, Record, RecordKind, RecordQueue, RecorderOptions, RunRecorder,
-    StopReason, TopicInput,
+    EndOfRun, InputStats, PerTopic, Record, RecordQueue, RecorderOptions, RunRecorder, StopReason,
+    TopicInput,
 };
 use std::process::ExitCode;
 use std::rc::Rc;
@@ -34,7 +35,7 @@ const RECORDER_STALE_AFTER_NS: u64 = 2_000_000_000;
 /// The process body.
 /// The process body; `main` of the `dimu-recorder` binary and of `dimu process recorder`.
 pub fn run() -> ExitCode {
-    run_process("recorder", |ctx| {
+    run_process(ProcessId::Recorder, |ctx| {
         let inputs = Inputs::subscribe(ctx)?;
         let options = RecorderOptions {
             decimation: decimation(ctx.scenario.run.sample_rate_hz, ESTIMATE_RATE_HZ),
@@ -66,7 +67,7 @@ pub fn run() -> ExitCode {
                 WaitOutcome::Timeout => ctx.poll_control(),
             }
             ctx.heartbeat(intake.progress(&inputs));
-            ctx.check_silence(FaultTopic::Attitude, &mut intake.attitude_monitor);
+            ctx.check_silence(TopicId::Attitude, &mut intake.attitude_monitor);
             if let Some(stop) = intake.end.complete(Instant::now()) {
                 break stop;
             }
@@ -113,12 +114,12 @@ struct Inputs {
 impl Inputs {
     fn subscribe(ctx: &ProcessContext) -> Result<Inputs, IpcError> {
         Ok(Inputs {
-            device_frame: ctx.lagging_subscriber(topic::DEVICE_FRAME)?,
-            truth: ctx.lagging_subscriber(topic::TRUTH)?,
-            sensor_sample: ctx.lagging_subscriber(topic::SENSOR_SAMPLE)?,
-            motor_command: ctx.lagging_subscriber(topic::MOTOR_COMMAND)?,
-            estimate: ctx.lagging_subscriber(topic::ESTIMATE)?,
-            attitude: ctx.lagging_subscriber(topic::ATTITUDE)?,
+            device_frame: ctx.lagging_subscriber(graph::DEVICE_FRAME)?,
+            truth: ctx.lagging_subscriber(graph::TRUTH)?,
+            sensor_sample: ctx.lagging_subscriber(graph::SENSOR_SAMPLE)?,
+            motor_command: ctx.lagging_subscriber(graph::MOTOR_COMMAND)?,
+            estimate: ctx.lagging_subscriber(graph::ESTIMATE)?,
+            attitude: ctx.lagging_subscriber(graph::ATTITUDE)?,
         })
     }
 
@@ -130,7 +131,7 @@ impl Inputs {
             let findings = intake
                 .attitude_monitor
                 .observe(&attitude, monotonic_now_ns());
-            ctx.report(Some(FaultTopic::Attitude), findings, attitude.sample_index);
+            ctx.report(Some(TopicId::Attitude), findings, attitude.sample_index);
             intake.take(attitude.into());
             attitudes += 1;
         }
@@ -203,7 +204,7 @@ impl Intake {
     /// process subscribes before the run starts, so those were lost too).
     fn lost(&self, inputs: &Inputs) -> PerTopic<u64> {
         let mut lost = inputs.sequence_gaps();
-        for kind in RecordKind::ALL {
+        for kind in TopicId::ALL {
             lost[kind] += self.first_sequence[kind].unwrap_or(0);
         }
         lost
@@ -212,7 +213,7 @@ impl Intake {
     fn stats(&self, inputs: &Inputs, stop_reason: StopReason) -> InputStats {
         let lost = self.lost(inputs);
         let mut topics = PerTopic::<TopicInput>::default();
-        for kind in RecordKind::ALL {
+        for kind in TopicId::ALL {
             topics[kind] = TopicInput {
                 lost: lost[kind],
                 dropped: 0,

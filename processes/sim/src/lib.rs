@@ -5,10 +5,10 @@
 
 use dimu_core::motor::MotorCommand;
 use dimu_core::simulator::Simulator;
-use dimu_runtime::faults::FaultTopic;
+use dimu_runtime::graph::{self, ProcessId, TopicId};
 use dimu_runtime::ipc::{Waiter, WakeMode, monotonic_now_ns};
 use dimu_runtime::latency::StageTimes;
-use dimu_runtime::messages::{DeviceFrame, MotorCommandMsg, TruthMsg, flags, topic};
+use dimu_runtime::messages::{DeviceFrame, flags};
 use dimu_runtime::pipeline::convert::truth_to_message;
 use dimu_runtime::pipeline::{Progress, run_process};
 use dimu_runtime::rt::sleep_until_ns;
@@ -22,10 +22,10 @@ const LOCKSTEP_PATIENCE_NS: u64 = 200_000_000;
 
 /// The process body; `main` of the `dimu-sim` binary and of `dimu process sim`.
 pub fn run() -> ExitCode {
-    run_process("sim", |ctx| {
-        let mut frames = ctx.fault_publisher::<DeviceFrame>(FaultTopic::DeviceFrame)?;
-        let mut truths = ctx.publisher::<TruthMsg>(topic::TRUTH)?;
-        let commands = ctx.subscriber::<MotorCommandMsg>(topic::MOTOR_COMMAND)?;
+    run_process(ProcessId::Sim, |ctx| {
+        let mut frames = ctx.fault_publisher(graph::DEVICE_FRAME)?;
+        let mut truths = ctx.publisher(graph::TRUTH)?;
+        let commands = ctx.subscriber(graph::MOTOR_COMMAND)?;
         let mut monitor = ctx.monitor(false);
         let node = Rc::clone(&ctx.node);
         let waiter = Waiter::new(&node, WakeMode::Event)?;
@@ -37,7 +37,7 @@ pub fn run() -> ExitCode {
         let Some(start_ns) = ctx.wait_for_start() else {
             return Ok(());
         };
-        let period_ns = ctx.wall_period_ns();
+        let period_ns = ctx.timing.wall_period_ns;
         let mut progress = Progress::default();
         let mut last_was_late = false;
         let lockstep = ctx.scenario.pipeline.lockstep;
@@ -61,7 +61,7 @@ pub fn run() -> ExitCode {
             loop {
                 while let Some(c) = commands.try_take()? {
                     let findings = monitor.observe(&c, monotonic_now_ns());
-                    ctx.report(Some(FaultTopic::MotorCommand), findings, index);
+                    ctx.report(Some(TopicId::MotorCommand), findings, index);
                     // Commands are kept by the sample they answer: their order does not matter.
                     if findings.values_usable() {
                         sim.submit_command(MotorCommand {
@@ -118,7 +118,7 @@ pub fn run() -> ExitCode {
                 deadline_misses: 0,
             };
             ctx.heartbeat(progress);
-            ctx.check_silence(FaultTopic::MotorCommand, &mut monitor);
+            ctx.check_silence(TopicId::MotorCommand, &mut monitor);
             if ctx.shutdown_requested() {
                 break;
             }

@@ -9,7 +9,7 @@
 //! * The 27-state filter: [`state`], [`regressor`], [`filter`], and its innovation
 //!   [`guard`] against wrong but plausible data.
 //! * Attitude integration: [`attitude`].
-//! * Offline runs and their analysis: [`offline`], [`analysis`].
+//! * Offline runs and their analysis: [`offline`], [`analysis`]; the run's clock: [`timing`].
 pub mod analysis;
 pub mod attitude;
 pub mod filter;
@@ -23,4 +23,5 @@ pub mod scenario;
 pub mod sensors;
 pub mod simulator;
 pub mod state;
+pub mod timing;
 pub mod units;

@@ -5,6 +5,7 @@
 //! [`Scenario::validate`] then rejects out-of-range values with the field's name and reason.
 
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::fmt;
 use std::path::Path;
 
@@ -32,7 +33,7 @@ pub struct Scenario {
 
 /// How the real-time pipeline runs: speed, cores, priorities, waking.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[serde(default)]
 pub struct PipelineConfig {
     /// Simulated seconds per wall-clock second (1 = real time).
     pub time_scale: f64,
@@ -43,14 +44,12 @@ pub struct PipelineConfig {
     /// scheduled the motor, so a run compares bit for bit with the offline run even on a
     /// noisy machine. Off for real-time runs, where a late command is held and counted.
     pub lockstep: bool,
-    pub sim: ProcessConfig,
-    pub acquisition: ProcessConfig,
-    pub motor: ProcessConfig,
-    pub filter: ProcessConfig,
-    pub attitude: ProcessConfig,
-    pub recorder: ProcessConfig,
+    /// Placements by process name (`filter = { core = 1, fifo_priority = 70 }`), as
+    /// written. The processes are the runtime's (its pipeline graph, which also holds each
+    /// one's default placement), so it checks the names and fills in the rest.
+    #[serde(flatten)]
+    pub placements: BTreeMap<String, ProcessConfig>,
 }
-
 /// Placement of one process.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -97,7 +96,8 @@ fn default_restart_backoff_ms() -> u64 {
 }
 
 impl ProcessConfig {
-    fn on(core: usize, fifo_priority: i32) -> ProcessConfig {
+    /// A pinned process with the default restart policy.
+    pub fn on(core: usize, fifo_priority: i32) -> ProcessConfig {
         ProcessConfig {
             core: Some(core),
             fifo_priority,
@@ -107,40 +107,36 @@ impl ProcessConfig {
             restart_backoff_ms: default_restart_backoff_ms(),
         }
     }
+
+    /// Checks what one placement can say alone (`name` is the process it places); whether
+    /// placements collide is the runtime's check, which knows them all.
+    pub fn validate(&self, name: &str) -> Result<(), ScenarioError> {
+        if !(0..=99).contains(&self.fifo_priority) {
+            return Err(ScenarioError::Invalid {
+                field: "pipeline.<process>.fifo_priority",
+                reason: format!("{name}: {} is not in 0..=99", self.fifo_priority),
+            });
+        }
+        if self.busy_poll && self.core.is_none() {
+            return Err(ScenarioError::Invalid {
+                field: "pipeline.<process>.busy_poll",
+                reason: format!(
+                    "{name} busy-polls but is not pinned: a busy poller needs a core of its own"
+                ),
+            });
+        }
+        Ok(())
+    }
 }
 
 impl Default for PipelineConfig {
-    /// An onboard computer's two cores: the hardware side (sim, acquisition, motor) and the
-    /// recorder on core 0, the estimation (filter, attitude) on core 1, so that a fault on
-    /// the hardware side cannot starve the estimator. All five flight processes on one core
-    /// missed fewer deadlines in plain runs but lost the estimator for 5 s when the motor or
-    /// acquisition loop was slowed (BENCHMARKS.md, FAULTS.md).
     fn default() -> Self {
         PipelineConfig {
             time_scale: 1.0,
             lock_memory: true,
             lockstep: false,
-            sim: ProcessConfig::on(0, 80),
-            acquisition: ProcessConfig::on(0, 75),
-            motor: ProcessConfig::on(0, 70),
-            filter: ProcessConfig::on(1, 70),
-            attitude: ProcessConfig::on(1, 65),
-            recorder: ProcessConfig::on(0, 0),
+            placements: BTreeMap::new(),
         }
-    }
-}
-
-impl PipelineConfig {
-    /// The placement of each process by name, in start order.
-    pub fn processes(&self) -> [(&'static str, &ProcessConfig); 6] {
-        [
-            ("recorder", &self.recorder),
-            ("attitude", &self.attitude),
-            ("filter", &self.filter),
-            ("motor", &self.motor),
-            ("acquisition", &self.acquisition),
-            ("sim", &self.sim),
-        ]
     }
 }
 
@@ -325,6 +321,11 @@ impl Scenario {
         1.0 / self.run.sample_rate_hz
     }
 
+    /// The run's sample and wall-clock periods and deadline, derived once.
+    pub fn timing(&self) -> crate::timing::SampleTiming {
+        crate::timing::SampleTiming::of(self)
+    }
+
     /// Checks every value's range; the error names the field.
     pub fn validate(&self) -> Result<(), ScenarioError> {
         let s = self;
@@ -427,39 +428,8 @@ impl Scenario {
         }
         positive("pipeline.time_scale", s.pipeline.time_scale)?;
         at_most("pipeline.time_scale", s.pipeline.time_scale, 1000.0)?;
-        let mut busy_cores = Vec::new();
-        for (name, p) in s.pipeline.processes() {
-            if !(0..=99).contains(&p.fifo_priority) {
-                return Err(ScenarioError::Invalid {
-                    field: "pipeline.<process>.fifo_priority",
-                    reason: format!("{name}: {} is not in 0..=99", p.fifo_priority),
-                });
-            }
-            if p.busy_poll {
-                let Some(core) = p.core else {
-                    return Err(ScenarioError::Invalid {
-                        field: "pipeline.<process>.busy_poll",
-                        reason: format!(
-                            "{name} busy-polls but is not pinned: a busy poller needs a core of its own"
-                        ),
-                    });
-                };
-                busy_cores.push((name, core));
-            }
-        }
-        // Two busy pollers on one core livelock; a busy poller also starves whatever else
-        // shares its core.
-        for (name, core) in &busy_cores {
-            for (other, p) in s.pipeline.processes() {
-                if other != *name && p.core == Some(*core) {
-                    return Err(ScenarioError::Invalid {
-                        field: "pipeline.<process>.busy_poll",
-                        reason: format!(
-                            "{name} busy-polls on core {core}, which {other} shares: a busy poller needs a core to itself"
-                        ),
-                    });
-                }
-            }
+        for (name, p) in &s.pipeline.placements {
+            p.validate(name)?;
         }
         Ok(())
     }

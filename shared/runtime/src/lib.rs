@@ -10,10 +10,12 @@
 //! * [`recorder`]: the run's log, CSV files and summary.
 //! * [`pipeline`]: a process's run context and event loop.
 pub mod faults;
+pub mod graph;
 pub mod ipc;
 pub mod latency;
 pub mod messages;
 pub mod pipeline;
+pub mod placement;
 pub mod platform;
 pub mod recorder;
 pub mod rt;

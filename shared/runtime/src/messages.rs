@@ -1,27 +1,9 @@
 //! The pipeline's messages: fixed-size `#[repr(C)]` samples with a [`Header`], zero-copy
 //! through iceoryx2 shared memory. Type names are versioned: change a layout, bump its name.
+//! Which topic carries which message is declared in [`crate::graph`].
 
 use crate::ipc::{Header, Message, ZeroCopySend};
 use dimu_core::state::STATE_COUNT;
-
-/// Topic names, under the run's prefix.
-pub mod topic {
-    pub const DEVICE_FRAME: &str = "device_frame";
-    pub const TRUTH: &str = "truth";
-    pub const SENSOR_SAMPLE: &str = "sensor_sample";
-    pub const MOTOR_COMMAND: &str = "motor_command";
-    pub const ESTIMATE: &str = "estimate";
-    pub const ATTITUDE: &str = "attitude";
-    pub const CONTROL: &str = "control";
-    /// `status/<process>`: one status topic per process.
-    pub const STATUS: &str = "status";
-    /// `dimu inject` to the launcher: a fault to inject into the live run.
-    pub const FAULT_REQUESTS: &str = "fault_requests";
-    /// The launcher to every process: the faults of the run, scheduled and live.
-    pub const FAULT_COMMANDS: &str = "fault_commands";
-    /// `fault_events/<process>`: faults a process injected, and what it detected.
-    pub const FAULT_EVENTS: &str = "fault_events";
-}
 
 /// Flag bits shared by the sample messages.
 pub mod flags {
@@ -195,9 +177,9 @@ pub struct FaultCommandMsg {
     pub header: Header,
     /// The launcher's number for the fault (requests carry 0).
     pub fault_id: u32,
-    /// [`crate::faults::FaultTopic::code`], or `u32::MAX` for a process fault.
+    /// [`crate::graph::TopicId::fault_code`], or `u32::MAX` for a process fault.
     pub topic: u32,
-    /// Index in [`crate::faults::PROCESS_NAMES`], or `u32::MAX` for a topic fault.
+    /// [`crate::graph::ProcessId::code`], or `u32::MAX` for a topic fault.
     pub process: u32,
     /// [`crate::faults::FaultKind::code`].
     pub kind: u32,
@@ -218,7 +200,7 @@ pub struct FaultEventMsg {
     pub event: u32,
     /// The fault, for injected and cleared; `u32::MAX` for detections.
     pub fault_id: u32,
-    /// Index in [`crate::faults::PROCESS_NAMES`] of the process that reports (the launcher:
+    /// [`crate::graph::ProcessId::code`] of the process that reports (the launcher:
     /// `u32::MAX`).
     pub process: u32,
     /// The topic (a detection's input topic), or `u32::MAX`.

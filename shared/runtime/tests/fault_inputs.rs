@@ -7,8 +7,9 @@ use dimu_core::state::ERROR_STATE_COUNT;
 use dimu_runtime::faults::payload::DataLimits;
 use dimu_runtime::faults::schedule::scheduled;
 use dimu_runtime::faults::{
-    FaultKind, FaultSpec, FaultTopic, InputMonitor, MonitorConfig, TopicInjector, parse_words, wire,
+    FaultKind, FaultSpec, InputMonitor, MonitorConfig, TopicInjector, parse_words, wire,
 };
+use dimu_runtime::graph::TopicId;
 use dimu_runtime::messages::{FaultCommandMsg, SensorSampleMsg};
 use proptest::prelude::*;
 
@@ -90,7 +91,7 @@ proptest! {
     ) {
         let mut monitor = InputMonitor::new(MonitorConfig::for_period(1e-3, 1_000_000, limits()));
         let mut injector = TopicInjector::new(1e-3, 3);
-        let spec = FaultSpec::on_topic(FaultTopic::SensorSample, FaultKind::TOPIC_KINDS[kind], 0.0, 1e9);
+        let spec = FaultSpec::on_topic(TopicId::SensorSample, FaultKind::TOPIC_KINDS[kind], 0.0, 1e9);
         injector.add(0, &spec);
         for (index, time_s, v) in values {
             let sample = SensorSampleMsg {

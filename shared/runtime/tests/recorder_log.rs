@@ -1,6 +1,7 @@
 //! The recorder's binary log: round trip, and damage (truncation, corruption, random bytes)
 //! that must never panic the reader nor cost a record written before the damage.
 
+use dimu_runtime::graph::TopicId;
 use dimu_runtime::ipc::Header;
 use dimu_runtime::messages::{
     AttitudeMsg, DeviceFrame, EstimateMsg, MotorCommandMsg, SensorSampleMsg, TruthMsg, flags,
@@ -8,7 +9,7 @@ use dimu_runtime::messages::{
 use dimu_runtime::recorder::log::{
     FORMAT_VERSION, LogContents, LogHeader, LogProblem, read_log_from,
 };
-use dimu_runtime::recorder::{LogReader, LogWriter, Record, RecordKind, read_log};
+use dimu_runtime::recorder::{LogReader, LogWriter, Record, read_log};
 use proptest::prelude::*;
 use std::path::PathBuf;
 
@@ -21,7 +22,7 @@ fn temp_path(name: &str) -> PathBuf {
 }
 
 /// A message of `kind` whose fields are filled from `seed` and `value`.
-fn record(kind: RecordKind, seed: u64, value: f64) -> Record {
+fn record(kind: TopicId, seed: u64, value: f64) -> Record {
     let header = Header {
         sequence: seed,
         sample_time_ns: seed.wrapping_mul(1_000_003),
@@ -29,7 +30,7 @@ fn record(kind: RecordKind, seed: u64, value: f64) -> Record {
     };
     let flags = (seed % 8) as u32;
     match kind {
-        RecordKind::DeviceFrame => DeviceFrame {
+        TopicId::DeviceFrame => DeviceFrame {
             header,
             sample_index: seed,
             time_s: value,
@@ -39,7 +40,7 @@ fn record(kind: RecordKind, seed: u64, value: f64) -> Record {
             ..Default::default()
         }
         .into(),
-        RecordKind::Truth => TruthMsg {
+        TopicId::Truth => TruthMsg {
             header,
             sample_index: seed,
             attitude_wxyz: [1.0, 0.0, value, 0.0],
@@ -49,7 +50,7 @@ fn record(kind: RecordKind, seed: u64, value: f64) -> Record {
             ..Default::default()
         }
         .into(),
-        RecordKind::SensorSample => SensorSampleMsg {
+        TopicId::SensorSample => SensorSampleMsg {
             header,
             sample_index: seed,
             gyro_b_rad_s: [value; 3],
@@ -58,7 +59,7 @@ fn record(kind: RecordKind, seed: u64, value: f64) -> Record {
             ..Default::default()
         }
         .into(),
-        RecordKind::MotorCommand => MotorCommandMsg {
+        TopicId::MotorCommand => MotorCommandMsg {
             header,
             from_sample: seed,
             accel_a_rad_s2: value,
@@ -67,7 +68,7 @@ fn record(kind: RecordKind, seed: u64, value: f64) -> Record {
             _pad: 0,
         }
         .into(),
-        RecordKind::Estimate => {
+        TopicId::Estimate => {
             let mut m = EstimateMsg {
                 header,
                 sample_index: seed,
@@ -81,7 +82,7 @@ fn record(kind: RecordKind, seed: u64, value: f64) -> Record {
             m.covariance[(seed % 729) as usize] = value;
             m.into()
         }
-        RecordKind::Attitude => AttitudeMsg {
+        TopicId::Attitude => AttitudeMsg {
             header,
             sample_index: seed,
             compensated_wxyz: [value; 4],
@@ -96,13 +97,13 @@ fn record(kind: RecordKind, seed: u64, value: f64) -> Record {
 
 /// One record of every kind, then a few more.
 fn sample_records() -> Vec<Record> {
-    let mut records: Vec<Record> = RecordKind::ALL
+    let mut records: Vec<Record> = TopicId::ALL
         .into_iter()
         .enumerate()
         .map(|(i, k)| record(k, i as u64, i as f64 * 0.5 - 1.0))
         .collect();
-    records.push(record(RecordKind::Attitude, 99, f64::NAN));
-    records.push(record(RecordKind::MotorCommand, 100, -0.0));
+    records.push(record(TopicId::Attitude, 99, f64::NAN));
+    records.push(record(TopicId::MotorCommand, 100, -0.0));
     records
 }
 
@@ -129,7 +130,7 @@ fn bits(records: &[Record]) -> Vec<Vec<u8>> {
     records
         .iter()
         .map(|r| {
-            let mut b = vec![r.kind().code()];
+            let mut b = vec![r.kind().record_code()];
             r.encode(&mut b);
             b
         })
@@ -321,7 +322,7 @@ fn each_kind_of_damage_is_named() {
         "{e}"
     );
     // A device frame relabelled as a sensor sample (same size) is caught by the checksum.
-    let e = problem(&|b| b[at[0]] = RecordKind::SensorSample.code());
+    let e = problem(&|b| b[at[0]] = TopicId::SensorSample.record_code());
     assert!(
         matches!(e.problem, LogProblem::ChecksumMismatch { .. }),
         "{e}"
@@ -331,7 +332,7 @@ fn each_kind_of_damage_is_named() {
         matches!(
             e.problem,
             LogProblem::TruncatedRecord {
-                kind: RecordKind::Attitude,
+                kind: TopicId::Attitude,
                 available: 100,
                 ..
             }
@@ -399,7 +400,7 @@ fn end_of_run_survives_the_round_trip() {
 
 fn records_strategy() -> impl Strategy<Value = Vec<Record>> {
     let one = (0usize..6, any::<u64>(), any::<u64>())
-        .prop_map(|(k, seed, bits)| record(RecordKind::ALL[k], seed, f64::from_bits(bits)));
+        .prop_map(|(k, seed, bits)| record(TopicId::ALL[k], seed, f64::from_bits(bits)));
     prop::collection::vec(one, 0..12)
 }
 

@@ -353,7 +353,8 @@ fn stats(timeline: &Timeline, from: u64, to: u64) -> ErrorStats {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::faults::{FaultKind, FaultTopic};
+    use crate::faults::FaultKind;
+    use crate::graph::TopicId;
 
     fn event(event: &str, by: &str, what: &str, time_s: f64, wall_s: f64) -> EventRecord {
         EventRecord {
@@ -394,7 +395,7 @@ mod tests {
         let log = FaultLog {
             faults: vec![FaultRecord {
                 id: 0,
-                spec: FaultSpec::on_topic(FaultTopic::SensorSample, FaultKind::Garbage, 2.0, 0.2),
+                spec: FaultSpec::on_topic(TopicId::SensorSample, FaultKind::Garbage, 2.0, 0.2),
                 origin: "scenario".into(),
             }],
             events: vec![
@@ -432,7 +433,7 @@ mod tests {
         let log = FaultLog {
             faults: vec![FaultRecord {
                 id: 0,
-                spec: FaultSpec::on_topic(FaultTopic::Attitude, FaultKind::Wrong, 5.0, 1.0),
+                spec: FaultSpec::on_topic(TopicId::Attitude, FaultKind::Wrong, 5.0, 1.0),
                 origin: "live".into(),
             }],
             events: vec![

@@ -163,6 +163,14 @@ impl MonitorConfig {
     /// Thresholds for a pipeline whose samples come every `wall_period_ns`: stale after 25
     /// periods (the filter's queue holds 256) but at least 5 ms, silent after 20 periods but
     /// at least 20 ms, stuck after 3 repetitions.
+    /// The thresholds for a run's sample clock.
+    pub fn for_timing(
+        timing: dimu_core::timing::SampleTiming,
+        limits: DataLimits,
+    ) -> MonitorConfig {
+        MonitorConfig::for_period(timing.sample_period_s, timing.wall_period_ns, limits)
+    }
+
     pub fn for_period(period_s: f64, wall_period_ns: u64, limits: DataLimits) -> MonitorConfig {
         MonitorConfig {
             period_s,

@@ -236,7 +236,7 @@ impl<T: FaultPayload> TopicInjector<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::faults::spec::FaultTopic;
+    use crate::graph::TopicId;
     use crate::messages::SensorSampleMsg;
 
     const DT: f64 = 1e-3;
@@ -265,7 +265,7 @@ mod tests {
     }
 
     fn fault(kind: FaultKind) -> FaultSpec {
-        FaultSpec::on_topic(FaultTopic::SensorSample, kind, 0.010, 0.020)
+        FaultSpec::on_topic(TopicId::SensorSample, kind, 0.010, 0.020)
     }
 
     fn indices(out: &[SensorSampleMsg]) -> Vec<u64> {
@@ -362,7 +362,7 @@ mod tests {
     #[test]
     fn intermittent_drops_about_its_share() {
         let mut spec =
-            FaultSpec::on_topic(FaultTopic::SensorSample, FaultKind::Intermittent, 0.0, 1.0);
+            FaultSpec::on_topic(TopicId::SensorSample, FaultKind::Intermittent, 0.0, 1.0);
         spec.drop_probability = Some(0.3);
         let mut injector = TopicInjector::new(DT, 11);
         injector.add(0, &spec);
@@ -395,7 +395,7 @@ mod tests {
 
     #[test]
     fn the_last_sample_always_goes_out() {
-        let spec = FaultSpec::on_topic(FaultTopic::SensorSample, FaultKind::Off, 0.0, 10.0);
+        let spec = FaultSpec::on_topic(TopicId::SensorSample, FaultKind::Off, 0.0, 10.0);
         let mut injector = TopicInjector::new(DT, 1);
         injector.add(0, &spec);
         let mut out = Vec::new();

@@ -12,7 +12,4 @@ pub mod wire;
 pub use detect::{Detection, Findings, InputMonitor, MonitorConfig, estimate_jumped};
 pub use inject::{TopicInjector, Transition};
 pub use payload::{DataLimits, DataProblem, FaultPayload};
-pub use spec::{
-    FaultKind, FaultParams, FaultSpec, FaultSpecError, FaultTopic, PROCESS_NAMES, parse_words,
-    process_code,
-};
+pub use spec::{FaultKind, FaultParams, FaultSpec, FaultSpecError, parse_words};

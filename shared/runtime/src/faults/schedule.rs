@@ -44,14 +44,3 @@ pub fn schedule(scenario: &mut Scenario, spec: &FaultSpec) {
     let table = toml::Table::try_from(spec).expect("a fault spec always serialises");
     scenario.faults.push(table);
 }
-
-/// Loads a scenario and checks its fault schedule too, so that a malformed `[[fault]]`
-/// is reported when the file is read.
-pub fn load_scenario(
-    path: Option<&std::path::Path>,
-    overrides: &[String],
-) -> Result<Scenario, ScenarioError> {
-    let scenario = Scenario::load(path, overrides)?;
-    scheduled(&scenario)?;
-    Ok(scenario)
-}

@@ -4,82 +4,9 @@
 //! The same [`FaultSpec`] comes from a scenario's `[[fault]]` table or from `dimu inject` on
 //! a live run; [`FaultSpec::validate`] names what is wrong.
 
+use crate::graph::{ProcessId, TopicId};
 use serde::{Deserialize, Serialize};
 use std::fmt;
-
-/// The topics a fault can be injected into, each at its one publisher.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum FaultTopic {
-    DeviceFrame,
-    SensorSample,
-    MotorCommand,
-    Estimate,
-    Attitude,
-}
-
-impl FaultTopic {
-    pub const ALL: [FaultTopic; 5] = [
-        FaultTopic::DeviceFrame,
-        FaultTopic::SensorSample,
-        FaultTopic::MotorCommand,
-        FaultTopic::Estimate,
-        FaultTopic::Attitude,
-    ];
-
-    /// The topic's name (as in [`crate::messages::topic`]).
-    pub fn name(self) -> &'static str {
-        use crate::messages::topic;
-        match self {
-            FaultTopic::DeviceFrame => topic::DEVICE_FRAME,
-            FaultTopic::SensorSample => topic::SENSOR_SAMPLE,
-            FaultTopic::MotorCommand => topic::MOTOR_COMMAND,
-            FaultTopic::Estimate => topic::ESTIMATE,
-            FaultTopic::Attitude => topic::ATTITUDE,
-        }
-    }
-
-    /// The process that publishes the topic, where its faults are applied.
-    pub fn publisher(self) -> &'static str {
-        match self {
-            FaultTopic::DeviceFrame => "sim",
-            FaultTopic::SensorSample => "acquisition",
-            FaultTopic::MotorCommand => "motor",
-            FaultTopic::Estimate => "filter",
-            FaultTopic::Attitude => "attitude",
-        }
-    }
-
-    pub fn from_name(name: &str) -> Option<FaultTopic> {
-        FaultTopic::ALL.into_iter().find(|t| t.name() == name)
-    }
-
-    pub fn code(self) -> u32 {
-        FaultTopic::ALL.iter().position(|t| *t == self).unwrap_or(0) as u32
-    }
-
-    pub fn from_code(code: u32) -> Option<FaultTopic> {
-        FaultTopic::ALL.get(code as usize).copied()
-    }
-}
-
-/// The pipeline's processes, in the launcher's start order.
-pub const PROCESS_NAMES: [&str; 6] = [
-    "recorder",
-    "attitude",
-    "filter",
-    "motor",
-    "acquisition",
-    "sim",
-];
-
-/// Index of a process in [`PROCESS_NAMES`].
-pub fn process_code(name: &str) -> Option<u32> {
-    PROCESS_NAMES
-        .iter()
-        .position(|n| *n == name)
-        .map(|i| i as u32)
-}
 
 /// Kinds of fault. The first ten act on a topic (named after PX4's failure injection), the
 /// last four on a process.
@@ -186,9 +113,9 @@ impl FaultKind {
 #[serde(deny_unknown_fields)]
 pub struct FaultSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub topic: Option<FaultTopic>,
+    pub topic: Option<TopicId>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub process: Option<String>,
+    pub process: Option<ProcessId>,
     pub kind: FaultKind,
     /// Sample time at which the fault begins, s; a live injection without it begins at once.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -258,7 +185,7 @@ impl std::error::Error for FaultSpecError {}
 
 impl FaultSpec {
     /// A fault of `kind` on `topic` from `start_s` for `duration_s`, default parameters.
-    pub fn on_topic(topic: FaultTopic, kind: FaultKind, start_s: f64, duration_s: f64) -> Self {
+    pub fn on_topic(topic: TopicId, kind: FaultKind, start_s: f64, duration_s: f64) -> Self {
         FaultSpec {
             topic: Some(topic),
             ..FaultSpec::bare(kind, start_s, duration_s)
@@ -266,9 +193,9 @@ impl FaultSpec {
     }
 
     /// A fault of `kind` on `process` from `start_s` for `duration_s`, default parameters.
-    pub fn on_process(process: &str, kind: FaultKind, start_s: f64, duration_s: f64) -> Self {
+    pub fn on_process(process: ProcessId, kind: FaultKind, start_s: f64, duration_s: f64) -> Self {
         FaultSpec {
-            process: Some(process.to_string()),
+            process: Some(process),
             ..FaultSpec::bare(kind, start_s, duration_s)
         }
     }
@@ -295,17 +222,17 @@ impl FaultSpec {
     pub fn target(&self) -> String {
         match (&self.topic, &self.process) {
             (Some(t), _) => format!("topic {}", t.name()),
-            (None, Some(p)) => format!("process {p}"),
+            (None, Some(p)) => format!("process {}", p.name()),
             (None, None) => "nothing".into(),
         }
     }
 
     /// The process that applies the fault: a topic's publisher, or the launcher (`None`)
     /// for crash, hang and hog; a slowed loop is applied by the process itself.
-    pub fn applied_by(&self) -> Option<&str> {
-        match (&self.topic, &self.process, self.kind) {
+    pub fn applied_by(&self) -> Option<ProcessId> {
+        match (self.topic, self.process, self.kind) {
             (Some(t), _, _) => Some(t.publisher()),
-            (None, Some(p), FaultKind::SlowLoop) => Some(p.as_str()),
+            (None, Some(p), FaultKind::SlowLoop) => Some(p),
             _ => None,
         }
     }
@@ -319,6 +246,19 @@ impl FaultSpec {
             (None, None) => {
                 return fail("topic", "give the `topic` or `process` it acts on".into());
             }
+            (Some(t), None) if !t.faultable() => {
+                return fail(
+                    "topic",
+                    format!(
+                        "no faults on topic {}: it is what faults are judged against (faultable: {})",
+                        t.name(),
+                        TopicId::faultable_topics()
+                            .map(TopicId::name)
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                );
+            }
             (Some(t), None) if !self.kind.acts_on_topic() => {
                 return fail(
                     "kind",
@@ -329,19 +269,15 @@ impl FaultSpec {
                     ),
                 );
             }
-            (None, Some(p)) => {
-                if process_code(p).is_none() {
-                    return fail(
-                        "process",
-                        format!("no process `{p}` (known: {})", PROCESS_NAMES.join(", ")),
-                    );
-                }
-                if self.kind.acts_on_topic() {
-                    return fail(
-                        "kind",
-                        format!("`{}` acts on a topic, not on process {p}", self.kind.name()),
-                    );
-                }
+            (None, Some(p)) if self.kind.acts_on_topic() => {
+                return fail(
+                    "kind",
+                    format!(
+                        "`{}` acts on a topic, not on process {}",
+                        self.kind.name(),
+                        p.name()
+                    ),
+                );
             }
             _ => {}
         }
@@ -444,11 +380,15 @@ mod tests {
     #[test]
     fn words_parse_into_a_spec_or_a_named_error() {
         let spec = parse_words(&["topic=estimate", "kind=delayed", "delay_ms=20"]).unwrap();
-        assert_eq!(spec.topic, Some(FaultTopic::Estimate));
+        assert_eq!(spec.topic, Some(TopicId::Estimate));
         assert_eq!(spec.delay_ms, Some(20.0));
         assert_eq!(spec.start_s, None, "a live fault begins at once");
         let spec = parse_words(&["process=filter", "kind=crash"]).unwrap();
-        assert_eq!(spec.process.as_deref(), Some("filter"));
+        assert_eq!(spec.process, Some(ProcessId::Filter));
+        let e = parse_words(&["process=navigator", "kind=hang"]).unwrap_err();
+        assert!(e.reason.contains("navigator"), "{e}");
+        let e = parse_words(&["topic=truth", "kind=stuck"]).unwrap_err();
+        assert_eq!(e.field, "topic", "{e}");
         let e = parse_words(&["topic=estimate", "kind=melt"]).unwrap_err();
         assert!(e.reason.contains("melt"), "{e}");
         let e = parse_words(&["topic=estimate", "kind=stuck", "colour=red"]).unwrap_err();
@@ -461,10 +401,6 @@ mod tests {
 
     #[test]
     fn codes_round_trip() {
-        for t in FaultTopic::ALL {
-            assert_eq!(FaultTopic::from_code(t.code()), Some(t));
-            assert_eq!(FaultTopic::from_name(t.name()), Some(t));
-        }
         for k in FaultKind::TOPIC_KINDS
             .into_iter()
             .chain(FaultKind::PROCESS_KINDS)
@@ -476,15 +412,13 @@ mod tests {
 
     #[test]
     fn validation_names_the_field() {
-        let mut spec = FaultSpec::on_topic(FaultTopic::Estimate, FaultKind::Crash, 1.0, 1.0);
+        let mut spec = FaultSpec::on_topic(TopicId::Estimate, FaultKind::Crash, 1.0, 1.0);
         assert_eq!(spec.validate().unwrap_err().field, "kind");
         spec.kind = FaultKind::Stuck;
         assert!(spec.validate().is_ok());
         spec.drop_probability = Some(1.5);
         assert_eq!(spec.validate().unwrap_err().field, "drop_probability");
-        let spec = FaultSpec::on_process("navigator", FaultKind::Hang, 1.0, 1.0);
-        assert_eq!(spec.validate().unwrap_err().field, "process");
-        let spec = FaultSpec::on_process("filter", FaultKind::Hang, 1.0, -1.0);
+        let spec = FaultSpec::on_process(ProcessId::Filter, FaultKind::Hang, 1.0, -1.0);
         assert_eq!(spec.validate().unwrap_err().field, "duration_s");
     }
 }

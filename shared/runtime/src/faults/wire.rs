@@ -1,7 +1,8 @@
 //! A [`FaultSpec`] as a fixed-size [`FaultCommandMsg`] and back: optional parameters travel
 //! as NaN when not given.
 
-use super::spec::{FaultKind, FaultSpec, FaultSpecError, FaultTopic, PROCESS_NAMES, process_code};
+use super::spec::{FaultKind, FaultSpec, FaultSpecError};
+use crate::graph::{ProcessId, TopicId};
 use crate::messages::FaultCommandMsg;
 
 /// The order of [`FaultCommandMsg::params`].
@@ -23,12 +24,8 @@ pub fn to_message(id: u32, spec: &FaultSpec) -> FaultCommandMsg {
     let opt = |v: Option<f64>| v.unwrap_or(f64::NAN);
     FaultCommandMsg {
         fault_id: id,
-        topic: spec.topic.map_or(NONE, FaultTopic::code),
-        process: spec
-            .process
-            .as_deref()
-            .and_then(process_code)
-            .unwrap_or(NONE),
+        topic: spec.topic.map_or(NONE, TopicId::fault_code),
+        process: spec.process.map_or(NONE, ProcessId::code),
         kind: spec.kind.code(),
         start_s: opt(spec.start_s),
         duration_s: spec.duration_s,
@@ -54,15 +51,15 @@ pub fn from_message(m: &FaultCommandMsg) -> Result<FaultSpec, FaultSpecError> {
     };
     let topic = match m.topic {
         NONE => None,
-        code => match FaultTopic::from_code(code) {
+        code => match TopicId::from_fault_code(code) {
             Some(t) => Some(t),
             None => return fail("topic", format!("unknown topic code {code}")),
         },
     };
     let process = match m.process {
         NONE => None,
-        code => match PROCESS_NAMES.get(code as usize) {
-            Some(name) => Some(name.to_string()),
+        code => match ProcessId::from_code(code) {
+            Some(p) => Some(p),
             None => return fail("process", format!("unknown process code {code}")),
         },
     };
@@ -97,10 +94,10 @@ mod tests {
 
     #[test]
     fn specs_survive_the_wire() {
-        let mut spec = FaultSpec::on_topic(FaultTopic::Estimate, FaultKind::Slow, 3.0, 1.5);
+        let mut spec = FaultSpec::on_topic(TopicId::Estimate, FaultKind::Slow, 3.0, 1.5);
         spec.keep_every = Some(4);
         assert_eq!(from_message(&to_message(9, &spec)), Ok(spec));
-        let mut spec = FaultSpec::on_process("motor", FaultKind::SlowLoop, 1.0, 2.0);
+        let mut spec = FaultSpec::on_process(ProcessId::Motor, FaultKind::SlowLoop, 1.0, 2.0);
         spec.start_s = None;
         spec.extra_work_us = Some(300.0);
         assert_eq!(from_message(&to_message(1, &spec)), Ok(spec));
@@ -110,7 +107,7 @@ mod tests {
     fn bad_messages_are_named() {
         let mut m = to_message(
             0,
-            &FaultSpec::on_process("filter", FaultKind::Crash, 1.0, 1.0),
+            &FaultSpec::on_process(ProcessId::Filter, FaultKind::Crash, 1.0, 1.0),
         );
         m.process = 42;
         assert_eq!(from_message(&m).unwrap_err().field, "process");

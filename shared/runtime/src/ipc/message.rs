@@ -42,3 +42,12 @@ pub trait Message: ZeroCopySend + Copy + Debug + 'static {
     /// The message header, for the publisher to stamp.
     fn header_mut(&mut self) -> &mut Header;
 }
+
+/// The name iceoryx2 checks when two processes open a topic (`#[type_name("...")]`), which the
+/// recorder's log header records next to the size.
+pub fn registered_type_name<T: ZeroCopySend>() -> &'static str {
+    // SAFETY: `type_name` has no precondition for its caller: the `unsafe` states the
+    // implementer's promise that every definition with this name has the same layout, which the
+    // derive and the `plain_fields!` checks uphold. It only returns a string.
+    unsafe { <T as ZeroCopySend>::type_name() }
+}

@@ -31,7 +31,7 @@ pub use cleanup::{
 };
 pub use error::{BoxError, IpcError};
 pub use header::{Header, monotonic_now_ns};
-pub use message::Message;
+pub use message::{Message, registered_type_name};
 pub use naming::ServiceNames;
 pub use node::IpcNode;
 pub use qos::TopicQos;

@@ -3,15 +3,17 @@
 
 use super::ProcessArgs;
 use super::faults::{FaultHub, FaultyPublisher};
-use crate::faults::{FaultPayload, FaultTopic, Findings, InputMonitor};
+use crate::faults::{FaultPayload, Findings, InputMonitor};
+use crate::graph::{ProcessId, Topic, TopicId, control_topic};
 use crate::ipc::{
     BoxError, IpcError, IpcNode, Message, ServiceNames, TopicPublisher, TopicQos, TopicSubscriber,
     WaitOutcome, Waiter, WakeMode, WakeSource, monotonic_now_ns,
 };
 use crate::latency::{StageLatency, StageTimes};
-use crate::messages::{ControlMsg, StatusMsg, control, process_state, topic};
+use crate::messages::{ControlMsg, StatusMsg, control, process_state};
 use crate::rt::{RtRequest, apply};
 use dimu_core::scenario::{ProcessConfig, Scenario};
+use dimu_core::timing::SampleTiming;
 use std::cell::RefCell;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -61,10 +63,13 @@ impl Progress {
 }
 
 pub struct ProcessContext {
+    pub process: ProcessId,
+    /// The process's name (from the graph), for log lines.
     pub name: &'static str,
     pub args: ProcessArgs,
     pub scenario: Scenario,
     pub placement: ProcessConfig,
+    pub timing: SampleTiming,
     pub node: Rc<IpcNode>,
     status: TopicPublisher<StatusMsg>,
     control: TopicSubscriber<ControlMsg>,
@@ -79,10 +84,11 @@ pub struct ProcessContext {
 /// Runs a process body with its context; any error ends the process with a message naming
 /// it and exit status 1.
 pub fn run_process(
-    name: &'static str,
+    process: ProcessId,
     body: impl FnOnce(&mut ProcessContext) -> Result<(), BoxError>,
 ) -> ExitCode {
-    let result = ProcessContext::new(name).and_then(|mut ctx| {
+    let name = process.name();
+    let result = ProcessContext::new(process).and_then(|mut ctx| {
         let outcome = body(&mut ctx);
         if outcome.is_err() {
             ctx.publish_state(process_state::FAILED, Progress::default());
@@ -99,7 +105,8 @@ pub fn run_process(
 }
 
 impl ProcessContext {
-    fn new(name: &'static str) -> Result<ProcessContext, BoxError> {
+    fn new(process: ProcessId) -> Result<ProcessContext, BoxError> {
+        let name = process.name();
         // Skip the program name and, under `dimu process <name>`, the subcommand words.
         let args = ProcessArgs::parse(
             std::env::args()
@@ -107,7 +114,8 @@ impl ProcessContext {
                 .skip_while(|a| !a.starts_with("--")),
         )?;
         let scenario = Scenario::load(Some(&args.run_dir.join("scenario.toml")), &[])?;
-        let placement = placement_of(&scenario, name).clone();
+        let placement = crate::placement::placement(&scenario, process);
+        let timing = scenario.timing();
         let rt = apply(&RtRequest {
             core: placement.core,
             fifo_priority: (placement.fifo_priority > 0).then_some(placement.fifo_priority),
@@ -128,18 +136,15 @@ impl ProcessContext {
         }
         let node = Rc::new(IpcNode::new(name, ServiceNames::new(&args.prefix)?)?);
         let qos = pipeline_qos();
-        let control = TopicSubscriber::new(&node, topic::CONTROL, &qos)?;
-        let status = TopicPublisher::new(&node, &format!("{}/{name}", topic::STATUS), &qos)?;
-        let wall_period_ns =
-            (scenario.sample_period_s() / scenario.pipeline.time_scale * 1e9).round() as u64;
+        let control = TopicSubscriber::new(&node, control_topic::CONTROL, &qos)?;
+        let status = TopicPublisher::new(&node, &status_topic(process), &qos)?;
         let faults = Rc::new(RefCell::new(FaultHub::new(
-            &node,
-            name,
-            &scenario,
-            wall_period_ns,
+            &node, process, &scenario, timing,
         )?));
         Ok(ProcessContext {
+            process,
             name,
+            timing,
             args,
             scenario,
             placement,
@@ -157,10 +162,14 @@ impl ProcessContext {
     /// A publisher of `topic` that applies the faults the launcher sends for it.
     pub fn fault_publisher<T: FaultPayload>(
         &self,
-        topic: FaultTopic,
+        topic: Topic<T>,
     ) -> Result<FaultyPublisher<T>, IpcError> {
-        let inner = self.publisher(topic.name())?;
-        Ok(FaultyPublisher::new(inner, topic, Rc::clone(&self.faults)))
+        let inner = self.publisher(topic)?;
+        Ok(FaultyPublisher::new(
+            inner,
+            topic.id,
+            Rc::clone(&self.faults),
+        ))
     }
 
     /// A monitor for one input; `check_time` where the messages carry a sample time.
@@ -169,36 +178,37 @@ impl ProcessContext {
     }
 
     /// Counts findings on `input` (None: the process's own checks) and reports new episodes.
-    pub fn report(&self, input: Option<FaultTopic>, findings: Findings, sample_index: u64) {
+    pub fn report(&self, input: Option<TopicId>, findings: Findings, sample_index: u64) {
         self.faults
             .borrow_mut()
             .report(input, findings, sample_index);
     }
 
     /// Checks `monitor` for silence now and reports it.
-    pub fn check_silence(&self, input: FaultTopic, monitor: &mut InputMonitor) {
+    pub fn check_silence(&self, input: TopicId, monitor: &mut InputMonitor) {
         let found = monitor.check_silence(monotonic_now_ns());
         self.report(Some(input), found, self.progress.last_sample_index);
     }
 
-    pub fn publisher<T: Message>(&self, topic: &str) -> Result<TopicPublisher<T>, IpcError> {
-        TopicPublisher::new(&self.node, topic, &pipeline_qos())
+    /// A plain publisher (no faults are injected there: the truth).
+    pub fn publisher<T: Message>(&self, topic: Topic<T>) -> Result<TopicPublisher<T>, IpcError> {
+        TopicPublisher::new(&self.node, topic.name(), &pipeline_qos())
     }
 
-    pub fn subscriber<T: Message>(&self, topic: &str) -> Result<TopicSubscriber<T>, IpcError> {
-        TopicSubscriber::new(&self.node, topic, &pipeline_qos())
+    pub fn subscriber<T: Message>(&self, topic: Topic<T>) -> Result<TopicSubscriber<T>, IpcError> {
+        TopicSubscriber::new(&self.node, topic.name(), &pipeline_qos())
     }
 
     /// A subscriber with the recorder's long queue ([`RECORDER_BUFFER`]).
     pub fn lagging_subscriber<T: Message>(
         &self,
-        topic: &str,
+        topic: Topic<T>,
     ) -> Result<TopicSubscriber<T>, IpcError> {
         let qos = TopicQos {
             subscriber_buffer: RECORDER_BUFFER,
             ..pipeline_qos()
         };
-        TopicSubscriber::new(&self.node, topic, &qos)
+        TopicSubscriber::new(&self.node, topic.name(), &qos)
     }
 
     pub fn wake_mode(&self) -> WakeMode {
@@ -207,11 +217,6 @@ impl ProcessContext {
         } else {
             WakeMode::Event
         }
-    }
-
-    /// One sample period in wall-clock time, ns (the filter's deadline).
-    pub fn wall_period_ns(&self) -> u64 {
-        (self.scenario.sample_period_s() / self.scenario.pipeline.time_scale * 1e9).round() as u64
     }
 
     /// Where latency files go.
@@ -364,14 +369,9 @@ impl ProcessContext {
     }
 }
 
-fn placement_of<'s>(scenario: &'s Scenario, name: &str) -> &'s ProcessConfig {
-    scenario
-        .pipeline
-        .processes()
-        .into_iter()
-        .find(|(n, _)| *n == name)
-        .map(|(_, p)| p)
-        .unwrap_or(&scenario.pipeline.recorder)
+/// The topic a process's heartbeats go out on: `status/<process>`.
+pub fn status_topic(process: ProcessId) -> String {
+    format!("{}/{}", control_topic::STATUS, process.name())
 }
 
 /// What a process's handler says after a wake-up.

@@ -3,13 +3,15 @@
 //! events it reports (`fault_events/<process>`).
 
 use crate::faults::{
-    DataLimits, Detection, FaultKind, FaultPayload, FaultSpec, FaultTopic, Findings, InputMonitor,
-    MonitorConfig, TopicInjector, Transition, process_code, wire,
+    DataLimits, Detection, FaultKind, FaultPayload, FaultSpec, Findings, InputMonitor,
+    MonitorConfig, TopicInjector, Transition, wire,
 };
+use crate::graph::{ProcessId, TopicId, control_topic};
 use crate::ipc::{IpcError, IpcNode, TopicPublisher, TopicQos, TopicSubscriber, monotonic_now_ns};
-use crate::messages::{FaultCommandMsg, FaultEventMsg, fault_event, topic};
+use crate::messages::{FaultCommandMsg, FaultEventMsg, fault_event};
 use dimu_core::filter::FilterSettings;
 use dimu_core::scenario::Scenario;
+use dimu_core::timing::SampleTiming;
 use std::cell::RefCell;
 use std::rc::Rc;
 
@@ -34,12 +36,15 @@ pub fn fault_qos() -> TopicQos {
     }
 }
 
+/// The topic a process's fault events go out on: `fault_events/<process>`.
+pub fn fault_events_topic(process: ProcessId) -> String {
+    format!("{}/{}", control_topic::FAULT_EVENTS, process.name())
+}
+
 /// What one process knows about faults.
 pub struct FaultHub {
-    process: &'static str,
-    process_code: u32,
-    period_s: f64,
-    wall_period_ns: u64,
+    process: ProcessId,
+    timing: SampleTiming,
     seed: u64,
     commands: TopicSubscriber<FaultCommandMsg>,
     events: TopicPublisher<FaultEventMsg>,
@@ -47,8 +52,8 @@ pub struct FaultHub {
     received: Vec<(u32, FaultSpec)>,
     slow_loops: Vec<SlowLoop>,
     /// Per (topic or none, detection): sample time of the last detection and the count.
-    last_detection_s: [[f64; Detection::COUNT]; FaultTopic::ALL.len() + 1],
-    counts: [[u64; Detection::COUNT]; FaultTopic::ALL.len() + 1],
+    last_detection_s: [[f64; Detection::COUNT]; TopicId::ALL.len() + 1],
+    counts: [[u64; Detection::COUNT]; TopicId::ALL.len() + 1],
     limits: DataLimits,
 }
 
@@ -64,24 +69,22 @@ struct SlowLoop {
 impl FaultHub {
     pub fn new(
         node: &IpcNode,
-        process: &'static str,
+        process: ProcessId,
         scenario: &Scenario,
-        wall_period_ns: u64,
+        timing: SampleTiming,
     ) -> Result<FaultHub, IpcError> {
         let qos = fault_qos();
         let settings = FilterSettings::from_scenario(scenario);
         Ok(FaultHub {
             process,
-            process_code: process_code(process).unwrap_or(wire::NONE),
-            period_s: scenario.sample_period_s(),
-            wall_period_ns,
+            timing,
             seed: scenario.run.seed,
-            commands: TopicSubscriber::new(node, topic::FAULT_COMMANDS, &qos)?,
-            events: TopicPublisher::new(node, &format!("{}/{process}", topic::FAULT_EVENTS), &qos)?,
+            commands: TopicSubscriber::new(node, control_topic::FAULT_COMMANDS, &qos)?,
+            events: TopicPublisher::new(node, &fault_events_topic(process), &qos)?,
             received: Vec::new(),
             slow_loops: Vec::new(),
-            last_detection_s: [[f64::NEG_INFINITY; Detection::COUNT]; FaultTopic::ALL.len() + 1],
-            counts: [[0; Detection::COUNT]; FaultTopic::ALL.len() + 1],
+            last_detection_s: [[f64::NEG_INFINITY; Detection::COUNT]; TopicId::ALL.len() + 1],
+            counts: [[0; Detection::COUNT]; TopicId::ALL.len() + 1],
             limits: DataLimits {
                 max_rate_rad_s: settings.max_rate_rad_s,
                 max_angle_rad: settings.max_angle_rad,
@@ -99,7 +102,7 @@ impl FaultHub {
                 Ok(spec) => self.accept(command.fault_id, spec),
                 Err(e) => crate::log_line!(
                     "{}: warning: fault command {} ignored: {e}",
-                    self.process,
+                    self.process.name(),
                     command.fault_id
                 ),
             }
@@ -107,7 +110,7 @@ impl FaultHub {
     }
 
     fn accept(&mut self, id: u32, spec: FaultSpec) {
-        if spec.kind == FaultKind::SlowLoop && spec.process.as_deref() == Some(self.process) {
+        if spec.kind == FaultKind::SlowLoop && spec.process == Some(self.process) {
             let p = spec.params();
             self.slow_loops.push(SlowLoop {
                 id,
@@ -116,7 +119,7 @@ impl FaultHub {
                 extra_work_ns: if p.extra_work_ns > 0 {
                     p.extra_work_ns
                 } else {
-                    2 * self.wall_period_ns
+                    self.timing.wall_periods_ns(2)
                 },
                 active: false,
                 done: false,
@@ -128,19 +131,19 @@ impl FaultHub {
 
     /// A monitor for an input topic, with the pipeline's thresholds.
     pub fn monitor(&self, check_time: bool) -> InputMonitor {
-        let mut config = MonitorConfig::for_period(self.period_s, self.wall_period_ns, self.limits);
+        let mut config = MonitorConfig::for_timing(self.timing, self.limits);
         config.check_time = check_time;
         InputMonitor::new(config)
     }
 
     /// Counts what a monitor found on `input` at `sample_index`, and reports each new
     /// episode as an event.
-    pub fn report(&mut self, input: Option<FaultTopic>, findings: Findings, sample_index: u64) {
+    pub fn report(&mut self, input: Option<TopicId>, findings: Findings, sample_index: u64) {
         if findings.is_empty() {
             return;
         }
-        let t = input.map_or(FaultTopic::ALL.len(), |t| t.code() as usize);
-        let time_s = sample_index as f64 * self.period_s;
+        let t = input.map_or(TopicId::COUNT, TopicId::index);
+        let time_s = self.timing.sample_time_s(sample_index);
         for d in findings.iter() {
             let i = d.code() as usize;
             self.counts[t][i] += 1;
@@ -150,7 +153,7 @@ impl FaultHub {
                 self.send(FaultEventMsg {
                     event: fault_event::DETECTED,
                     fault_id: wire::NONE,
-                    topic: input.map_or(wire::NONE, FaultTopic::code),
+                    topic: input.map_or(wire::NONE, TopicId::fault_code),
                     code: d.code(),
                     sample_index,
                     time_s,
@@ -162,12 +165,12 @@ impl FaultHub {
     }
 
     /// Detections of `d` on `input` so far.
-    pub fn count_of(&self, input: Option<FaultTopic>, d: Detection) -> u64 {
-        let t = input.map_or(FaultTopic::ALL.len(), |t| t.code() as usize);
+    pub fn count_of(&self, input: Option<TopicId>, d: Detection) -> u64 {
+        let t = input.map_or(TopicId::COUNT, TopicId::index);
         self.counts[t][d.code() as usize]
     }
 
-    fn transition(&mut self, topic: Option<FaultTopic>, kind: FaultKind, t: Transition) {
+    fn transition(&mut self, topic: Option<TopicId>, kind: FaultKind, t: Transition) {
         let (event, fault_id, sample_index, time_s) = match t {
             Transition::Injected {
                 fault_id,
@@ -183,7 +186,7 @@ impl FaultHub {
         self.send(FaultEventMsg {
             event,
             fault_id,
-            topic: topic.map_or(wire::NONE, FaultTopic::code),
+            topic: topic.map_or(wire::NONE, TopicId::fault_code),
             code: kind.code(),
             sample_index,
             time_s,
@@ -192,17 +195,20 @@ impl FaultHub {
     }
 
     fn send(&mut self, mut event: FaultEventMsg) {
-        event.process = self.process_code;
+        event.process = self.process.code();
         event.at_ns = monotonic_now_ns();
         if let Err(e) = self.events.publish(event) {
-            crate::log_line!("{}: warning: fault event not published: {e}", self.process);
+            crate::log_line!(
+                "{}: warning: fault event not published: {e}",
+                self.process.name()
+            );
         }
     }
 
     /// A slowed loop: spins for the extra work of every active `slow_loop` fault at
     /// `sample_index`.
     pub fn slow_loop(&mut self, sample_index: u64) {
-        let t = sample_index as f64 * self.period_s;
+        let t = self.timing.sample_time_s(sample_index);
         let mut extra_ns = 0;
         let mut transitions = Vec::new();
         for s in self.slow_loops.iter_mut().filter(|s| !s.done) {
@@ -245,19 +251,19 @@ impl FaultHub {
 /// A publisher that passes every sample through its topic's faults.
 pub struct FaultyPublisher<T: FaultPayload> {
     inner: TopicPublisher<T>,
-    topic: FaultTopic,
+    topic: TopicId,
     injector: TopicInjector<T>,
     hub: Rc<RefCell<FaultHub>>,
     taken: usize,
 }
 
 impl<T: FaultPayload> FaultyPublisher<T> {
-    pub fn new(inner: TopicPublisher<T>, topic: FaultTopic, hub: Rc<RefCell<FaultHub>>) -> Self {
+    pub fn new(inner: TopicPublisher<T>, topic: TopicId, hub: Rc<RefCell<FaultHub>>) -> Self {
         let (period_s, seed) = {
             let h = hub.borrow();
             (
-                h.period_s,
-                h.seed ^ (0x9e37_79b9 * (topic.code() as u64 + 1)),
+                h.timing.sample_period_s,
+                h.seed ^ (0x9e37_79b9 * (topic.fault_code() as u64 + 1)),
             )
         };
         FaultyPublisher {
@@ -278,7 +284,7 @@ impl<T: FaultPayload> FaultyPublisher<T> {
             if spec.topic == Some(self.topic) && !self.injector.add(*id, spec) {
                 crate::log_line!(
                     "{}: warning: fault {id} ignored: too many faults on {}",
-                    hub.process,
+                    hub.process.name(),
                     self.topic.name()
                 );
             }

@@ -10,4 +10,4 @@ pub mod log;
 pub mod resume;
 
 pub use args::ProcessArgs;
-pub use context::{Flow, ProcessContext, Progress, pipeline_qos, run_process, serve};
+pub use context::{Flow, ProcessContext, Progress, pipeline_qos, run_process, serve, status_topic};

@@ -9,8 +9,9 @@
 //! a big-endian one). The struct literal in `take` makes the compiler reject a list that
 //! forgets or misnames a field; decoding accepts any bit pattern, as every field type does.
 
-use super::record::{Record, RecordKind};
-use crate::ipc::{Header, Message, ZeroCopySend};
+use super::record::Record;
+use crate::graph::TopicId;
+use crate::ipc::{Header, Message};
 use crate::messages::{
     AttitudeMsg, DeviceFrame, EstimateMsg, MotorCommandMsg, SensorSampleMsg, TruthMsg,
 };
@@ -18,7 +19,7 @@ use crate::messages::{
 /// A message the log can hold.
 pub trait LogMessage: Message {
     /// The record kind this type is stored as.
-    const KIND: RecordKind;
+    const KIND: TopicId;
     /// Bytes of one encoded message (equal to `size_of::<Self>()`).
     const ENCODED_SIZE: usize;
     /// Appends the encoding of `self` to `out`.
@@ -27,15 +28,6 @@ pub trait LogMessage: Message {
     fn decode(bytes: &[u8]) -> Option<Self>;
     /// Wraps the message in a [`Record`].
     fn into_record(self) -> Record;
-}
-
-/// The name iceoryx2 checks when two processes open a topic (`#[type_name("...")]`), which the
-/// log header records next to the size.
-pub fn registered_type_name<T: ZeroCopySend>() -> &'static str {
-    // SAFETY: `type_name` has no precondition for its caller: the `unsafe` states the
-    // implementer's promise that every definition with this name has the same layout, which the
-    // derive and the `plain_fields!` checks uphold. It only returns a string.
-    unsafe { <T as ZeroCopySend>::type_name() }
 }
 
 /// A fixed-size value with a little-endian byte encoding.
@@ -112,7 +104,7 @@ macro_rules! plain_fields {
 macro_rules! log_message {
     ($t:ty, $kind:ident, $wrap:expr) => {
         impl LogMessage for $t {
-            const KIND: RecordKind = RecordKind::$kind;
+            const KIND: TopicId = TopicId::$kind;
             const ENCODED_SIZE: usize = <$t as Field>::SIZE;
             fn encode(&self, out: &mut Vec<u8>) {
                 out.reserve(Self::ENCODED_SIZE);
@@ -217,6 +209,7 @@ log_message!(AttitudeMsg, Attitude, Record::Attitude);
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ipc::registered_type_name;
 
     /// Decoding then encoding again gives the same bytes (NaN payloads included).
     fn round_trip<T: LogMessage>(value: T) {

@@ -1,8 +1,9 @@
 //! When the recording is complete: the attitude topic (the end of the pipeline) delivered
 //! END_OF_RUN, and every other topic did too or a grace time passed since.
 
-use super::record::{PerTopic, Record, RecordKind};
+use super::record::{PerTopic, Record};
 use super::summary::StopReason;
+use crate::graph::TopicId;
 use std::time::{Duration, Instant};
 
 /// How long the other topics get after the attitude topic's END_OF_RUN.
@@ -37,12 +38,12 @@ impl EndOfRun {
         }
         let kind = record.kind();
         self.seen[kind] = true;
-        if kind == RecordKind::Attitude && self.attitude_end.is_none() {
+        if kind == TopicId::Attitude && self.attitude_end.is_none() {
             self.attitude_end = Some(now);
         }
     }
 
-    pub fn seen(&self, kind: RecordKind) -> bool {
+    pub fn seen(&self, kind: TopicId) -> bool {
         self.seen[kind]
     }
 
@@ -121,7 +122,7 @@ mod tests {
             .into(),
             t0,
         );
-        assert!(end.seen(RecordKind::Attitude) && !end.seen(RecordKind::MotorCommand));
+        assert!(end.seen(TopicId::Attitude) && !end.seen(TopicId::MotorCommand));
         assert_eq!(end.complete(t0 + Duration::from_millis(1999)), None);
         assert_eq!(
             end.complete(t0 + Duration::from_secs(2)),

@@ -11,7 +11,7 @@
 //!                  code u8, size u32, name_len u8, name (UTF-8), topic_len u8, topic (UTF-8)
 //!   crc          u32       CRC-32 of everything above
 //! records, until the end of the file
-//!   kind         u8        a code declared in the type table (see RecordKind)
+//!   kind         u8        a code declared in the type table (see TopicId)
 //!   length       u32       payload bytes, equal to the declared size of the kind
 //!   payload      length bytes, the message's #[repr(C)] image (see the codec module)
 //!   crc          u32       CRC-32 of kind, length and payload
@@ -24,7 +24,8 @@
 
 use super::codec::LogMessage;
 use super::crc::{Crc32, crc32};
-use super::record::{PerTopic, Record, RecordKind};
+use super::record::{PerTopic, Record};
+use crate::graph::TopicId;
 use std::fmt;
 use std::fs::{File, OpenOptions};
 use std::io::{self, BufReader, BufWriter, Read, Seek, SeekFrom, Write};
@@ -45,7 +46,7 @@ const CRC_LEN: usize = 4;
 /// One entry of the file header's type table.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct LogType {
-    pub kind: RecordKind,
+    pub kind: TopicId,
     /// The iceoryx2 type name, e.g. `dimu_estimate_v1`.
     pub type_name: String,
     /// Payload bytes of one record.
@@ -61,17 +62,17 @@ pub struct LogHeader {
 }
 
 impl LogHeader {
-    /// The header this build writes: every [`RecordKind`].
+    /// The header this build writes: every [`TopicId`].
     pub fn current() -> LogHeader {
         LogHeader {
             version: FORMAT_VERSION,
-            types: RecordKind::ALL
+            types: TopicId::ALL
                 .into_iter()
                 .map(|kind| LogType {
                     kind,
                     type_name: kind.type_name().to_owned(),
                     size: kind.size() as u32,
-                    topic: kind.topic().to_owned(),
+                    topic: kind.name().to_owned(),
                 })
                 .collect(),
         }
@@ -81,7 +82,7 @@ impl LogHeader {
         let mut table = Vec::new();
         table.extend_from_slice(&(self.types.len() as u16).to_le_bytes());
         for t in &self.types {
-            table.push(t.kind.code());
+            table.push(t.kind.record_code());
             table.extend_from_slice(&t.size.to_le_bytes());
             for text in [&t.type_name, &t.topic] {
                 table.push(text.len() as u8);
@@ -122,7 +123,7 @@ pub enum LogProblem {
     BadHeader(String),
     /// The header declares a kind with another type than this build's.
     TypeMismatch {
-        kind: RecordKind,
+        kind: TopicId,
         found: String,
         found_size: u32,
         expected: &'static str,
@@ -134,13 +135,13 @@ pub enum LogProblem {
     },
     /// A record's length field disagrees with its kind's size.
     LengthMismatch {
-        kind: RecordKind,
+        kind: TopicId,
         found: u32,
         expected: usize,
     },
     /// The file ends inside a record.
     TruncatedRecord {
-        kind: RecordKind,
+        kind: TopicId,
         needed: u64,
         available: u64,
     },
@@ -180,8 +181,8 @@ impl fmt::Display for LogProblem {
             } => write!(
                 f,
                 "type mismatch: kind {} ({}) holds `{found}` of {found_size} bytes, this build reads `{expected}` of {expected_size} bytes",
-                kind.code(),
-                kind.topic()
+                kind.record_code(),
+                kind.name()
             ),
             LogProblem::UnknownKind { code } => write!(f, "unknown record kind {code}"),
             LogProblem::LengthMismatch {
@@ -192,7 +193,7 @@ impl fmt::Display for LogProblem {
                 write!(
                     f,
                     "bad record length: a {} record claims {found} bytes, the type has {expected}",
-                    kind.topic()
+                    kind.name()
                 )
             }
             LogProblem::TruncatedRecord {
@@ -203,7 +204,7 @@ impl fmt::Display for LogProblem {
                 write!(
                     f,
                     "truncated record: the {} record needs {needed} bytes, only {available} are left",
-                    kind.topic()
+                    kind.name()
                 )
             }
             LogProblem::ChecksumMismatch {
@@ -368,12 +369,12 @@ impl<W: Write> LogWriter<W> {
 
     fn write_encoded(
         &mut self,
-        kind: RecordKind,
+        kind: TopicId,
         encode: impl FnOnce(&mut Vec<u8>),
     ) -> Result<(), LogError> {
         let buf = &mut self.scratch;
         buf.clear();
-        buf.push(kind.code());
+        buf.push(kind.record_code());
         buf.extend_from_slice(&[0; 4]);
         encode(buf);
         let length = (buf.len() - RECORD_PREFIX_LEN) as u32;
@@ -550,7 +551,7 @@ impl<R: Read> LogReader<R> {
             return Ok(None);
         }
         let code = prefix[0];
-        let Some(kind) = RecordKind::from_code(code).filter(|k| self.declared[*k]) else {
+        let Some(kind) = TopicId::from_record_code(code).filter(|k| self.declared[*k]) else {
             return Err(fail(LogProblem::UnknownKind { code }));
         };
         let expected = kind.size();
@@ -697,7 +698,7 @@ fn parse_table(table: &[u8]) -> Result<Vec<LogType>, LogProblem> {
         })();
         let (code, size, name, topic) =
             entry.ok_or_else(|| bad("a type table entry is cut short or not UTF-8"))?;
-        let kind = RecordKind::from_code(code).ok_or(LogProblem::UnknownKind { code })?;
+        let kind = TopicId::from_record_code(code).ok_or(LogProblem::UnknownKind { code })?;
         if name != kind.type_name() || size as usize != kind.size() {
             return Err(LogProblem::TypeMismatch {
                 kind,

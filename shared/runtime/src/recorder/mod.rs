@@ -38,6 +38,6 @@ pub use error::RecorderError;
 pub use join::{Row, SampleJoin};
 pub use log::{LogError, LogProblem, LogReader, LogWriter, read_log};
 pub use queue::RecordQueue;
-pub use record::{PerTopic, Record, RecordKind};
+pub use record::{PerTopic, Record};
 pub use sink::{RecorderOptions, RunRecorder};
 pub use summary::{InputStats, RunSummary, StopReason, TopicInput};

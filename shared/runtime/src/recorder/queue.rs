@@ -143,8 +143,8 @@ impl Drop for RecordQueue {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::graph::TopicId;
     use crate::messages::{EstimateMsg, TruthMsg};
-    use crate::recorder::record::RecordKind;
     use crate::recorder::sink::{RecorderOptions, SUMMARY_FILE, read_summary};
 
     fn temp_dir(name: &str) -> std::path::PathBuf {
@@ -169,9 +169,9 @@ mod tests {
             ) as u64;
         }
         assert!(
-            queue.push(EstimateMsg::default().into()) || queue.dropped()[RecordKind::Estimate] == 1
+            queue.push(EstimateMsg::default().into()) || queue.dropped()[TopicId::Estimate] == 1
         );
-        let dropped_truth = queue.dropped()[RecordKind::Truth];
+        let dropped_truth = queue.dropped()[TopicId::Truth];
         assert_eq!(accepted + dropped_truth, 10_000);
         let summary = queue
             .finish(InputStats {

@@ -1,98 +1,25 @@
 //! One recorded message of any topic, and the kind byte that tags it in the log.
 
-use super::codec::{LogMessage, registered_type_name};
+use super::codec::LogMessage;
+use crate::graph::TopicId;
 use crate::ipc::Header;
 use crate::messages::{
-    AttitudeMsg, DeviceFrame, EstimateMsg, MotorCommandMsg, SensorSampleMsg, TruthMsg, flags, topic,
+    AttitudeMsg, DeviceFrame, EstimateMsg, MotorCommandMsg, SensorSampleMsg, TruthMsg, flags,
 };
 
-/// The topics the recorder records, with the byte that tags their records in the log.
-#[repr(u8)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
-pub enum RecordKind {
-    DeviceFrame = 1,
-    Truth = 2,
-    SensorSample = 3,
-    MotorCommand = 4,
-    Estimate = 5,
-    Attitude = 6,
-}
-
-impl RecordKind {
-    /// Every kind, in code order.
-    pub const ALL: [RecordKind; 6] = [
-        RecordKind::DeviceFrame,
-        RecordKind::Truth,
-        RecordKind::SensorSample,
-        RecordKind::MotorCommand,
-        RecordKind::Estimate,
-        RecordKind::Attitude,
-    ];
-
-    /// The byte stored in the log.
-    pub fn code(self) -> u8 {
-        self as u8
-    }
-
-    pub fn from_code(code: u8) -> Option<RecordKind> {
-        Self::ALL.into_iter().find(|k| k.code() == code)
-    }
-
-    /// Position in [`ALL`](Self::ALL), for per-topic arrays.
-    pub fn index(self) -> usize {
-        self as usize - 1
-    }
-
-    /// The topic this kind is received on (one of [`crate::messages::topic`]).
-    pub fn topic(self) -> &'static str {
-        match self {
-            RecordKind::DeviceFrame => topic::DEVICE_FRAME,
-            RecordKind::Truth => topic::TRUTH,
-            RecordKind::SensorSample => topic::SENSOR_SAMPLE,
-            RecordKind::MotorCommand => topic::MOTOR_COMMAND,
-            RecordKind::Estimate => topic::ESTIMATE,
-            RecordKind::Attitude => topic::ATTITUDE,
-        }
-    }
-
-    /// The message type's versioned iceoryx2 name, e.g. `dimu_estimate_v1`.
-    pub fn type_name(self) -> &'static str {
-        match self {
-            RecordKind::DeviceFrame => registered_type_name::<DeviceFrame>(),
-            RecordKind::Truth => registered_type_name::<TruthMsg>(),
-            RecordKind::SensorSample => registered_type_name::<SensorSampleMsg>(),
-            RecordKind::MotorCommand => registered_type_name::<MotorCommandMsg>(),
-            RecordKind::Estimate => registered_type_name::<EstimateMsg>(),
-            RecordKind::Attitude => registered_type_name::<AttitudeMsg>(),
-        }
-    }
-
-    /// Bytes of one encoded message of this kind.
-    pub fn size(self) -> usize {
-        match self {
-            RecordKind::DeviceFrame => DeviceFrame::ENCODED_SIZE,
-            RecordKind::Truth => TruthMsg::ENCODED_SIZE,
-            RecordKind::SensorSample => SensorSampleMsg::ENCODED_SIZE,
-            RecordKind::MotorCommand => MotorCommandMsg::ENCODED_SIZE,
-            RecordKind::Estimate => EstimateMsg::ENCODED_SIZE,
-            RecordKind::Attitude => AttitudeMsg::ENCODED_SIZE,
-        }
-    }
-}
-
-/// One value per topic, indexed by [`RecordKind`].
+/// One value per topic, indexed by [`TopicId`].
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct PerTopic<T>(pub [T; 6]);
+pub struct PerTopic<T>(pub [T; TopicId::COUNT]);
 
-impl<T> std::ops::Index<RecordKind> for PerTopic<T> {
+impl<T> std::ops::Index<TopicId> for PerTopic<T> {
     type Output = T;
-    fn index(&self, kind: RecordKind) -> &T {
+    fn index(&self, kind: TopicId) -> &T {
         &self.0[kind.index()]
     }
 }
 
-impl<T> std::ops::IndexMut<RecordKind> for PerTopic<T> {
-    fn index_mut(&mut self, kind: RecordKind) -> &mut T {
+impl<T> std::ops::IndexMut<TopicId> for PerTopic<T> {
+    fn index_mut(&mut self, kind: TopicId) -> &mut T {
         &mut self.0[kind.index()]
     }
 }
@@ -110,14 +37,14 @@ pub enum Record {
 }
 
 impl Record {
-    pub fn kind(&self) -> RecordKind {
+    pub fn kind(&self) -> TopicId {
         match self {
-            Record::DeviceFrame(_) => RecordKind::DeviceFrame,
-            Record::Truth(_) => RecordKind::Truth,
-            Record::SensorSample(_) => RecordKind::SensorSample,
-            Record::MotorCommand(_) => RecordKind::MotorCommand,
-            Record::Estimate(_) => RecordKind::Estimate,
-            Record::Attitude(_) => RecordKind::Attitude,
+            Record::DeviceFrame(_) => TopicId::DeviceFrame,
+            Record::Truth(_) => TopicId::Truth,
+            Record::SensorSample(_) => TopicId::SensorSample,
+            Record::MotorCommand(_) => TopicId::MotorCommand,
+            Record::Estimate(_) => TopicId::Estimate,
+            Record::Attitude(_) => TopicId::Attitude,
         }
     }
 
@@ -173,17 +100,17 @@ impl Record {
     }
 
     /// The record of `kind` encoded in `bytes`; `None` if `bytes` has the wrong length.
-    pub fn decode(kind: RecordKind, bytes: &[u8]) -> Option<Record> {
+    pub fn decode(kind: TopicId, bytes: &[u8]) -> Option<Record> {
         fn get<T: LogMessage>(bytes: &[u8]) -> Option<Record> {
             T::decode(bytes).map(T::into_record)
         }
         match kind {
-            RecordKind::DeviceFrame => get::<DeviceFrame>(bytes),
-            RecordKind::Truth => get::<TruthMsg>(bytes),
-            RecordKind::SensorSample => get::<SensorSampleMsg>(bytes),
-            RecordKind::MotorCommand => get::<MotorCommandMsg>(bytes),
-            RecordKind::Estimate => get::<EstimateMsg>(bytes),
-            RecordKind::Attitude => get::<AttitudeMsg>(bytes),
+            TopicId::DeviceFrame => get::<DeviceFrame>(bytes),
+            TopicId::Truth => get::<TruthMsg>(bytes),
+            TopicId::SensorSample => get::<SensorSampleMsg>(bytes),
+            TopicId::MotorCommand => get::<MotorCommandMsg>(bytes),
+            TopicId::Estimate => get::<EstimateMsg>(bytes),
+            TopicId::Attitude => get::<AttitudeMsg>(bytes),
         }
     }
 }
@@ -213,15 +140,12 @@ mod tests {
 
     #[test]
     fn codes_index_and_topics_agree() {
-        for (i, kind) in RecordKind::ALL.into_iter().enumerate() {
+        for (i, kind) in TopicId::ALL.into_iter().enumerate() {
             assert_eq!(kind.index(), i);
-            assert_eq!(RecordKind::from_code(kind.code()), Some(kind));
             assert!(kind.type_name().starts_with("dimu_"));
         }
-        assert_eq!(RecordKind::from_code(0), None);
-        assert_eq!(RecordKind::from_code(7), None);
         assert_eq!(
-            RecordKind::Estimate.size(),
+            TopicId::Estimate.size(),
             core::mem::size_of::<EstimateMsg>()
         );
     }
@@ -235,10 +159,10 @@ mod tests {
         });
         assert_eq!(
             (r.kind(), r.sample_index(), r.is_end_of_run()),
-            (RecordKind::MotorCommand, 12, true)
+            (TopicId::MotorCommand, 12, true)
         );
         let mut bytes = Vec::new();
         r.encode(&mut bytes);
-        assert_eq!(Record::decode(RecordKind::MotorCommand, &bytes), Some(r));
+        assert_eq!(Record::decode(TopicId::MotorCommand, &bytes), Some(r));
     }
 }

@@ -12,7 +12,8 @@
 //! * the largest late-motor-command count the truth reported (`late_motor_commands`).
 
 use super::join::{EstimatePart, JoinCounts, SampleJoin};
-use super::record::{PerTopic, Record, RecordKind};
+use super::record::{PerTopic, Record};
+use crate::graph::TopicId;
 use crate::messages::{EstimateMsg, TruthMsg};
 use crate::pipeline::convert::{FINGERPRINT_SEED, chain_fingerprint};
 use dimu_core::state::STATES;
@@ -208,7 +209,7 @@ impl SummaryBuilder {
 
     /// The summary, with the truths and attitudes still in `join`'s window.
     pub fn finish(&self, join: &SampleJoin, input: &InputStats, files: OutputCounts) -> RunSummary {
-        let topics: BTreeMap<String, TopicSummary> = RecordKind::ALL
+        let topics: BTreeMap<String, TopicSummary> = TopicId::ALL
             .into_iter()
             .map(|k| {
                 let i = input.topics[k];
@@ -218,7 +219,7 @@ impl SummaryBuilder {
                     dropped: i.dropped,
                     end_of_run: i.end_of_run || self.end_of_run[k],
                 };
-                (k.topic().to_owned(), t)
+                (k.name().to_owned(), t)
             })
             .collect();
         let final_states = self
@@ -443,12 +444,12 @@ mod tests {
         e.covariance[0] = -1.0;
         feed(&mut b, &mut join, e.into());
         let mut input = stats();
-        input.topics[RecordKind::Truth] = TopicInput {
+        input.topics[TopicId::Truth] = TopicInput {
             lost: 4,
             dropped: 1,
             end_of_run: true,
         };
-        input.topics[RecordKind::Estimate].dropped = 2;
+        input.topics[TopicId::Estimate].dropped = 2;
         let s = b.finish(&join, &input, OutputCounts::default());
         assert_eq!(s.late_motor_commands, 7);
         assert_eq!(

@@ -1,0 +1,488 @@
+//! The pipeline's graph, declared once: its topics (name, message type, publisher, whether
+//! faults may be injected there) and its processes (inputs, outputs, deadline, restart
+//! eligibility, resumable state, heartbeat patience, default placement). The launcher, the
+//! supervisor, the recorder, fault injection, the campaign, the report and the README's
+//! table ([`markdown_table`]) all read it; nothing else names a process or a topic.
+//!
+//! Adding a topic: a message type in [`crate::messages`] (with its `FaultPayload` and log
+//! encoding) and one line in the topic table below. Adding a process: its stage,
+//! one entry in [`PROCESSES`] (and a variant of [`ProcessId`]) and its binary.
+
+use crate::ipc::registered_type_name;
+use crate::messages::{
+    AttitudeMsg, DeviceFrame, EstimateMsg, MotorCommandMsg, SensorSampleMsg, TruthMsg,
+};
+use serde::{Deserialize, Serialize};
+use std::marker::PhantomData;
+use std::time::Duration;
+
+/// A typed handle on one topic: a publisher or subscriber made from it carries its message
+/// type, so that a publisher of the wrong type does not compile.
+pub struct Topic<T> {
+    pub id: TopicId,
+    message: PhantomData<fn() -> T>,
+}
+
+impl<T> Clone for Topic<T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<T> Copy for Topic<T> {}
+
+impl<T> Topic<T> {
+    const fn new(id: TopicId) -> Topic<T> {
+        Topic {
+            id,
+            message: PhantomData,
+        }
+    }
+
+    /// The topic's name under the run's prefix.
+    pub fn name(self) -> &'static str {
+        self.id.name()
+    }
+}
+
+/// One row of the topic table.
+#[derive(Debug, Clone, Copy)]
+pub struct TopicSpec {
+    pub id: TopicId,
+    /// The service name under the run's prefix.
+    pub name: &'static str,
+    /// The message's Rust type, for the docs.
+    pub message: &'static str,
+    /// The one process that publishes it (where its faults are applied).
+    pub publisher: ProcessId,
+    /// Whether faults may be injected at its publisher (never into the truth: it is what
+    /// faults are judged against).
+    pub faultable: bool,
+    /// The message's versioned iceoryx2 type name, e.g. `dimu_estimate_v1`.
+    pub type_name: fn() -> &'static str,
+    /// Bytes of one message.
+    pub size: usize,
+}
+
+/// Declares the data topics from one table: [`TopicId`], [`TOPICS`] and the typed handles.
+macro_rules! declare_topics {
+    ($( $(#[$doc:meta])* $konst:ident, $id:ident, $name:literal, $msg:ty, $publisher:ident, $faultable:literal; )*) => {
+        /// A data topic of the pipeline, in the order of [`TOPICS`] (which is also the
+        /// order of the recorder's kind codes, `index + 1`: keep it, the logs depend on it).
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+        #[serde(rename_all = "snake_case")]
+        pub enum TopicId { $($id,)* }
+
+        /// Every data topic.
+        pub const TOPICS: [TopicSpec; [$(TopicId::$id),*].len()] = [$(
+            TopicSpec {
+                id: TopicId::$id,
+                name: $name,
+                message: stringify!($msg),
+                publisher: ProcessId::$publisher,
+                faultable: $faultable,
+                type_name: registered_type_name::<$msg>,
+                size: std::mem::size_of::<$msg>(),
+            },
+        )*];
+
+        $( $(#[$doc])* pub const $konst: Topic<$msg> = Topic::new(TopicId::$id); )*
+
+    };
+}
+
+declare_topics! {
+    // handle        id            name             message          publisher    faults
+    /// Both triads and both encoders as the hardware (or `sim`) delivers them.
+    DEVICE_FRAME,  DeviceFrame,  "device_frame",  DeviceFrame,     Sim,         true;
+    /// The truth of each sample, for the recorder and the report only.
+    TRUTH,         Truth,        "truth",         TruthMsg,        Sim,         false;
+    /// A checked, synchronised sensor sample.
+    SENSOR_SAMPLE, SensorSample, "sensor_sample", SensorSampleMsg, Acquisition, true;
+    /// The platforms' acceleration commands.
+    MOTOR_COMMAND, MotorCommand, "motor_command", MotorCommandMsg, Motor,       true;
+    /// The filter's state, covariance and health.
+    ESTIMATE,      Estimate,     "estimate",      EstimateMsg,     Filter,      true;
+    /// The integrated attitude, compensated and raw.
+    ATTITUDE,      Attitude,     "attitude",      AttitudeMsg,     Attitude,    true;
+}
+
+impl TopicId {
+    /// Every data topic, in table order.
+    pub const ALL: [TopicId; TOPICS.len()] = {
+        let mut all = [TopicId::DeviceFrame; TOPICS.len()];
+        let mut i = 0;
+        while i < TOPICS.len() {
+            all[i] = TOPICS[i].id;
+            i += 1;
+        }
+        all
+    };
+    pub const COUNT: usize = TOPICS.len();
+
+    pub fn spec(self) -> &'static TopicSpec {
+        &TOPICS[self.index()]
+    }
+
+    pub fn name(self) -> &'static str {
+        self.spec().name
+    }
+
+    pub fn publisher(self) -> ProcessId {
+        self.spec().publisher
+    }
+
+    pub fn faultable(self) -> bool {
+        self.spec().faultable
+    }
+
+    pub fn type_name(self) -> &'static str {
+        (self.spec().type_name)()
+    }
+
+    pub fn size(self) -> usize {
+        self.spec().size
+    }
+
+    /// Position in [`TOPICS`], for per-topic arrays.
+    pub const fn index(self) -> usize {
+        self as usize
+    }
+
+    pub fn from_name(name: &str) -> Option<TopicId> {
+        TopicId::ALL.into_iter().find(|t| t.name() == name)
+    }
+
+    /// The topics faults may be injected into.
+    pub fn faultable_topics() -> impl Iterator<Item = TopicId> {
+        TopicId::ALL.into_iter().filter(|t| t.faultable())
+    }
+
+    /// The topic's number in fault commands and events: its position among the faultable
+    /// topics (also what seeds its injector).
+    pub fn fault_code(self) -> u32 {
+        TopicId::faultable_topics()
+            .position(|t| t == self)
+            .unwrap_or(0) as u32
+    }
+
+    pub fn from_fault_code(code: u32) -> Option<TopicId> {
+        TopicId::faultable_topics().nth(code as usize)
+    }
+
+    /// The byte that tags the topic's records in the recorder's log.
+    pub fn record_code(self) -> u8 {
+        self.index() as u8 + 1
+    }
+
+    pub fn from_record_code(code: u8) -> Option<TopicId> {
+        (code as usize)
+            .checked_sub(1)
+            .and_then(|i| TopicId::ALL.get(i).copied())
+    }
+}
+
+/// The control-plane topics (launcher and processes), beside the data topics.
+pub mod control_topic {
+    /// Launcher to every process: start and shutdown.
+    pub const CONTROL: &str = "control";
+    /// `status/<process>`: one heartbeat topic per process.
+    pub const STATUS: &str = "status";
+    /// `dimu inject` to the launcher: a fault to inject into the live run.
+    pub const FAULT_REQUESTS: &str = "fault_requests";
+    /// The launcher to every process: the faults of the run, scheduled and live.
+    pub const FAULT_COMMANDS: &str = "fault_commands";
+    /// `fault_events/<process>`: faults a process injected, and what it detected.
+    pub const FAULT_EVENTS: &str = "fault_events";
+}
+
+/// A process of the pipeline, in the launcher's start order (consumers before producers, so
+/// nothing is published before it is heard).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ProcessId {
+    Recorder,
+    Attitude,
+    Filter,
+    Motor,
+    Acquisition,
+    Sim,
+}
+
+/// Where a process runs unless the scenario's `[pipeline]` says otherwise.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DefaultPlacement {
+    pub core: usize,
+    /// `SCHED_FIFO` priority; 0 keeps the normal scheduler.
+    pub fifo_priority: i32,
+}
+
+/// One row of the process table.
+#[derive(Debug, Clone, Copy)]
+pub struct ProcessSpec {
+    pub id: ProcessId,
+    pub name: &'static str,
+    pub inputs: &'static [TopicId],
+    pub outputs: &'static [TopicId],
+    /// Its latency stage's name in the run's files (`latency/<process>_<stage>_...`);
+    /// `None`: it keeps no latency histograms.
+    pub stage: Option<&'static str>,
+    /// Whether its stage has a deadline of one sample period (counted as misses).
+    pub has_deadline: bool,
+    /// On the real-time path (the recorder is not: its own losses are reported apart).
+    pub flight: bool,
+    /// Paces the run: its sample index is the run's progress (the sim, the hardware).
+    pub clock: bool,
+    /// Its FINISHED completes the run (the recorder: it has seen every topic end).
+    pub completes_run: bool,
+    /// Whether the launcher may restart it (the sim is the hardware and the run's clock: a
+    /// run without it has ended).
+    pub restartable: bool,
+    /// Whether a restarted process resumes from the last output the launcher kept (the
+    /// filter: from its last estimate and covariance).
+    pub resumes: bool,
+    /// How long its heartbeat may be silent before it is declared hung.
+    pub heartbeat_patience: Duration,
+    pub default_placement: DefaultPlacement,
+}
+
+/// Heartbeats come every 100 ms; a flight process silent for this long has lost its own.
+const FLIGHT_PATIENCE: Duration = Duration::from_millis(500);
+
+const fn on(core: usize, fifo_priority: i32) -> DefaultPlacement {
+    DefaultPlacement {
+        core,
+        fifo_priority,
+    }
+}
+
+use TopicId as T;
+
+/// Every process, in start order. Default placement: an onboard computer's two cores, the
+/// hardware side (sim, acquisition, motor) and the recorder on core 0, the estimation
+/// (filter, attitude) on core 1, so that a fault on the hardware side cannot starve the
+/// estimator (all five flight processes on one core missed fewer deadlines in plain runs
+/// but lost the estimator for 5 s when the motor or acquisition loop was slowed:
+/// BENCHMARKS.md, FAULTS.md).
+pub const PROCESSES: [ProcessSpec; 6] = [
+    ProcessSpec {
+        id: ProcessId::Recorder,
+        name: "recorder",
+        inputs: &T::ALL,
+        outputs: &[],
+        stage: None,
+        has_deadline: false,
+        flight: false,
+        clock: false,
+        completes_run: true,
+        restartable: true,
+        resumes: false,
+        // It runs at the normal priority and flushes its files at the end: it may be
+        // starved or busy for longer without being hung.
+        heartbeat_patience: Duration::from_secs(5),
+        default_placement: on(0, 0),
+    },
+    ProcessSpec {
+        id: ProcessId::Attitude,
+        name: "attitude",
+        inputs: &[T::SensorSample, T::Estimate],
+        outputs: &[T::Attitude],
+        stage: Some("attitude"),
+        has_deadline: false,
+        flight: true,
+        clock: false,
+        completes_run: false,
+        restartable: true,
+        resumes: false,
+        heartbeat_patience: FLIGHT_PATIENCE,
+        default_placement: on(1, 65),
+    },
+    ProcessSpec {
+        id: ProcessId::Filter,
+        name: "filter",
+        inputs: &[T::SensorSample],
+        outputs: &[T::Estimate],
+        stage: Some("estimate"),
+        has_deadline: true,
+        flight: true,
+        clock: false,
+        completes_run: false,
+        restartable: true,
+        resumes: true,
+        heartbeat_patience: FLIGHT_PATIENCE,
+        default_placement: on(1, 70),
+    },
+    ProcessSpec {
+        id: ProcessId::Motor,
+        name: "motor",
+        inputs: &[T::SensorSample],
+        outputs: &[T::MotorCommand],
+        stage: Some("command"),
+        has_deadline: false,
+        flight: true,
+        clock: false,
+        completes_run: false,
+        restartable: true,
+        resumes: false,
+        heartbeat_patience: FLIGHT_PATIENCE,
+        default_placement: on(0, 70),
+    },
+    ProcessSpec {
+        id: ProcessId::Acquisition,
+        name: "acquisition",
+        inputs: &[T::DeviceFrame],
+        outputs: &[T::SensorSample],
+        stage: Some("sample"),
+        has_deadline: false,
+        flight: true,
+        clock: false,
+        completes_run: false,
+        restartable: true,
+        resumes: false,
+        heartbeat_patience: FLIGHT_PATIENCE,
+        default_placement: on(0, 75),
+    },
+    ProcessSpec {
+        id: ProcessId::Sim,
+        name: "sim",
+        inputs: &[T::MotorCommand],
+        outputs: &[T::DeviceFrame, T::Truth],
+        stage: Some("frame"),
+        has_deadline: false,
+        flight: true,
+        clock: true,
+        completes_run: false,
+        restartable: false,
+        resumes: false,
+        heartbeat_patience: FLIGHT_PATIENCE,
+        default_placement: on(0, 80),
+    },
+];
+
+impl ProcessId {
+    /// Every process, in start order.
+    pub const ALL: [ProcessId; PROCESSES.len()] = {
+        let mut all = [ProcessId::Recorder; PROCESSES.len()];
+        let mut i = 0;
+        while i < PROCESSES.len() {
+            all[i] = PROCESSES[i].id;
+            i += 1;
+        }
+        all
+    };
+
+    pub fn spec(self) -> &'static ProcessSpec {
+        &PROCESSES[self as usize]
+    }
+
+    pub fn name(self) -> &'static str {
+        self.spec().name
+    }
+
+    pub fn from_name(name: &str) -> Option<ProcessId> {
+        ProcessId::ALL.into_iter().find(|p| p.name() == name)
+    }
+
+    /// The process's number in fault commands and events.
+    pub fn code(self) -> u32 {
+        self as u32
+    }
+
+    pub fn from_code(code: u32) -> Option<ProcessId> {
+        ProcessId::ALL.get(code as usize).copied()
+    }
+
+    /// Its latency files' stem, `<process>_<stage>`, where it keeps latency.
+    pub fn stage_key(self) -> Option<String> {
+        self.spec()
+            .stage
+            .map(|stage| format!("{}_{stage}", self.name()))
+    }
+
+    /// Every process name, comma-separated (for error messages).
+    pub fn names() -> String {
+        ProcessId::ALL.map(ProcessId::name).join(", ")
+    }
+}
+
+/// The graph as the README shows it: one row per process (a test checks that the README
+/// holds exactly this table).
+pub fn markdown_table() -> String {
+    let topics = |ids: &[TopicId]| {
+        if ids.is_empty() {
+            "-".to_string()
+        } else if ids.len() == TopicId::COUNT {
+            "every topic".to_string()
+        } else {
+            ids.iter().map(|t| t.name()).collect::<Vec<_>>().join(", ")
+        }
+    };
+    let mut out = String::from(
+        "| process | inputs | outputs | deadline | restart | resumes | heartbeat | default core, FIFO |\n\
+         |---|---|---|---|---|---|---|---|\n",
+    );
+    for p in &PROCESSES {
+        out.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} ms | {}, {} |\n",
+            p.name,
+            topics(p.inputs),
+            topics(p.outputs),
+            if p.has_deadline { "1 period" } else { "-" },
+            if p.restartable {
+                "by policy"
+            } else {
+                "never (the run's clock)"
+            },
+            if p.resumes { "last estimate" } else { "-" },
+            p.heartbeat_patience.as_millis(),
+            p.default_placement.core,
+            p.default_placement.fifo_priority,
+        ));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tables_are_in_declaration_order() {
+        for (i, t) in TOPICS.iter().enumerate() {
+            assert_eq!(t.id.index(), i);
+            assert_eq!(TopicId::from_name(t.name), Some(t.id));
+            assert_eq!(TopicId::from_record_code(t.id.record_code()), Some(t.id));
+        }
+        for (i, p) in PROCESSES.iter().enumerate() {
+            assert_eq!(p.id as usize, i);
+            assert_eq!(ProcessId::from_name(p.name), Some(p.id));
+            assert_eq!(ProcessId::from_code(p.id.code()), Some(p.id));
+        }
+        assert_eq!(TopicId::from_record_code(0), None);
+        assert_eq!(TopicId::from_record_code(TopicId::COUNT as u8 + 1), None);
+    }
+
+    #[test]
+    fn every_topic_has_its_publisher_and_every_input_a_publisher() {
+        for t in TopicId::ALL {
+            let publisher = t.publisher().spec();
+            assert!(
+                publisher.outputs.contains(&t),
+                "{} publishes {}",
+                publisher.name,
+                t.name()
+            );
+            let publishers = PROCESSES.iter().filter(|p| p.outputs.contains(&t)).count();
+            assert_eq!(publishers, 1, "{} has one publisher", t.name());
+        }
+    }
+
+    #[test]
+    fn fault_codes_number_the_faultable_topics() {
+        let faultable: Vec<_> = TopicId::faultable_topics().collect();
+        assert!(!faultable.contains(&TopicId::Truth));
+        for (i, t) in faultable.into_iter().enumerate() {
+            assert_eq!(t.fault_code(), i as u32);
+            assert_eq!(TopicId::from_fault_code(i as u32), Some(t));
+        }
+    }
+}
