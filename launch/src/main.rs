@@ -45,6 +45,10 @@ enum Command {
     /// The platform's own wake-up jitter on one core (like cyclictest): the floor under
     /// every deadline.
     Jitter(jitter::JitterArgs),
+    /// The pipeline's graph: every process with its inputs, outputs, deadline, restart,
+    /// heartbeat patience and default placement, and every topic with its message and
+    /// publisher (Markdown, as in the README).
+    Graph,
     /// Runs one pipeline process (the launcher starts them this way).
     #[command(hide = true)]
     Process {
@@ -64,6 +68,10 @@ fn main() -> ExitCode {
         Command::Jitter(args) => jitter::run(args).map(|()| true),
         Command::Campaign(args) => campaign::run(args),
         Command::Inject(args) => inject::run(args).map(|()| true),
+        Command::Graph => {
+            print!("{}", dimu_runtime::graph::markdown_table());
+            Ok(true)
+        }
         // The process reads its own arguments after `process <name>`.
         Command::Process { name, .. } => return run::run_process_by_name(name),
     };

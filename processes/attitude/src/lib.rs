@@ -28,7 +28,7 @@ pub fn run() -> ExitCode {
         let mut accepted: Option<Box<EstimateMsg>> = None;
         let mut task = AttitudeTask::new(&ctx.scenario);
         let patience_ns = ESTIMATE_PATIENCE_PERIODS * ctx.timing.wall_period_ns;
-        let mut latency = ctx.stage_latency(None);
+        let mut latency = ctx.stage_latency();
         let mut progress = Progress::default();
         let mut degraded = 0;
         ctx.ready();
@@ -103,7 +103,7 @@ pub fn run() -> ExitCode {
             ctx.check_silence(TopicId::Estimate, &mut estimate_monitor);
             Ok(Flow::Continue)
         })?;
-        ctx.write_latency(&latency, "attitude");
+        ctx.write_latency(&latency);
         ctx.finish(progress);
         Ok(())
     })

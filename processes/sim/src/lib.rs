@@ -32,7 +32,7 @@ pub fn run() -> ExitCode {
         let command_wait = waiter.attach(&[&commands])?;
         let mut sim = Simulator::new(&ctx.scenario);
         let last_index = ctx.scenario.sample_count() as u64;
-        let mut latency = ctx.stage_latency(None);
+        let mut latency = ctx.stage_latency();
         ctx.ready();
         let Some(start_ns) = ctx.wait_for_start() else {
             return Ok(());
@@ -123,7 +123,7 @@ pub fn run() -> ExitCode {
                 break;
             }
         }
-        ctx.write_latency(&latency, "frame");
+        ctx.write_latency(&latency);
         ctx.finish(progress);
         Ok(())
     })

@@ -438,6 +438,19 @@ pub fn markdown_table() -> String {
             p.default_placement.fifo_priority,
         ));
     }
+    out.push_str(
+        "\n| topic | message | publisher | faults |\n\
+         |---|---|---|---|\n",
+    );
+    for t in &TOPICS {
+        out.push_str(&format!(
+            "| {} | `{}` | {} | {} |\n",
+            t.name,
+            t.message,
+            t.publisher.name(),
+            if t.faultable { "yes" } else { "no" },
+        ));
+    }
     out
 }
 
@@ -474,6 +487,19 @@ mod tests {
             let publishers = PROCESSES.iter().filter(|p| p.outputs.contains(&t)).count();
             assert_eq!(publishers, 1, "{} has one publisher", t.name());
         }
+    }
+
+    /// The README shows the graph as `dimu graph` prints it: a change to the graph that
+    /// is not in the README fails here.
+    #[test]
+    fn the_readme_holds_the_graph() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../README.md");
+        let readme = std::fs::read_to_string(path).expect("reading the README");
+        assert!(
+            readme.contains(&markdown_table()),
+            "README.md does not hold the graph; paste the output of `dimu graph`:\n{}",
+            markdown_table()
+        );
     }
 
     #[test]

@@ -224,8 +224,14 @@ impl ProcessContext {
         self.args.run_dir.join("latency")
     }
 
-    /// A latency recorder for one stage of this process, with 1 s intervals.
-    pub fn stage_latency(&self, deadline_ns: Option<u64>) -> StageLatency {
+    /// The latency recorder of this process's stage, with 1 s intervals and, where the
+    /// graph gives the stage a deadline, one sample period of wall-clock time.
+    pub fn stage_latency(&self) -> StageLatency {
+        let deadline_ns = self
+            .process
+            .spec()
+            .has_deadline
+            .then(|| self.timing.deadline_ns());
         StageLatency::new(deadline_ns, Duration::from_secs(1))
     }
 
@@ -234,7 +240,8 @@ impl ProcessContext {
     /// milliseconds, and at this process's priority it would delay the run's last samples in
     /// the processes below it on the same core (measured: the final frame reached
     /// acquisition 15.7 ms late while the sim wrote its files at FIFO 80).
-    pub fn write_latency(&self, latency: &StageLatency, stage: &str) {
+    pub fn write_latency(&self, latency: &StageLatency) {
+        let stage = self.process.spec().stage.unwrap_or("stage");
         if let Err(e) = crate::rt::leave_real_time() {
             crate::log_line!("{}: warning: still real-time at the end: {e}", self.name);
         }

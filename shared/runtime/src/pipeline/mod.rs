@@ -1,6 +1,8 @@
-//! Wiring shared by the pipeline's processes: their command line, the run context (node,
-//! status heartbeats, start and shutdown), and conversions between library types and
-//! messages. The math stays in the library modules; a process's `main` only wires topics.
+//! What every pipeline process shares: its command line ([`args`]), the run context (node,
+//! status heartbeats, start and shutdown, [`context`]), the generic runner of a stage that
+//! answers one input with one output ([`stage`]), its side of faults ([`faults`]), and
+//! conversions between core types and messages ([`convert`]). The math stays in
+//! `dimu_core`; a process holds only its domain decision.
 pub mod args;
 pub mod attitude_task;
 pub mod context;
@@ -8,6 +10,7 @@ pub mod convert;
 pub mod faults;
 pub mod log;
 pub mod resume;
+pub mod stage;
 
 pub use args::ProcessArgs;
 pub use context::{Flow, ProcessContext, Progress, pipeline_qos, run_process, serve, status_topic};
