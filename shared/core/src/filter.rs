@@ -21,9 +21,14 @@
 //!
 //! Structure: only rows 0-1 of `Phi` differ from identity and the first two rows of `H` are
 //! selectors, so a step is O(n^2), on the stack, with no allocation.
+//!
+//! The dense reference implementations that check this step (`benches/common/mod.rs`) use
+//! the filter's own step model and sample sequencing through a small interface hidden from
+//! these docs (`StepModel`, `StepAlgebra`, `StepSequencer`): they replace only the linear
+//! algebra.
 
 use crate::frames::{
-    Mat3, body_to_platform_a, body_to_platform_a_derivative, mounting_delta, rotation_x,
+    Mat3, Vec3, body_to_platform_a, body_to_platform_a_derivative, mounting_delta, rotation_x,
     rotation_x_derivative,
 };
 use crate::regressor::RatePredictor;
@@ -32,6 +37,7 @@ use crate::simulator::SensorSample;
 use crate::state::*;
 use crate::units::*;
 use nalgebra::{Matrix3, SMatrix, SVector};
+use std::borrow::Cow;
 use std::fmt;
 
 type Row25 = SVector<f64, ERROR_STATE_COUNT>;
@@ -112,6 +118,23 @@ impl FilterSettings {
             max_angle_rad: 4.0 * std::f64::consts::PI,
             reanchor_after_gated: 5,
         }
+    }
+
+    /// The covariance a new filter starts from: the priors on the error states, nothing on
+    /// the platform angles (the first sample anchors them).
+    #[doc(hidden)]
+    pub fn prior_covariance(&self) -> StateMatrix {
+        let mut p = StateMatrix::zeros();
+        for (i, sigma) in self.prior_sigma.iter().enumerate() {
+            p[(2 + i, 2 + i)] = sigma * sigma;
+        }
+        p
+    }
+
+    /// Whether the gate refuses an innovation of this NIS (the step then only predicts).
+    #[doc(hidden)]
+    pub fn gated(&self, nis: f64) -> bool {
+        self.gate_nis > 0.0 && nis > self.gate_nis
     }
 
     /// Refuses encoder angles that are not finite or beyond the platform's travel.
@@ -290,14 +313,8 @@ pub struct FilterCounters {
 
 #[derive(Debug, Clone)]
 pub struct ModulationFilter {
-    settings: FilterSettings,
-    x: StateVector,
-    p: StateMatrix,
-    last: Option<LastSample>,
-    predictor_a: RatePredictor,
-    predictor_b: RatePredictor,
-    consecutive_gated: u32,
-    counters: FilterCounters,
+    sequencer: StepSequencer,
+    algebra: StructuredStep,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -308,30 +325,164 @@ struct LastSample {
     encoder_b_rad: f64,
 }
 
-/// Everything one step needs, derived from the sample pair and the current estimate.
-struct StepModel {
-    phid_a: f64,
-    phid_b: f64,
-    innovation: SVector<f64, 3>,
-    /// Rows of F (3 x 25).
-    f: SMatrix<f64, 3, ERROR_STATE_COUNT>,
-    q_phi: Matrix3<f64>,
-    r: Matrix3<f64>,
-    /// Rows 0 and 1 of S (the only non-zero ones), as a 2 x 3.
-    s: SMatrix<f64, 2, 3>,
-}
-
 impl ModulationFilter {
     pub fn new(settings: FilterSettings) -> ModulationFilter {
-        let mut p = StateMatrix::zeros();
-        for (i, sigma) in settings.prior_sigma.iter().enumerate() {
-            p[(2 + i, 2 + i)] = sigma * sigma;
-        }
-        let window = settings.regressor_window;
         ModulationFilter {
+            algebra: StructuredStep {
+                x: StateVector::zeros(),
+                p: settings.prior_covariance(),
+            },
+            sequencer: StepSequencer::new(settings),
+        }
+    }
+
+    /// A filter that resumes from a published estimate and covariance (after a restart).
+    pub fn resume(settings: FilterSettings, x: StateVector, p: StateMatrix) -> ModulationFilter {
+        let mut filter = ModulationFilter::new(settings);
+        filter.algebra.x = x;
+        filter.algebra.p = p;
+        filter
+    }
+
+    /// Goes back to an earlier state and covariance (a checkpoint from before a fault);
+    /// the platform angles re-anchor on the next sample, the counters go on.
+    pub fn rewind(&mut self, x: StateVector, p: StateMatrix) {
+        self.algebra.x = x;
+        self.algebra.p = p;
+        self.sequencer.restart();
+    }
+
+    pub fn settings(&self) -> &FilterSettings {
+        &self.sequencer.settings
+    }
+
+    /// State estimate at the time of the last accepted sample.
+    pub fn state(&self) -> &StateVector {
+        &self.algebra.x
+    }
+
+    pub fn covariance(&self) -> &StateMatrix {
+        &self.algebra.p
+    }
+
+    pub fn estimated_errors(&self) -> GyroErrors {
+        GyroErrors::from_state(&self.algebra.x)
+    }
+
+    pub fn counters(&self) -> FilterCounters {
+        self.sequencer.counters
+    }
+
+    /// Feeds one sensor sample. Refused samples never touch the error estimates; a refusal
+    /// that breaks the sample sequence makes the next good sample re-anchor the platform
+    /// angles.
+    pub fn process(&mut self, sample: &SensorSample) -> Result<StepReport, Refusal> {
+        self.sequencer.process(&mut self.algebra, sample)
+    }
+
+    /// Refuses a sample the input checks found unusable: nothing of it reaches the state,
+    /// and the next good sample re-anchors the platform angles.
+    pub fn refuse_unusable(&mut self, index: u64, reason: &'static str) -> Refusal {
+        self.sequencer.last = None;
+        self.sequencer.counters.refused += 1;
+        Refusal::UnusableInput { index, reason }
+    }
+}
+
+/// One step's linearised model, as the filter builds it from its estimate and the sample
+/// pair (model.md 4-5): the nonlinear propagation and innovation, the Jacobian rows, how the
+/// noise enters, and the closed forms of the noise covariances the filter uses.
+///
+/// With `F` the 3 x 25 Jacobian of the body-frame rate difference on the error states, the
+/// step's matrices are `Phi = I` except rows 0-1 on the error states, `[-dt F(1,:); dt F(0,:)]`,
+/// and `H = [e_0; e_1; 0 0 F(2,:)]`. The rate difference takes the triads' noise through
+/// `c_pa_b` and `-c_pb_b` and the midpoint angles' noise through `alpha` and `beta`, which
+/// gives the closed forms `q_phi`, `r` and `s`.
+///
+/// Not a stable interface: it exists so that the dense reference implementations (the
+/// `dimu-core` bench `filter_step` and the test `dense_reference`) check the filter's own
+/// model instead of a copy of it.
+#[doc(hidden)]
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepModel {
+    /// The interval from the previous sample to this one, s; Phi, Q and S all use it.
+    pub dt: f64,
+    /// Rates of the platform angles from the compensated readings: `f(x)` advances the
+    /// angles by `dt` times these.
+    pub phid_a: f64,
+    pub phid_b: f64,
+    /// `y - h(x)`: both encoder residuals of the previous sample and the z component of the
+    /// compensated rate difference.
+    pub innovation: SVector<f64, 3>,
+    /// Rows of F (3 x 25).
+    pub f: SMatrix<f64, 3, ERROR_STATE_COUNT>,
+    /// `C_pA^b` and `C_pB^b` at the interval's midpoint angles: the rate difference takes
+    /// triad A's noise through the first and triad B's through minus the second.
+    pub c_pa_b: Mat3,
+    pub c_pb_b: Mat3,
+    /// How the noise of the midpoint angles of A and B enters the rate difference
+    /// (`dC_pA^b/dphi J_A` and `-dC_pB^b/dphi J_B`, with the predicted rates).
+    pub alpha: Vec3,
+    pub beta: Vec3,
+    /// Closed form of Q on the platform angles (rows and columns 0-1).
+    pub q_phi: Matrix3<f64>,
+    /// Closed form of R.
+    pub r: Matrix3<f64>,
+    /// Rows 0 and 1 of S (the only non-zero ones), as a 2 x 3, closed form.
+    pub s: SMatrix<f64, 2, 3>,
+}
+
+/// What [`StepAlgebra::apply`] did with a step.
+#[doc(hidden)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Applied {
+    /// The innovation covariance is not positive definite; nothing was changed.
+    NotPositive,
+    /// Predicted, and updated unless `gated` ([`FilterSettings::gated`] on `nis`).
+    Done { nis: f64, gated: bool },
+}
+
+/// The storage of the state and covariance and the linear algebra of one step: what the
+/// filter's own step and the dense references differ in. [`StepSequencer`] drives it.
+///
+/// Not a stable interface (see [`StepModel`]).
+#[doc(hidden)]
+pub trait StepAlgebra {
+    /// The current state estimate.
+    fn state(&self) -> Cow<'_, StateVector>;
+    /// Sets the platform angles to the encoder angles, with variance `variance` each and
+    /// no correlation to anything; keeps the error states and their covariance.
+    fn anchor(&mut self, encoder_a_rad: f64, encoder_b_rad: f64, variance: f64);
+    /// The measurement update (skipped when the gate refuses the innovation) and the
+    /// prediction of one step, including the bias drift `settings.bias_variance_rate_rad2_s3
+    /// * model.dt` on the six bias states. Leaves the covariance as computed: the sequencer
+    /// calls [`StepAlgebra::symmetrise`] after it unless it re-anchors.
+    fn apply(&mut self, model: &StepModel, settings: &FilterSettings) -> Applied;
+    /// Replaces the covariance with the mean of itself and its transpose.
+    fn symmetrise(&mut self);
+}
+
+/// The sample sequencing of [`ModulationFilter`]: input checks, anchoring and re-anchoring,
+/// refusals, the gate's consequences, the counters, the rate predictors and the step model;
+/// generic over the [`StepAlgebra`] that holds the state and does the linear algebra.
+///
+/// Not a stable interface (see [`StepModel`]).
+#[doc(hidden)]
+#[derive(Debug, Clone)]
+pub struct StepSequencer {
+    settings: FilterSettings,
+    last: Option<LastSample>,
+    predictor_a: RatePredictor,
+    predictor_b: RatePredictor,
+    consecutive_gated: u32,
+    counters: FilterCounters,
+}
+
+impl StepSequencer {
+    pub fn new(settings: FilterSettings) -> StepSequencer {
+        let window = settings.regressor_window;
+        StepSequencer {
             settings,
-            x: StateVector::zeros(),
-            p,
             last: None,
             predictor_a: RatePredictor::new(window),
             predictor_b: RatePredictor::new(window),
@@ -340,73 +491,47 @@ impl ModulationFilter {
         }
     }
 
-    /// A filter that resumes from a published estimate and covariance (after a restart).
-    pub fn resume(settings: FilterSettings, x: StateVector, p: StateMatrix) -> ModulationFilter {
-        let mut filter = ModulationFilter::new(settings);
-        filter.x = x;
-        filter.p = p;
-        filter
-    }
-
-    /// Goes back to an earlier state and covariance (a checkpoint from before a fault);
-    /// the platform angles re-anchor on the next sample, the counters go on.
-    pub fn rewind(&mut self, x: StateVector, p: StateMatrix) {
-        self.x = x;
-        self.p = p;
-        self.last = None;
-        self.predictor_a.reset();
-        self.predictor_b.reset();
-        self.consecutive_gated = 0;
-    }
-
     pub fn settings(&self) -> &FilterSettings {
         &self.settings
-    }
-
-    /// State estimate at the time of the last accepted sample.
-    pub fn state(&self) -> &StateVector {
-        &self.x
-    }
-
-    pub fn covariance(&self) -> &StateMatrix {
-        &self.p
-    }
-
-    pub fn estimated_errors(&self) -> GyroErrors {
-        GyroErrors::from_state(&self.x)
     }
 
     pub fn counters(&self) -> FilterCounters {
         self.counters
     }
 
-    /// Feeds one sensor sample. Refused samples never touch the error estimates; a refusal
-    /// that breaks the sample sequence makes the next good sample re-anchor the platform
-    /// angles.
-    pub fn process(&mut self, sample: &SensorSample) -> Result<StepReport, Refusal> {
-        let result = self.process_inner(sample);
+    /// Forgets the sample sequence: the next sample re-anchors.
+    fn restart(&mut self) {
+        self.last = None;
+        self.predictor_a.reset();
+        self.predictor_b.reset();
+        self.consecutive_gated = 0;
+    }
+
+    /// [`ModulationFilter::process`] with `algebra` holding the state.
+    pub fn process<A: StepAlgebra>(
+        &mut self,
+        algebra: &mut A,
+        sample: &SensorSample,
+    ) -> Result<StepReport, Refusal> {
+        let result = self.process_inner(algebra, sample);
         if result.is_err() {
             self.counters.refused += 1;
         }
         result
     }
 
-    /// Refuses a sample the input checks found unusable: nothing of it reaches the state,
-    /// and the next good sample re-anchors the platform angles.
-    pub fn refuse_unusable(&mut self, index: u64, reason: &'static str) -> Refusal {
-        self.last = None;
-        self.counters.refused += 1;
-        Refusal::UnusableInput { index, reason }
-    }
-
-    fn process_inner(&mut self, sample: &SensorSample) -> Result<StepReport, Refusal> {
+    fn process_inner<A: StepAlgebra>(
+        &mut self,
+        algebra: &mut A,
+        sample: &SensorSample,
+    ) -> Result<StepReport, Refusal> {
         let index = sample.index;
         if let Err(refusal) = self.settings.check_encoders(sample) {
             self.last = None;
             return Err(refusal);
         }
         let Some(last) = self.last else {
-            return Ok(self.anchor(sample));
+            return Ok(self.anchor(algebra, sample));
         };
         if sample.time_s <= last.time_s {
             return Err(Refusal::NonMonotonicTime {
@@ -417,45 +542,70 @@ impl ModulationFilter {
         }
         if let Err(refusal) = self.settings.check_gyros(sample) {
             // The interval is lost: restart the angle track at this sample's encoders.
-            self.anchor(sample);
+            self.anchor(algebra, sample);
             return Err(refusal);
         }
         let dt = sample.time_s - last.time_s;
         if index != last.index + 1
             || (dt - self.settings.sample_period_s).abs() > 0.5 * self.settings.sample_period_s
         {
-            return Ok(self.anchor(sample));
+            return Ok(self.anchor(algebra, sample));
         }
         let model = self
-            .step_model(&last, sample, dt)
+            .step_model(&algebra.state(), &last, sample, dt)
             .ok_or(Refusal::SingularCompensation { index })?;
         self.predictor_a.push(&sample.gyro_a_rad_s);
         self.predictor_b.push(&sample.gyro_b_rad_s);
-        let report = self.apply(&model, sample, dt)?;
+        let Applied::Done { nis, gated } = algebra.apply(&model, &self.settings) else {
+            self.anchor(algebra, sample);
+            return Err(Refusal::InnovationCovarianceNotPositive { index });
+        };
+        let innovation = [
+            model.innovation[0],
+            model.innovation[1],
+            model.innovation[2],
+        ];
+        let outcome = if gated {
+            self.counters.gated += 1;
+            self.consecutive_gated += 1;
+            if self.consecutive_gated >= self.settings.reanchor_after_gated {
+                let mut report = self.anchor(algebra, sample);
+                report.nis = nis;
+                report.innovation = innovation;
+                return Ok(report);
+            }
+            StepOutcome::Gated
+        } else {
+            self.counters.updated += 1;
+            self.consecutive_gated = 0;
+            StepOutcome::Updated
+        };
+        algebra.symmetrise();
         self.last = Some(LastSample {
             index,
             time_s: sample.time_s,
             encoder_a_rad: sample.encoder_a_rad,
             encoder_b_rad: sample.encoder_b_rad,
         });
-        Ok(report)
+        Ok(StepReport {
+            index,
+            time_s: sample.time_s,
+            outcome,
+            nis,
+            innovation,
+        })
     }
 
     /// Takes the platform angles from this sample's encoders, with no correlation to the
     /// error states; keeps the error estimates and their covariance.
-    fn anchor(&mut self, sample: &SensorSample) -> StepReport {
+    fn anchor<A: StepAlgebra>(&mut self, algebra: &mut A, sample: &SensorSample) -> StepReport {
         let initial = self.counters.updated + self.counters.gated + self.counters.reanchored == 0
             && self.last.is_none();
-        self.x[PHI_A] = sample.encoder_a_rad;
-        self.x[PHI_B] = sample.encoder_b_rad;
-        for i in 0..STATE_COUNT {
-            for phi in [PHI_A, PHI_B] {
-                self.p[(phi, i)] = 0.0;
-                self.p[(i, phi)] = 0.0;
-            }
-        }
-        self.p[(PHI_A, PHI_A)] = self.settings.encoder_variance_rad2;
-        self.p[(PHI_B, PHI_B)] = self.settings.encoder_variance_rad2;
+        algebra.anchor(
+            sample.encoder_a_rad,
+            sample.encoder_b_rad,
+            self.settings.encoder_variance_rad2,
+        );
         self.predictor_a.reset();
         self.predictor_b.reset();
         self.consecutive_gated = 0;
@@ -480,11 +630,16 @@ impl ModulationFilter {
         }
     }
 
-    /// Compensated rates, innovation, Jacobians and noise for the step from the previous
-    /// sample's time to this one's. None if the estimated sensor model is singular.
-    /// The linearised step over the interval `dt` (s) from `last` to `sample`: Q and S are
-    /// formed with the same interval as Phi.
-    fn step_model(&self, last: &LastSample, sample: &SensorSample, dt: f64) -> Option<StepModel> {
+    /// Compensated rates, innovation, Jacobians and noise for the step over the interval
+    /// `dt` (s) from `last` to `sample`, linearised about the estimate `x`: Q and S are
+    /// formed with the same interval as Phi. None if the estimated sensor model is singular.
+    fn step_model(
+        &self,
+        x: &StateVector,
+        last: &LastSample,
+        sample: &SensorSample,
+        dt: f64,
+    ) -> Option<StepModel> {
         let sg = self.settings.gyro_sigma_rad_s;
         let var_enc = self.settings.encoder_variance_rad2;
         // Rotate the interval's mean rate with the interval's midpoint angle (model.md 5).
@@ -494,7 +649,7 @@ impl ModulationFilter {
         let c_pb_b = rotation_x(mid_b).transpose();
 
         // Nonlinear propagation and measurement: the exact compensation with the estimate.
-        let est = GyroErrors::from_state(&self.x);
+        let est = GyroErrors::from_state(x);
         let rate_a = est.a.compensate(&sample.gyro_a_rad_s)?;
         let rate_b = est.b.compensate(&sample.gyro_b_rad_s)?;
         let a = c_pa_b * rate_a;
@@ -504,8 +659,8 @@ impl ModulationFilter {
         let phid_a = d.y / cos_delta;
         let phid_b = d.y * sin_delta / cos_delta - d.x;
         let innovation = SVector::<f64, 3>::new(
-            last.encoder_a_rad - self.x[PHI_A],
-            last.encoder_b_rad - self.x[PHI_B],
+            last.encoder_a_rad - x[PHI_A],
+            last.encoder_b_rad - x[PHI_B],
             d.z,
         );
 
@@ -558,23 +713,51 @@ impl ModulationFilter {
             dt * sigma_n[(0, 2)],
         );
         Some(StepModel {
+            dt,
             phid_a,
             phid_b,
             innovation,
             f,
+            c_pa_b,
+            c_pb_b,
+            alpha,
+            beta,
             q_phi,
             r,
             s,
         })
     }
+}
+
+/// The filter's own step: state and covariance on the stack, O(n^2), exploiting the
+/// structure of Phi and H.
+#[derive(Debug, Clone)]
+struct StructuredStep {
+    x: StateVector,
+    p: StateMatrix,
+}
+
+impl StepAlgebra for StructuredStep {
+    fn state(&self) -> Cow<'_, StateVector> {
+        Cow::Borrowed(&self.x)
+    }
+
+    fn anchor(&mut self, encoder_a_rad: f64, encoder_b_rad: f64, variance: f64) {
+        self.x[PHI_A] = encoder_a_rad;
+        self.x[PHI_B] = encoder_b_rad;
+        for i in 0..STATE_COUNT {
+            for phi in [PHI_A, PHI_B] {
+                self.p[(phi, i)] = 0.0;
+                self.p[(i, phi)] = 0.0;
+            }
+        }
+        self.p[(PHI_A, PHI_A)] = variance;
+        self.p[(PHI_B, PHI_B)] = variance;
+    }
 
     /// Update and predict, exploiting the structure of Phi and H.
-    fn apply(
-        &mut self,
-        m: &StepModel,
-        sample: &SensorSample,
-        dt: f64,
-    ) -> Result<StepReport, Refusal> {
+    fn apply(&mut self, m: &StepModel, settings: &FilterSettings) -> Applied {
+        let dt = m.dt;
         let f3: Row25 = m.f.row(2).transpose();
         // Phi rows 0 and 1 on the error states.
         let f0: Row25 = m.f.row(1).transpose() * -dt;
@@ -598,17 +781,13 @@ impl ModulationFilter {
         innovation_cov[(2, 1)] += pht[(1, 2)];
         innovation_cov[(2, 2)] += f3.dot(&tail(2));
         let Some(chol) = innovation_cov.cholesky() else {
-            self.anchor(sample);
-            return Err(Refusal::InnovationCovarianceNotPositive {
-                index: sample.index,
-            });
+            return Applied::NotPositive;
         };
         let whitened = chol
             .l()
             .solve_lower_triangular(&m.innovation)
             .expect("Cholesky factor is invertible");
         let nis = whitened.norm_squared();
-        let innovation = [m.innovation[0], m.innovation[1], m.innovation[2]];
 
         // Phi P Phi^T + Q, common to both paths.
         let u0 = p_err * f0;
@@ -617,7 +796,7 @@ impl ModulationFilter {
         let c01 = f0.dot(&u1.fixed_rows::<ERROR_STATE_COUNT>(2));
         let c11 = f1.dot(&u1.fixed_rows::<ERROR_STATE_COUNT>(2));
 
-        let gated = self.settings.gate_nis > 0.0 && nis > self.settings.gate_nis;
+        let gated = settings.gated(nis);
         let mut z_t = SMatrix::<f64, 3, STATE_COUNT>::zeros();
         if !gated {
             // M = Phi P H^T + S, then Z^T = L^-1 M^T so that K nu = Z (L^-1 nu), K M^T = Z Z^T.
@@ -646,7 +825,7 @@ impl ModulationFilter {
         p[(0, 1)] += c01 + m.q_phi[(0, 1)];
         p[(1, 0)] += c01 + m.q_phi[(1, 0)];
         p[(1, 1)] += c11 + m.q_phi[(1, 1)];
-        let bias_variance = self.settings.bias_variance_rate_rad2_s3 * dt;
+        let bias_variance = settings.bias_variance_rate_rad2_s3 * dt;
         if bias_variance > 0.0 {
             for i in (EPS_A..EPS_A + 3).chain(EPS_B..EPS_B + 3) {
                 p[(i, i)] += bias_variance;
@@ -656,40 +835,21 @@ impl ModulationFilter {
         // Propagate the angles with the compensated rates, then correct.
         self.x[PHI_A] += dt * m.phid_a;
         self.x[PHI_B] += dt * m.phid_b;
-        let outcome = if gated {
-            self.counters.gated += 1;
-            self.consecutive_gated += 1;
-            if self.consecutive_gated >= self.settings.reanchor_after_gated {
-                let mut report = self.anchor(sample);
-                report.nis = nis;
-                report.innovation = innovation;
-                return Ok(report);
-            }
-            StepOutcome::Gated
-        } else {
+        if !gated {
             self.x += z_t.transpose() * whitened;
             p.gemm_tr(-1.0, &z_t, &z_t, 1.0);
-            self.counters.updated += 1;
-            self.consecutive_gated = 0;
-            StepOutcome::Updated
-        };
-        symmetrise(&mut self.p);
-        Ok(StepReport {
-            index: sample.index,
-            time_s: sample.time_s,
-            outcome,
-            nis,
-            innovation,
-        })
+        }
+        Applied::Done { nis, gated }
     }
-}
 
-fn symmetrise(p: &mut StateMatrix) {
-    for r in 0..STATE_COUNT {
-        for c in (r + 1)..STATE_COUNT {
-            let mean = 0.5 * (p[(r, c)] + p[(c, r)]);
-            p[(r, c)] = mean;
-            p[(c, r)] = mean;
+    fn symmetrise(&mut self) {
+        let p = &mut self.p;
+        for r in 0..STATE_COUNT {
+            for c in (r + 1)..STATE_COUNT {
+                let mean = 0.5 * (p[(r, c)] + p[(c, r)]);
+                p[(r, c)] = mean;
+                p[(c, r)] = mean;
+            }
         }
     }
 }
