@@ -7,11 +7,11 @@ use crate::common::{num, table, write_file};
 use crate::estimates_plot::plot_estimate_errors;
 use crate::plot::{Series, lines};
 use anyhow::{Context, Result};
+use dimu_core::fingerprint::{FINGERPRINT_SEED, chain_fingerprint};
 use dimu_core::offline::OfflineRun;
 use dimu_core::scenario::Scenario;
 use dimu_runtime::graph::ProcessId;
 use dimu_runtime::latency::{StageSummary, read_summary};
-use dimu_runtime::pipeline::convert::{FINGERPRINT_SEED, chain_fingerprint};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 

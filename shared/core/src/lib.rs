@@ -9,10 +9,12 @@
 //! * The 27-state filter: [`state`], [`regressor`], [`filter`], and its innovation
 //!   [`guard`] against wrong but plausible data.
 //! * Attitude integration: [`attitude`].
-//! * Offline runs and their analysis: [`offline`], [`analysis`]; the run's clock: [`timing`].
+//! * Offline runs and their analysis: [`offline`], [`analysis`], the estimates' [`fingerprint`];
+//!   the run's clock: [`timing`].
 pub mod analysis;
 pub mod attitude;
 pub mod filter;
+pub mod fingerprint;
 pub mod frames;
 pub mod guard;
 pub mod motion;

@@ -96,16 +96,3 @@ pub fn estimate_state(m: &EstimateMsg) -> StateVector {
 pub fn estimate_covariance(m: &EstimateMsg) -> StateMatrix {
     StateMatrix::from_row_slice(&m.covariance)
 }
-
-/// FNV-1a over the bits of a state vector, chained: the fingerprint of a run's estimates that
-/// the offline run and the pipeline must share bit for bit.
-pub fn chain_fingerprint(previous: u64, state: &[f64]) -> u64 {
-    state
-        .iter()
-        .flat_map(|v| v.to_bits().to_le_bytes())
-        .fold(previous, |h, b| {
-            (h ^ b as u64).wrapping_mul(0x100_0000_01b3)
-        })
-}
-
-pub const FINGERPRINT_SEED: u64 = 0xcbf2_9ce4_8422_2325;

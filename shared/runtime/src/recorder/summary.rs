@@ -15,7 +15,7 @@ use super::join::{EstimatePart, JoinCounts, SampleJoin};
 use super::record::{PerTopic, Record};
 use crate::graph::TopicId;
 use crate::messages::{EstimateMsg, TruthMsg};
-use crate::pipeline::convert::{FINGERPRINT_SEED, chain_fingerprint};
+use dimu_core::fingerprint::{FINGERPRINT_SEED, chain_fingerprint};
 use dimu_core::state::STATES;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
