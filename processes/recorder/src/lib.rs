@@ -9,18 +9,13 @@
 //! the summary completed before the process reports FINISHED.
 
 use dimu_runtime::faults::InputMonitor;
-use dimu_runtime::graph::{self, ProcessId, TopicId};
-use dimu_runtime::ipc::{
-    IpcError, Message, TopicSubscriber, WaitOutcome, Waiter, monotonic_now_ns,
-};
-use dimu_runtime::messages::{
-    AttitudeMsg, DeviceFrame, EstimateMsg, MotorCommandMsg, SensorSampleMsg, TruthMsg,
-};
-use dimu_runtime::pipeline::{ProcessContext, Progress, run_process};
+use dimu_runtime::graph::{ProcessId, TopicId};
+use dimu_runtime::ipc::{IpcError, WaitOutcome, Waiter, WakeSource, monotonic_now_ns};
+use dimu_runtime::pipeline::{ProcessContext, Progress, lagging_qos, run_process};
 use dimu_runtime::recorder::csv::{ESTIMATE_RATE_HZ, decimation};
 use dimu_runtime::recorder::{
-    EndOfRun, InputStats, PerTopic, Record, RecordQueue, RecorderOptions, RunRecorder, StopReason,
-    TopicInput,
+    EndOfRun, InputStats, PerTopic, Record, RecordQueue, RecordSource, RecorderOptions,
+    RunRecorder, StopReason, TopicInput, subscribe_all,
 };
 use std::process::ExitCode;
 use std::rc::Rc;
@@ -50,14 +45,7 @@ pub fn run() -> ExitCode {
         // heartbeats and control commands while it waits.
         let node = Rc::clone(&ctx.node);
         let waiter = Waiter::new(&node, ctx.wake_mode())?;
-        let attached = waiter.attach(&[
-            &inputs.device_frame,
-            &inputs.truth,
-            &inputs.sensor_sample,
-            &inputs.motor_command,
-            &inputs.estimate,
-            &inputs.attitude,
-        ])?;
+        let attached = waiter.attach(&inputs.wake_sources())?;
         ctx.ready();
 
         let stop = loop {
@@ -101,71 +89,44 @@ pub fn run() -> ExitCode {
     })
 }
 
-/// The recorded topics.
-struct Inputs {
-    device_frame: TopicSubscriber<DeviceFrame>,
-    truth: TopicSubscriber<TruthMsg>,
-    sensor_sample: TopicSubscriber<SensorSampleMsg>,
-    motor_command: TopicSubscriber<MotorCommandMsg>,
-    estimate: TopicSubscriber<EstimateMsg>,
-    attitude: TopicSubscriber<AttitudeMsg>,
-}
+/// The recorded topics: every topic of the graph.
+struct Inputs(Vec<Box<dyn RecordSource>>);
 
 impl Inputs {
     fn subscribe(ctx: &ProcessContext) -> Result<Inputs, IpcError> {
-        Ok(Inputs {
-            device_frame: ctx.lagging_subscriber(graph::DEVICE_FRAME)?,
-            truth: ctx.lagging_subscriber(graph::TRUTH)?,
-            sensor_sample: ctx.lagging_subscriber(graph::SENSOR_SAMPLE)?,
-            motor_command: ctx.lagging_subscriber(graph::MOTOR_COMMAND)?,
-            estimate: ctx.lagging_subscriber(graph::ESTIMATE)?,
-            attitude: ctx.lagging_subscriber(graph::ATTITUDE)?,
-        })
+        Ok(Inputs(subscribe_all(&ctx.node, &lagging_qos())?))
+    }
+
+    fn wake_sources(&self) -> Vec<&dyn WakeSource> {
+        self.0.iter().map(|s| s.wake_source()).collect()
     }
 
     /// Takes every queued message of every topic; returns how many. The attitude topic,
     /// which no flight process reads, is checked here.
     fn drain(&self, intake: &mut Intake, ctx: &ProcessContext) -> Result<u64, IpcError> {
-        let mut attitudes = 0;
-        while let Some(attitude) = self.attitude.try_take()? {
-            let findings = intake
-                .attitude_monitor
-                .observe(&attitude, monotonic_now_ns());
-            ctx.report(Some(TopicId::Attitude), findings, attitude.sample_index);
-            intake.take(attitude.into());
-            attitudes += 1;
+        let mut taken = 0;
+        for source in &self.0 {
+            taken += source.take_all(&mut |record| {
+                if let Record::Attitude(attitude) = &record {
+                    let findings = intake
+                        .attitude_monitor
+                        .observe(&**attitude, monotonic_now_ns());
+                    ctx.report(Some(TopicId::Attitude), findings, attitude.sample_index);
+                }
+                intake.take(record);
+            })?;
         }
-        Ok(take_all(&self.device_frame, intake)?
-            + take_all(&self.truth, intake)?
-            + take_all(&self.sensor_sample, intake)?
-            + take_all(&self.motor_command, intake)?
-            + take_all(&self.estimate, intake)?
-            + attitudes)
+        Ok(taken)
     }
 
     /// Gaps in each topic's sequence numbers, as the subscribers count them.
     fn sequence_gaps(&self) -> PerTopic<u64> {
-        PerTopic([
-            self.device_frame.lost_samples(),
-            self.truth.lost_samples(),
-            self.sensor_sample.lost_samples(),
-            self.motor_command.lost_samples(),
-            self.estimate.lost_samples(),
-            self.attitude.lost_samples(),
-        ])
+        let mut gaps = PerTopic::default();
+        for source in &self.0 {
+            gaps[source.topic()] = source.lost_samples();
+        }
+        gaps
     }
-}
-
-fn take_all<T: Message + Into<Record>>(
-    subscriber: &TopicSubscriber<T>,
-    intake: &mut Intake,
-) -> Result<u64, IpcError> {
-    let mut taken = 0;
-    while let Some(message) = subscriber.try_take()? {
-        intake.take(message.into());
-        taken += 1;
-    }
-    Ok(taken)
 }
 
 /// The receiving side: the queue to the writer and what the heartbeat and the stop need.

@@ -5,13 +5,10 @@
 //! table ([`markdown_table`]) all read it; nothing else names a process or a topic.
 //!
 //! Adding a topic: a message type in [`crate::messages`] (with its `FaultPayload` and log
-//! encoding) and one line in the topic table below. Adding a process: its stage,
+//! encoding) and one row in [`topic_table!`]. Adding a process: its stage,
 //! one entry in [`PROCESSES`] (and a variant of [`ProcessId`]) and its binary.
 
 use crate::ipc::registered_type_name;
-use crate::messages::{
-    AttitudeMsg, DeviceFrame, EstimateMsg, MotorCommandMsg, SensorSampleMsg, TruthMsg,
-};
 use serde::{Deserialize, Serialize};
 use std::marker::PhantomData;
 use std::time::Duration;
@@ -65,7 +62,7 @@ pub struct TopicSpec {
 
 /// Declares the data topics from one table: [`TopicId`], [`TOPICS`] and the typed handles.
 macro_rules! declare_topics {
-    ($( $(#[$doc:meta])* $konst:ident, $id:ident, $name:literal, $msg:ty, $publisher:ident, $faultable:literal; )*) => {
+    ($( $(#[$doc:meta])* $konst:ident, $id:ident, $name:literal, $msg:ident, $publisher:ident, $faultable:literal; )*) => {
         /// A data topic of the pipeline, in the order of [`TOPICS`] (which is also the
         /// order of the recorder's kind codes, `index + 1`: keep it, the logs depend on it).
         #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
@@ -80,31 +77,44 @@ macro_rules! declare_topics {
                 message: stringify!($msg),
                 publisher: ProcessId::$publisher,
                 faultable: $faultable,
-                type_name: registered_type_name::<$msg>,
-                size: std::mem::size_of::<$msg>(),
+                type_name: registered_type_name::<crate::messages::$msg>,
+                size: std::mem::size_of::<crate::messages::$msg>(),
             },
         )*];
 
-        $( $(#[$doc])* pub const $konst: Topic<$msg> = Topic::new(TopicId::$id); )*
+        $( $(#[$doc])* pub const $konst: Topic<crate::messages::$msg> = Topic::new(TopicId::$id); )*
 
     };
 }
 
-declare_topics! {
-    // handle        id            name             message          publisher    faults
-    /// Both triads and both encoders as the hardware (or `sim`) delivers them.
-    DEVICE_FRAME,  DeviceFrame,  "device_frame",  DeviceFrame,     Sim,         true;
-    /// The truth of each sample, for the recorder and the report only.
-    TRUTH,         Truth,        "truth",         TruthMsg,        Sim,         false;
-    /// A checked, synchronised sensor sample.
-    SENSOR_SAMPLE, SensorSample, "sensor_sample", SensorSampleMsg, Acquisition, true;
-    /// The platforms' acceleration commands.
-    MOTOR_COMMAND, MotorCommand, "motor_command", MotorCommandMsg, Motor,       true;
-    /// The filter's state, covariance and health.
-    ESTIMATE,      Estimate,     "estimate",      EstimateMsg,     Filter,      true;
-    /// The integrated attitude, compensated and raw.
-    ATTITUDE,      Attitude,     "attitude",      AttitudeMsg,     Attitude,    true;
+/// The topic table, the one place the pipeline's data topics are declared: expands
+/// `$callback! { rows }` with one row per topic (doc, handle, id, name, message, publisher,
+/// faultable; the message is a type of `dimu_runtime::messages`). This module makes [`TopicId`], [`TOPICS`] and the handles of it; the recorder
+/// its `Record` and its subscriptions. Adding a topic: its message type and one row here
+/// (the order is the recorder's kind codes: append, never reorder).
+#[macro_export]
+macro_rules! topic_table {
+    ($callback:ident) => {
+        $callback! {
+        // handle        id            name             message (in crate::messages)
+        //                                                               publisher    faults
+        /// Both triads and both encoders as the hardware (or `sim`) delivers them.
+        DEVICE_FRAME,  DeviceFrame,  "device_frame",  DeviceFrame,     Sim,         true;
+        /// The truth of each sample, for the recorder and the report only.
+        TRUTH,         Truth,        "truth",         TruthMsg,        Sim,         false;
+        /// A checked, synchronised sensor sample.
+        SENSOR_SAMPLE, SensorSample, "sensor_sample", SensorSampleMsg, Acquisition, true;
+        /// The platforms' acceleration commands.
+        MOTOR_COMMAND, MotorCommand, "motor_command", MotorCommandMsg, Motor,       true;
+        /// The filter's state, covariance and health.
+        ESTIMATE,      Estimate,     "estimate",      EstimateMsg,     Filter,      true;
+        /// The integrated attitude, compensated and raw.
+        ATTITUDE,      Attitude,     "attitude",      AttitudeMsg,     Attitude,    true;
+        }
+    };
 }
+
+topic_table!(declare_topics);
 
 impl TopicId {
     /// Every data topic, in table order.

@@ -19,6 +19,40 @@ pub mod flags {
     pub const SUSPECT: u32 = 8;
 }
 
+/// A message of a data topic: it belongs to one sample and carries the [`flags`] bits.
+pub trait DataMessage: Message + Copy {
+    /// The sample it belongs to (a motor command: the sample it answers).
+    fn sample_index(&self) -> u64;
+    /// Its [`flags`] bits.
+    fn flags(&self) -> u32;
+}
+
+macro_rules! data_message {
+    ($($t:ty),*) => {$(
+        impl DataMessage for $t {
+            fn sample_index(&self) -> u64 { self.sample_index }
+            fn flags(&self) -> u32 { self.flags }
+        }
+    )*};
+}
+
+data_message!(
+    DeviceFrame,
+    SensorSampleMsg,
+    TruthMsg,
+    EstimateMsg,
+    AttitudeMsg
+);
+
+impl DataMessage for MotorCommandMsg {
+    fn sample_index(&self) -> u64 {
+        self.from_sample
+    }
+    fn flags(&self) -> u32 {
+        self.flags
+    }
+}
+
 macro_rules! impl_message {
     ($($t:ty),*) => {$(
         impl Message for $t {

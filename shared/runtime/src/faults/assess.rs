@@ -89,7 +89,7 @@ impl Timeline {
     pub fn add(&mut self, record: &Record) {
         match record {
             Record::Truth(t) => {
-                self.truth.insert(t.sample_index, *t);
+                self.truth.insert(t.sample_index, **t);
                 // Only recent truth is needed to pair with what comes late.
                 if self.truth.len() > 20_000 {
                     let newest = t.sample_index;

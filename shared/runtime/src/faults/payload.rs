@@ -2,7 +2,7 @@
 //! (the physical values, not the header or counters) to freeze, garble, bias and check.
 
 use super::spec::FaultParams;
-use crate::ipc::Message;
+use crate::messages::DataMessage;
 use crate::messages::{AttitudeMsg, DeviceFrame, EstimateMsg, MotorCommandMsg, SensorSampleMsg};
 use dimu_core::state::{EPS_B, ERROR_STATE_COUNT};
 use rand::RngExt;
@@ -31,11 +31,8 @@ pub enum DataProblem {
 }
 
 /// A message that faults can act on and checks can judge.
-pub trait FaultPayload: Message + Copy {
-    fn sample_index(&self) -> u64;
+pub trait FaultPayload: DataMessage {
     fn time_s(&self) -> f64;
-    /// The message's [`crate::messages::flags`].
-    fn flags(&self) -> u32;
     fn set_time_s(&mut self, time_s: f64);
     /// Moves the sample's timestamp by `dt_s` (a clock fault).
     fn shift_time(&mut self, dt_s: f64, _period_s: f64) {
@@ -110,14 +107,8 @@ pub trait FaultPayload: Message + Copy {
 
 macro_rules! indexed {
     () => {
-        fn sample_index(&self) -> u64 {
-            self.sample_index
-        }
         fn time_s(&self) -> f64 {
             self.time_s
-        }
-        fn flags(&self) -> u32 {
-            self.flags
         }
         fn set_time_s(&mut self, time_s: f64) {
             self.time_s = time_s;
@@ -159,15 +150,9 @@ macro_rules! sensor_payload {
 sensor_payload!(DeviceFrame, SensorSampleMsg);
 
 impl FaultPayload for MotorCommandMsg {
-    fn sample_index(&self) -> u64 {
-        self.from_sample
-    }
     /// Commands carry no time of their own; faults move the header's sample time only.
     fn time_s(&self) -> f64 {
         0.0
-    }
-    fn flags(&self) -> u32 {
-        self.flags
     }
     fn set_time_s(&mut self, _time_s: f64) {}
     /// A command's time is the sample it answers.

@@ -37,6 +37,14 @@ pub fn pipeline_qos() -> TopicQos {
     }
 }
 
+/// The pipeline's QoS with the recorder's long queue ([`RECORDER_BUFFER`]).
+pub fn lagging_qos() -> TopicQos {
+    TopicQos {
+        subscriber_buffer: RECORDER_BUFFER,
+        ..pipeline_qos()
+    }
+}
+
 /// The recorder's queue per topic: a second at 1 kHz (200 ms at 5x) of being starved by the
 /// real-time processes on its core before it loses anything.
 pub const RECORDER_BUFFER: usize = 1024;
@@ -197,18 +205,6 @@ impl ProcessContext {
 
     pub fn subscriber<T: Message>(&self, topic: Topic<T>) -> Result<TopicSubscriber<T>, IpcError> {
         TopicSubscriber::new(&self.node, topic.name(), &pipeline_qos())
-    }
-
-    /// A subscriber with the recorder's long queue ([`RECORDER_BUFFER`]).
-    pub fn lagging_subscriber<T: Message>(
-        &self,
-        topic: Topic<T>,
-    ) -> Result<TopicSubscriber<T>, IpcError> {
-        let qos = TopicQos {
-            subscriber_buffer: RECORDER_BUFFER,
-            ..pipeline_qos()
-        };
-        TopicSubscriber::new(&self.node, topic.name(), &qos)
     }
 
     pub fn wake_mode(&self) -> WakeMode {

@@ -13,4 +13,6 @@ pub mod resume;
 pub mod stage;
 
 pub use args::ProcessArgs;
-pub use context::{Flow, ProcessContext, Progress, pipeline_qos, run_process, serve, status_topic};
+pub use context::{
+    Flow, ProcessContext, Progress, lagging_qos, pipeline_qos, run_process, serve, status_topic,
+};

@@ -9,7 +9,7 @@ use crate::faults::{FaultPayload, Findings};
 use crate::graph::{ProcessId, Topic};
 use crate::ipc::{BoxError, Message, monotonic_now_ns};
 use crate::latency::StageTimes;
-use crate::messages::flags;
+use crate::messages::{DataMessage, flags};
 use std::process::ExitCode;
 
 /// A process that answers every input sample with one output sample.

@@ -9,25 +9,19 @@
 //! a big-endian one). The struct literal in `take` makes the compiler reject a list that
 //! forgets or misnames a field; decoding accepts any bit pattern, as every field type does.
 
-use super::record::Record;
-use crate::graph::TopicId;
-use crate::ipc::{Header, Message};
+use crate::ipc::Header;
 use crate::messages::{
     AttitudeMsg, DeviceFrame, EstimateMsg, MotorCommandMsg, SensorSampleMsg, TruthMsg,
 };
 
-/// A message the log can hold.
-pub trait LogMessage: Message {
-    /// The record kind this type is stored as.
-    const KIND: TopicId;
+/// A message's byte encoding in the log (its `#[repr(C)]` image, little-endian).
+pub trait Encoded: Sized {
     /// Bytes of one encoded message (equal to `size_of::<Self>()`).
     const ENCODED_SIZE: usize;
     /// Appends the encoding of `self` to `out`.
     fn encode(&self, out: &mut Vec<u8>);
     /// The message encoded in `bytes`; `None` unless `bytes` is exactly `ENCODED_SIZE` long.
     fn decode(bytes: &[u8]) -> Option<Self>;
-    /// Wraps the message in a [`Record`].
-    fn into_record(self) -> Record;
 }
 
 /// A fixed-size value with a little-endian byte encoding.
@@ -70,8 +64,8 @@ impl<T: Field + Copy + Default, const N: usize> Field for [T; N] {
     }
 }
 
-/// Implements [`Field`] for a struct from its field list, with the layout checks described in
-/// the module documentation.
+/// Implements [`Field`] and [`Encoded`] for a struct from its field list, with the layout
+/// checks described in the module documentation.
 macro_rules! plain_fields {
     ($t:ty { $($field:ident: $ft:ty),* $(,)? }) => {
         impl Field for $t {
@@ -81,6 +75,19 @@ macro_rules! plain_fields {
             }
             fn take(input: &mut &[u8]) -> Option<Self> {
                 Some(Self { $($field: <$ft as Field>::take(input)?,)* })
+            }
+        }
+        impl Encoded for $t {
+            const ENCODED_SIZE: usize = <$t as Field>::SIZE;
+            fn encode(&self, out: &mut Vec<u8>) {
+                out.reserve(Self::ENCODED_SIZE);
+                Field::put(self, out);
+            }
+            fn decode(mut bytes: &[u8]) -> Option<Self> {
+                if bytes.len() != Self::ENCODED_SIZE {
+                    return None;
+                }
+                <$t as Field>::take(&mut bytes)
             }
         }
         const _: () = {
@@ -97,29 +104,6 @@ macro_rules! plain_fields {
                 concat!(stringify!($t), " has trailing padding")
             );
         };
-    };
-}
-
-/// Implements [`LogMessage`] on top of [`Field`].
-macro_rules! log_message {
-    ($t:ty, $kind:ident, $wrap:expr) => {
-        impl LogMessage for $t {
-            const KIND: TopicId = TopicId::$kind;
-            const ENCODED_SIZE: usize = <$t as Field>::SIZE;
-            fn encode(&self, out: &mut Vec<u8>) {
-                out.reserve(Self::ENCODED_SIZE);
-                Field::put(self, out);
-            }
-            fn decode(mut bytes: &[u8]) -> Option<Self> {
-                if bytes.len() != Self::ENCODED_SIZE {
-                    return None;
-                }
-                <$t as Field>::take(&mut bytes)
-            }
-            fn into_record(self) -> Record {
-                $wrap(self)
-            }
-        }
     };
 }
 
@@ -199,17 +183,11 @@ plain_fields!(AttitudeMsg {
     _pad: u32,
 });
 
-log_message!(DeviceFrame, DeviceFrame, Record::DeviceFrame);
-log_message!(TruthMsg, Truth, Record::Truth);
-log_message!(SensorSampleMsg, SensorSample, Record::SensorSample);
-log_message!(MotorCommandMsg, MotorCommand, Record::MotorCommand);
-log_message!(EstimateMsg, Estimate, |m| Record::Estimate(Box::new(m)));
-log_message!(AttitudeMsg, Attitude, Record::Attitude);
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::ipc::registered_type_name;
+    use crate::recorder::LogMessage;
 
     /// Decoding then encoding again gives the same bytes (NaN payloads included).
     fn round_trip<T: LogMessage>(value: T) {

@@ -22,8 +22,8 @@
 //! misreading it. [`LogReader`] never panics on damaged input: it yields every record up to the
 //! damage, then one [`LogError`] naming the file, the byte offset and the problem.
 
-use super::codec::LogMessage;
 use super::crc::{Crc32, crc32};
+use super::record::LogMessage;
 use super::record::{PerTopic, Record};
 use crate::graph::TopicId;
 use std::fmt;

@@ -17,6 +17,7 @@ pub mod crc;
 pub mod csv;
 pub mod end_of_run;
 pub mod error;
+pub mod inputs;
 pub mod join;
 pub mod log;
 pub mod queue;
@@ -32,12 +33,13 @@ pub mod summary;
 /// with 64 KiB, in runs minutes apart. 64 KiB is about a hundred writes a second at 1 kHz.
 pub const WRITE_CHUNK_BYTES: usize = 64 * 1024;
 
-pub use codec::LogMessage;
+pub use codec::Encoded;
 pub use end_of_run::EndOfRun;
 pub use error::RecorderError;
+pub use inputs::{RecordSource, subscribe_all};
 pub use join::{Row, SampleJoin};
 pub use log::{LogError, LogProblem, LogReader, LogWriter, read_log};
 pub use queue::RecordQueue;
-pub use record::{PerTopic, Record};
+pub use record::{LogMessage, PerTopic, Record};
 pub use sink::{RecorderOptions, RunRecorder};
 pub use summary::{InputStats, RunSummary, StopReason, TopicInput};

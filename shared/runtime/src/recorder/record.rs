@@ -1,11 +1,9 @@
 //! One recorded message of any topic, and the kind byte that tags it in the log.
 
-use super::codec::LogMessage;
+use super::codec::Encoded;
 use crate::graph::TopicId;
-use crate::ipc::Header;
-use crate::messages::{
-    AttitudeMsg, DeviceFrame, EstimateMsg, MotorCommandMsg, SensorSampleMsg, TruthMsg, flags,
-};
+use crate::ipc::{Header, Message};
+use crate::messages::{DataMessage, flags};
 
 /// One value per topic, indexed by [`TopicId`].
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -24,119 +22,82 @@ impl<T> std::ops::IndexMut<TopicId> for PerTopic<T> {
     }
 }
 
-/// A message of any recorded topic. The estimate (6 KB) is boxed so that a record stays small
-/// in the recorder's queue.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Record {
-    DeviceFrame(DeviceFrame),
-    Truth(TruthMsg),
-    SensorSample(SensorSampleMsg),
-    MotorCommand(MotorCommandMsg),
-    Estimate(Box<EstimateMsg>),
-    Attitude(AttitudeMsg),
+/// A message the log can hold: encoded, with the topic it is recorded as.
+pub trait LogMessage: Encoded + DataMessage {
+    /// The record kind this type is stored as.
+    const KIND: TopicId;
 }
 
+/// Makes [`Record`] (one variant per row of the topic table, named as its [`TopicId`]),
+/// its accessors and codec dispatch, and `From` and [`LogMessage`] for every message.
+macro_rules! declare_records {
+    ($( $(#[$doc:meta])* $konst:ident, $id:ident, $name:literal, $msg:ident, $publisher:ident, $faultable:literal; )*) => {
+        /// A message of any recorded topic. Boxed, so that a record stays small in the
+        /// recorder's queue (the estimate is 6 KB); the recorder runs off the real-time path.
+        #[derive(Debug, Clone, PartialEq)]
+        pub enum Record {
+            $( $(#[$doc])* $id(Box<crate::messages::$msg>), )*
+        }
+
+        impl Record {
+            pub fn kind(&self) -> TopicId {
+                match self { $( Record::$id(_) => TopicId::$id, )* }
+            }
+
+            pub fn header(&self) -> &Header {
+                match self { $( Record::$id(m) => m.header(), )* }
+            }
+
+            /// The message's [`flags`] bits.
+            pub fn flags(&self) -> u32 {
+                match self { $( Record::$id(m) => m.flags(), )* }
+            }
+
+            /// The sample the message belongs to (a motor command's `from_sample`).
+            pub fn sample_index(&self) -> u64 {
+                match self { $( Record::$id(m) => m.sample_index(), )* }
+            }
+
+            /// Appends the message's encoding (its `#[repr(C)]` bytes) to `out`.
+            pub fn encode(&self, out: &mut Vec<u8>) {
+                match self { $( Record::$id(m) => m.encode(out), )* }
+            }
+
+            /// The record of `kind` encoded in `bytes`; `None` if `bytes` has the wrong
+            /// length.
+            pub fn decode(kind: TopicId, bytes: &[u8]) -> Option<Record> {
+                match kind {
+                    $( TopicId::$id => crate::messages::$msg::decode(bytes).map(Record::from), )*
+                }
+            }
+        }
+
+        $(
+            impl From<crate::messages::$msg> for Record {
+                fn from(m: crate::messages::$msg) -> Record {
+                    Record::$id(Box::new(m))
+                }
+            }
+
+            impl LogMessage for crate::messages::$msg {
+                const KIND: TopicId = TopicId::$id;
+            }
+        )*
+    };
+}
+
+crate::topic_table!(declare_records);
+
 impl Record {
-    pub fn kind(&self) -> TopicId {
-        match self {
-            Record::DeviceFrame(_) => TopicId::DeviceFrame,
-            Record::Truth(_) => TopicId::Truth,
-            Record::SensorSample(_) => TopicId::SensorSample,
-            Record::MotorCommand(_) => TopicId::MotorCommand,
-            Record::Estimate(_) => TopicId::Estimate,
-            Record::Attitude(_) => TopicId::Attitude,
-        }
-    }
-
-    pub fn header(&self) -> &Header {
-        match self {
-            Record::DeviceFrame(m) => &m.header,
-            Record::Truth(m) => &m.header,
-            Record::SensorSample(m) => &m.header,
-            Record::MotorCommand(m) => &m.header,
-            Record::Estimate(m) => &m.header,
-            Record::Attitude(m) => &m.header,
-        }
-    }
-
-    /// The message's [`flags`] bits.
-    pub fn flags(&self) -> u32 {
-        match self {
-            Record::DeviceFrame(m) => m.flags,
-            Record::Truth(m) => m.flags,
-            Record::SensorSample(m) => m.flags,
-            Record::MotorCommand(m) => m.flags,
-            Record::Estimate(m) => m.flags,
-            Record::Attitude(m) => m.flags,
-        }
-    }
-
     pub fn is_end_of_run(&self) -> bool {
         self.flags() & flags::END_OF_RUN != 0
     }
-
-    /// The sample the message belongs to (a motor command's `from_sample`).
-    pub fn sample_index(&self) -> u64 {
-        match self {
-            Record::DeviceFrame(m) => m.sample_index,
-            Record::Truth(m) => m.sample_index,
-            Record::SensorSample(m) => m.sample_index,
-            Record::MotorCommand(m) => m.from_sample,
-            Record::Estimate(m) => m.sample_index,
-            Record::Attitude(m) => m.sample_index,
-        }
-    }
-
-    /// Appends the message's encoding (its `#[repr(C)]` bytes) to `out`.
-    pub fn encode(&self, out: &mut Vec<u8>) {
-        match self {
-            Record::DeviceFrame(m) => m.encode(out),
-            Record::Truth(m) => m.encode(out),
-            Record::SensorSample(m) => m.encode(out),
-            Record::MotorCommand(m) => m.encode(out),
-            Record::Estimate(m) => m.encode(out),
-            Record::Attitude(m) => m.encode(out),
-        }
-    }
-
-    /// The record of `kind` encoded in `bytes`; `None` if `bytes` has the wrong length.
-    pub fn decode(kind: TopicId, bytes: &[u8]) -> Option<Record> {
-        fn get<T: LogMessage>(bytes: &[u8]) -> Option<Record> {
-            T::decode(bytes).map(T::into_record)
-        }
-        match kind {
-            TopicId::DeviceFrame => get::<DeviceFrame>(bytes),
-            TopicId::Truth => get::<TruthMsg>(bytes),
-            TopicId::SensorSample => get::<SensorSampleMsg>(bytes),
-            TopicId::MotorCommand => get::<MotorCommandMsg>(bytes),
-            TopicId::Estimate => get::<EstimateMsg>(bytes),
-            TopicId::Attitude => get::<AttitudeMsg>(bytes),
-        }
-    }
 }
-
-macro_rules! record_from {
-    ($($t:ty),*) => {$(
-        impl From<$t> for Record {
-            fn from(m: $t) -> Record {
-                m.into_record()
-            }
-        }
-    )*};
-}
-
-record_from!(
-    DeviceFrame,
-    TruthMsg,
-    SensorSampleMsg,
-    MotorCommandMsg,
-    EstimateMsg,
-    AttitudeMsg
-);
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::messages::{EstimateMsg, MotorCommandMsg};
 
     #[test]
     fn codes_index_and_topics_agree() {
