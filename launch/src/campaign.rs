@@ -7,7 +7,7 @@ use crate::run::{Output, execute};
 use anyhow::Result;
 use clap::Args;
 use dimu_core::scenario::{ProcessConfig, RestartPolicy, Scenario};
-use dimu_runtime::faults::assess::FaultOutcome;
+use dimu_runtime::assess::FaultOutcome;
 use dimu_runtime::faults::schedule::schedule;
 use dimu_runtime::faults::{FaultKind, FaultSpec};
 use dimu_runtime::graph::ProcessId;

@@ -7,7 +7,7 @@ use clap::Args;
 use dimu_runtime::faults::{parse_words, wire};
 use dimu_runtime::graph::control_topic;
 use dimu_runtime::ipc::{IpcNode, ServiceNames, TopicPublisher};
-use dimu_runtime::pipeline::faults::fault_qos;
+use dimu_runtime::pipeline::fault_hub::fault_qos;
 use std::path::PathBuf;
 use std::time::Duration;
 

@@ -5,7 +5,7 @@ use super::supervisor::Restart;
 use crate::common::{table, write_file};
 use anyhow::{Context, Result};
 use dimu_core::scenario::Scenario;
-use dimu_runtime::faults::assess::{FaultLog, FaultOutcome, Timeline, assess};
+use dimu_runtime::assess::{FaultLog, FaultOutcome, Timeline, assess};
 use dimu_runtime::recorder::log::LogReader;
 use dimu_runtime::recorder::sink::LOG_FILE;
 use std::path::Path;
@@ -29,7 +29,7 @@ pub fn outcomes(
     let restarted: Vec<(String, f64)> = restarts
         .iter()
         .map(|r| {
-            let sample_s = r.detected_s * scenario.pipeline.time_scale;
+            let sample_s = scenario.timing().sample_s(r.detected_s);
             (r.process.to_string(), sample_s)
         })
         .collect();

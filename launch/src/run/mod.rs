@@ -2,8 +2,8 @@
 //! and prioritised as the scenario places it), waits until all are ready, runs the scenario,
 //! supervises, shuts everything down cleanly, and reports latencies and estimates.
 
+mod fault_desk;
 pub mod fault_report;
-mod faults;
 mod processes;
 mod report;
 mod supervisor;

@@ -1,7 +1,7 @@
 //! Starting, watching and stopping the pipeline's processes.
 
 use super::Ending;
-use super::faults::{Action, FaultDesk};
+use super::fault_desk::{Action, FaultDesk};
 use anyhow::{Context, Result};
 use dimu_core::scenario::{ProcessConfig, RestartPolicy, Scenario};
 use dimu_runtime::faults::schedule::scheduled;
@@ -179,12 +179,7 @@ impl<'n> Supervisor<'n> {
         }
         write_pids(dir, &processes)?;
         let cores = processes.iter().map(|p| (p.id, p.placement.core)).collect();
-        let faults = FaultDesk::new(
-            node,
-            scenario.sample_period_s(),
-            scenario.pipeline.time_scale,
-            cores,
-        )?;
+        let faults = FaultDesk::new(node, scenario.timing(), cores)?;
         let estimates = TopicSubscriber::new(node, graph::ESTIMATE.name(), &qos)?;
         let bar = if quiet {
             ProgressBar::hidden()
@@ -208,9 +203,7 @@ impl<'n> Supervisor<'n> {
             run_started: None,
             last_sample_index: 0,
             time_scale: scenario.pipeline.time_scale,
-            run_limit: Duration::from_secs_f64(
-                scenario.run.duration_s / scenario.pipeline.time_scale,
-            ) + RUN_MARGIN,
+            run_limit: scenario.timing().wall_duration(scenario.run.duration_s) + RUN_MARGIN,
             sample_rate_hz: scenario.run.sample_rate_hz,
             bar,
             faults,

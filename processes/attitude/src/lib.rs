@@ -93,7 +93,8 @@ pub fn run() -> ExitCode {
                     output_publish_ns: published_ns,
                 };
                 let lost = samples.lost_samples() + estimates.lost_samples() + degraded;
-                progress = ctx.account(&mut latency, times, progress.next(out.sample_index, lost));
+                progress =
+                    ctx.end_sample(&mut latency, times, progress.next(out.sample_index, lost));
                 if out.flags & flags::END_OF_RUN != 0 {
                     return Ok(Flow::Finished);
                 }

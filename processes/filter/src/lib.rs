@@ -79,3 +79,42 @@ impl Stage for Filter {
         own
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use dimu_core::scenario::Scenario;
+
+    fn filter() -> Filter {
+        Filter {
+            filter: ModulationFilter::new(FilterSettings::from_scenario(&Scenario::default())),
+            guard: InnovationGuard::new(),
+        }
+    }
+
+    /// Suspect or unusable samples are refused unseen: the state does not move, and the
+    /// estimate says so.
+    #[test]
+    fn refused_samples_leave_the_state_as_it_was() {
+        let mut f = filter();
+        let before = *f.filter.state();
+        let mut estimate = EstimateMsg::default();
+        let sample = SensorSampleMsg {
+            sample_index: 3,
+            gyro_a_rad_s: [1.0, 2.0, 3.0],
+            flags: flags::SUSPECT,
+            ..Default::default()
+        };
+        f.answer(&sample, Findings::default(), &mut estimate);
+        let mut checks = Findings::default();
+        checks.insert(Detection::NonFinite);
+        f.answer(
+            &SensorSampleMsg { flags: 0, ..sample },
+            checks,
+            &mut estimate,
+        );
+        assert_eq!(*f.filter.state(), before);
+        assert_ne!(estimate.flags & flags::REFUSED, 0);
+        assert_eq!(estimate.refused, 2);
+    }
+}

@@ -55,3 +55,55 @@ impl Stage for Motor {
         Findings::default()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use dimu_core::scenario::Scenario;
+    use dimu_runtime::faults::Detection;
+
+    fn motor() -> Motor {
+        let s = Scenario::default();
+        Motor(MotorController::new(
+            ModulationProfile::from_scenario(&s),
+            s.sample_period_s(),
+        ))
+    }
+
+    fn sample(index: u64, flags: u32) -> SensorSampleMsg {
+        SensorSampleMsg {
+            sample_index: index,
+            encoder_a_rad: 0.3,
+            encoder_b_rad: -0.2,
+            flags,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn bad_encoders_get_the_open_loop_command() {
+        let (mut closed, mut open) = (motor(), motor());
+        let mut expected = motor();
+        let mut c = MotorCommandMsg::default();
+        closed.answer(&sample(5, 0), Findings::default(), &mut c);
+        let loop_command = expected.0.command(5, 0.3, -0.2);
+        assert_eq!(
+            (c.from_sample, c.accel_a_rad_s2),
+            (5, loop_command.accel_a_rad_s2)
+        );
+        let mut checks = Findings::default();
+        checks.insert(Detection::OutOfRange);
+        open.answer(&sample(5, flags::END_OF_RUN), checks, &mut c);
+        let feed_forward = motor().0.open_loop(5);
+        assert_eq!(c.accel_a_rad_s2, feed_forward.accel_a_rad_s2);
+        assert_eq!(
+            c.flags,
+            flags::END_OF_RUN,
+            "only the end of the run is passed on"
+        );
+        let mut suspect = motor();
+        suspect.answer(&sample(5, flags::SUSPECT), Findings::default(), &mut c);
+        assert_eq!(c.accel_b_rad_s2, feed_forward.accel_b_rad_s2);
+        assert_eq!(c.flags, 0);
+    }
+}

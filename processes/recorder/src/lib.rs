@@ -54,7 +54,7 @@ pub fn run() -> ExitCode {
                 WaitOutcome::Ready => _ = inputs.drain(&mut intake, ctx)?,
                 WaitOutcome::Timeout => ctx.poll_control(),
             }
-            ctx.heartbeat(intake.progress(&inputs));
+            ctx.note_progress(intake.progress(&inputs));
             ctx.check_silence(TopicId::Attitude, &mut intake.attitude_monitor);
             if let Some(stop) = intake.end.complete(Instant::now()) {
                 break stop;

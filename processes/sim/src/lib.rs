@@ -117,7 +117,7 @@ pub fn run() -> ExitCode {
                 lost: sim.late_commands(),
                 deadline_misses: 0,
             };
-            ctx.heartbeat(progress);
+            ctx.note_progress(progress);
             ctx.check_silence(TopicId::MotorCommand, &mut monitor);
             if ctx.shutdown_requested() {
                 break;

@@ -35,6 +35,16 @@ impl SampleTiming {
         periods * self.wall_period_ns
     }
 
+    /// `sample_s` seconds of sample time as wall-clock time.
+    pub fn wall_duration(&self, sample_s: f64) -> std::time::Duration {
+        std::time::Duration::from_secs_f64(sample_s / self.time_scale)
+    }
+
+    /// `wall_s` seconds of wall-clock time as sample time, s.
+    pub fn sample_s(&self, wall_s: f64) -> f64 {
+        wall_s * self.time_scale
+    }
+
     /// The sample time of sample `index`, s.
     pub fn sample_time_s(&self, index: u64) -> f64 {
         index as f64 * self.sample_period_s
@@ -55,5 +65,7 @@ mod tests {
         assert_eq!(t.deadline_ns(), 250_000);
         assert_eq!(t.wall_periods_ns(20), 5_000_000);
         assert_eq!(t.sample_time_s(1500), 1.5);
+        assert_eq!(t.wall_duration(2.0), std::time::Duration::from_millis(500));
+        assert_eq!(t.sample_s(0.5), 2.0);
     }
 }

@@ -5,7 +5,7 @@
 //! table ([`markdown_table`]) all read it; nothing else names a process or a topic.
 //!
 //! Adding a topic: a message type in [`crate::messages`] (with its `FaultPayload` and log
-//! encoding) and one row in [`topic_table!`]. Adding a process: its stage,
+//! encoding) and one row in [`crate::topic_table!`]. Adding a process: its stage,
 //! one entry in [`PROCESSES`] (and a variant of [`ProcessId`]) and its binary.
 
 use crate::ipc::registered_type_name;

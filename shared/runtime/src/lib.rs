@@ -6,9 +6,15 @@
 //! * [`rt`]: pinning, `SCHED_FIFO`, `mlockall`, absolute-deadline sleeps; [`platform`]: what
 //!   the machine did meanwhile (the hypervisor's steal).
 //! * [`latency`]: per-stage HdrHistograms and deadline misses.
+//! * [`graph`]: the pipeline's topics and processes, declared once; [`placement`]: where
+//!   each process runs.
 //! * [`faults`]: fault schedules, their injection at a topic's publisher, the input checks.
 //! * [`recorder`]: the run's log, CSV files and summary.
-//! * [`pipeline`]: a process's run context and event loop.
+//! * [`assess`]: after a run, each fault's detection, response and recovery, from the
+//!   launcher's fault log and the recorder's log (above both).
+//! * [`pipeline`]: what every process shares: its run context and event loop, the stage
+//!   runner, its side of faults ([`pipeline::fault_hub`]).
+pub mod assess;
 pub mod faults;
 pub mod graph;
 pub mod ipc;

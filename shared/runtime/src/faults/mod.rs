@@ -1,7 +1,6 @@
 //! Fault injection and detection: what a fault is ([`spec`]), how it acts on a topic at its
 //! publisher ([`inject`]), what a message offers faults and checks ([`payload`]), and what
 //! the flight processes check to find faults ([`detect`]).
-pub mod assess;
 pub mod detect;
 pub mod inject;
 pub mod payload;

@@ -2,7 +2,7 @@
 //! and the launcher's start and shutdown commands.
 
 use super::ProcessArgs;
-use super::faults::{FaultHub, FaultyPublisher};
+use super::fault_hub::{FaultHub, FaultyPublisher};
 use crate::faults::{FaultPayload, Findings, InputMonitor};
 use crate::graph::{ProcessId, Topic, TopicId, control_topic};
 use crate::ipc::{
@@ -253,10 +253,11 @@ impl ProcessContext {
         }
     }
 
-    /// Records one sample's times in `latency`, closes its interval when due, and sends a
-    /// heartbeat with `progress` (its deadline misses taken from `latency`). Returns the
-    /// progress sent.
-    pub fn account(
+    /// The end of one sample's work, in order: this process's slowed-loop faults spend
+    /// their extra time on it, its times go into `latency` (closing the interval when
+    /// due), and [`note_progress`](Self::note_progress) takes `progress` with the deadline
+    /// misses from `latency`. Returns that progress.
+    pub fn end_sample(
         &mut self,
         latency: &mut StageLatency,
         times: StageTimes,
@@ -272,7 +273,7 @@ impl ProcessContext {
             ..progress
         };
         self.progress = progress;
-        self.heartbeat(progress);
+        self.note_progress(progress);
         progress
     }
 
@@ -281,10 +282,11 @@ impl ProcessContext {
         self.publish_state(process_state::READY, Progress::default());
     }
 
-    /// Publishes a RUNNING heartbeat if the last one is older than 100 ms; also reads
-    /// control commands, and applies a `slow_loop` fault on this process. Cheap to call
-    /// every sample.
-    pub fn heartbeat(&mut self, progress: Progress) {
+    /// Notes `progress`: a sample not seen before spends this process's slowed-loop faults
+    /// (every process comes here once per sample), and when the last heartbeat is older
+    /// than 100 ms a RUNNING heartbeat goes out and control and fault commands are read.
+    /// Cheap to call every sample.
+    pub fn note_progress(&mut self, progress: Progress) {
         // Every process calls this once per sample: where a slowed loop spends its time.
         if progress.last_sample_index != self.progress.last_sample_index {
             self.faults
@@ -402,7 +404,7 @@ pub fn serve(
             WaitOutcome::Terminate => return Ok(()),
             WaitOutcome::Timeout => {
                 // Heartbeats go on while the inputs are silent: idle is not hung.
-                ctx.heartbeat(ctx.progress);
+                ctx.note_progress(ctx.progress);
                 ctx.poll_control();
                 // Handlers also run when idle, so time-based decisions (a late input) are
                 // taken even when nothing arrives any more.
@@ -415,7 +417,7 @@ pub fn serve(
                     return Ok(());
                 }
                 // Inputs that produce no output (a process waiting out a gap) still beat.
-                ctx.heartbeat(ctx.progress);
+                ctx.note_progress(ctx.progress);
             }
         }
     }

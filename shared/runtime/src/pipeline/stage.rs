@@ -63,7 +63,7 @@ fn serve_stage<S: Stage>(ctx: &mut ProcessContext, mut stage: S) -> Result<(), B
             let times =
                 StageTimes::for_input(input.header(), receive_ns, work_done_ns, published_ns);
             let next = progress.next(index, inputs.lost_samples());
-            progress = ctx.account(&mut latency, times, next);
+            progress = ctx.end_sample(&mut latency, times, next);
             if input.flags() & flags::END_OF_RUN != 0 {
                 return Ok(Flow::Finished);
             }

@@ -4,12 +4,13 @@
 //! fault events into `faults.json`.
 
 use anyhow::{Context, Result};
-use dimu_runtime::faults::assess::{EventRecord, FaultLog, FaultRecord};
+use dimu_core::timing::SampleTiming;
+use dimu_runtime::assess::{EventRecord, FaultLog, FaultRecord};
 use dimu_runtime::faults::{Detection, FaultKind, FaultSpec, wire};
 use dimu_runtime::graph::{ProcessId, TopicId, control_topic};
 use dimu_runtime::ipc::{IpcNode, TopicPublisher, TopicSubscriber, monotonic_now_ns};
 use dimu_runtime::messages::{FaultCommandMsg, FaultEventMsg, fault_event};
-use dimu_runtime::pipeline::faults::{fault_events_topic, fault_qos};
+use dimu_runtime::pipeline::fault_hub::{fault_events_topic, fault_qos};
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -59,8 +60,7 @@ pub struct FaultDesk {
     faults: Vec<FaultRecord>,
     process_faults: Vec<ProcessFault>,
     log: Vec<EventRecord>,
-    period_s: f64,
-    time_scale: f64,
+    timing: SampleTiming,
     start_ns: u64,
     core_of: Vec<(ProcessId, Option<usize>)>,
 }
@@ -68,8 +68,7 @@ pub struct FaultDesk {
 impl FaultDesk {
     pub fn new(
         node: &IpcNode,
-        period_s: f64,
-        time_scale: f64,
+        timing: SampleTiming,
         core_of: Vec<(ProcessId, Option<usize>)>,
     ) -> Result<FaultDesk> {
         let qos = fault_qos();
@@ -85,8 +84,7 @@ impl FaultDesk {
             faults: Vec::new(),
             process_faults: Vec::new(),
             log: Vec::new(),
-            period_s,
-            time_scale,
+            timing,
             start_ns: 0,
             core_of,
         })
@@ -161,14 +159,14 @@ impl FaultDesk {
                 self.log.push(record);
             }
         }
-        let t = sample_index as f64 * self.period_s;
+        let t = self.timing.sample_time_s(sample_index);
         let mut actions = Vec::new();
         let mut transitions = Vec::new();
         let now = std::time::Instant::now();
-        let time_scale = self.time_scale;
+        let timing = self.timing;
         for f in &mut self.process_faults {
             let start = *f.start_s.get_or_insert(t);
-            let wall_duration = std::time::Duration::from_secs_f64(f.duration_s / time_scale);
+            let wall_duration = timing.wall_duration(f.duration_s);
             let over = t >= start + f.duration_s
                 || f.began
                     .is_some_and(|b| now.duration_since(b) >= wall_duration);
@@ -285,7 +283,7 @@ impl FaultDesk {
             topic: None,
             what,
             sample_index,
-            time_s: sample_index as f64 * self.period_s,
+            time_s: self.timing.sample_time_s(sample_index),
             count: 1,
             wall_s: self.wall_s(monotonic_now_ns()),
         });

@@ -5,7 +5,7 @@
 //! The inputs are the launcher's `faults.json` ([`FaultLog`]) and the recorder's log, read
 //! into a per-sample [`Timeline`] (what was published, against the truth).
 
-use super::spec::FaultSpec;
+use crate::faults::FaultSpec;
 use crate::messages::{AttitudeMsg, EstimateMsg, TruthMsg, flags};
 use crate::recorder::Record;
 use dimu_core::state::STATE_COUNT;
