@@ -1,16 +1,22 @@
-//! The generic runner of a stage that answers each sample of one input topic with one sample
-//! of one output topic (acquisition, motor, filter), in the spirit of copper-rs's tasks: the
-//! stage holds only its domain decision ([`Stage::answer`]); the runner owns subscribing,
-//! the input checks and their reports, latency stamps, accounting and heartbeats, the end of
-//! the run and the silence checks.
+//! The generic runners of the pipeline's stages, in the spirit of copper-rs's tasks: a stage
+//! holds only its domain decision; its runner owns subscribing, the input checks and their
+//! reports, latency stamps, accounting and heartbeats, the end of the run and the silence
+//! checks. Three shapes:
+//!
+//! * [`Stage`]: answers each sample of one input with one output (acquisition, motor, filter);
+//! * [`JoinStage`]: joins two inputs and answers when it can (attitude);
+//! * [`PacedSource`]: paced by the sample clock, waits for its command and produces the
+//!   sample (the sim, the hardware's stand-in).
 
 use super::context::{Flow, ProcessContext, Progress, run_process, serve};
 use crate::faults::{FaultPayload, Findings};
 use crate::graph::{ProcessId, Topic};
-use crate::ipc::{BoxError, Message, monotonic_now_ns};
+use crate::ipc::{BoxError, Message, Waiter, WakeMode, monotonic_now_ns};
 use crate::latency::StageTimes;
 use crate::messages::{DataMessage, flags};
+use crate::rt::sleep_until_ns;
 use std::process::ExitCode;
+use std::time::Duration;
 
 /// A process that answers every input sample with one output sample.
 pub trait Stage {
@@ -71,6 +77,197 @@ fn serve_stage<S: Stage>(ctx: &mut ProcessContext, mut stage: S) -> Result<(), B
         ctx.check_silence(S::INPUT.id, &mut monitor);
         Ok(Flow::Continue)
     })?;
+    ctx.write_latency(&latency);
+    ctx.finish(progress);
+    Ok(())
+}
+
+/// A process that joins two inputs and answers whenever it can, with any number of outputs
+/// per wake-up (the attitude: a sensor sample and the estimate the filter made of it).
+pub trait JoinStage {
+    type First: FaultPayload;
+    type Second: FaultPayload;
+    type Output: FaultPayload;
+    const PROCESS: ProcessId;
+    const FIRST: Topic<Self::First>;
+    const SECOND: Topic<Self::Second>;
+    const OUTPUT: Topic<Self::Output>;
+
+    /// Takes one message of the first input, with what the input checks found on it.
+    fn take_first(&mut self, message: &Self::First, checks: Findings);
+    /// Takes one message of the second input; returns the findings to report on it (the
+    /// checks', with what the stage itself found).
+    fn take_second(&mut self, message: &Self::Second, checks: Findings) -> Findings;
+    /// The next output due at `now_ns` (monotonic ns), if any.
+    fn next_output(&mut self, now_ns: u64) -> Option<Self::Output>;
+    /// Outputs made so far without their second input (counted with the inputs' losses).
+    fn degraded(&self) -> u64;
+}
+
+/// Runs a join stage as its process, as [`run_stage`] does a [`Stage`].
+pub fn run_join_stage<S: JoinStage>(
+    make: impl FnOnce(&ProcessContext) -> Result<S, BoxError>,
+) -> ExitCode {
+    run_process(S::PROCESS, |ctx| {
+        let stage = make(ctx)?;
+        serve_join_stage(ctx, stage)
+    })
+}
+
+fn serve_join_stage<S: JoinStage>(ctx: &mut ProcessContext, mut stage: S) -> Result<(), BoxError> {
+    let first = ctx.subscriber(S::FIRST)?;
+    let second = ctx.subscriber(S::SECOND)?;
+    let mut outputs = ctx.fault_publisher(S::OUTPUT)?;
+    let mut first_monitor = ctx.monitor(true);
+    let mut second_monitor = ctx.monitor(true);
+    let mut latency = ctx.stage_latency();
+    let mut progress = Progress::default();
+    ctx.ready();
+    serve(ctx, &[&first, &second], |ctx| {
+        while let Some(m) = first.try_take()? {
+            let checks = first_monitor.observe(&m, monotonic_now_ns());
+            ctx.report(Some(S::FIRST.id), checks, m.sample_index());
+            stage.take_first(&m, checks);
+        }
+        // The second input's publish time stands for the outputs' input (the one waited for).
+        let mut last_second_publish_ns = 0;
+        while let Some(m) = second.try_take()? {
+            last_second_publish_ns = m.header().publish_time_ns;
+            let checks = second_monitor.observe(&m, monotonic_now_ns());
+            let found = stage.take_second(&m, checks);
+            ctx.report(Some(S::SECOND.id), found, m.sample_index());
+        }
+        let receive_ns = monotonic_now_ns();
+        while let Some(out) = stage.next_output(receive_ns) {
+            let work_done_ns = monotonic_now_ns();
+            let published_ns = outputs.publish(out)?;
+            let times = StageTimes {
+                input_publish_ns: (last_second_publish_ns > 0).then_some(last_second_publish_ns),
+                receive_ns,
+                work_done_ns,
+                sample_time_ns: out.header().sample_time_ns,
+                output_publish_ns: published_ns,
+            };
+            let lost = first.lost_samples() + second.lost_samples() + stage.degraded();
+            let next = progress.next(out.sample_index(), lost);
+            progress = ctx.end_sample(&mut latency, times, next);
+            if out.flags() & flags::END_OF_RUN != 0 {
+                return Ok(Flow::Finished);
+            }
+        }
+        ctx.check_silence(S::FIRST.id, &mut first_monitor);
+        ctx.check_silence(S::SECOND.id, &mut second_monitor);
+        Ok(Flow::Continue)
+    })?;
+    ctx.write_latency(&latency);
+    ctx.finish(progress);
+    Ok(())
+}
+
+/// A process paced by the sample clock (the hardware, or its stand-in): at each sample's
+/// absolute deadline it waits, as long as it says, for the command that sample needs, then
+/// produces the sample and its reference (the truth).
+pub trait PacedSource {
+    type Command: FaultPayload;
+    type Output: FaultPayload;
+    type Reference: Message;
+    const PROCESS: ProcessId;
+    const COMMANDS: Topic<Self::Command>;
+    const OUTPUT: Topic<Self::Output>;
+    const REFERENCE: Topic<Self::Reference>;
+
+    /// The index of the run's last sample.
+    fn last_index(&self) -> u64;
+    /// Takes one command, with what the input checks found on it.
+    fn take_command(&mut self, command: &Self::Command, checks: Findings);
+    /// Whether the command the next sample needs is in.
+    fn has_due_command(&self) -> bool;
+    /// How long past the sample's deadline to wait for its command, wall-clock ns
+    /// (`period_ns`: one sample period).
+    fn command_patience_ns(&self, period_ns: u64) -> u64;
+    /// The waiting is over (`command_in`: whether the command came).
+    fn command_wait_over(&mut self, command_in: bool);
+    /// Produces the next sample (flagged the run's last when `last`) and its reference,
+    /// both stamped with `deadline_ns`; `None` when the source has run out.
+    fn produce(&mut self, deadline_ns: u64, last: bool) -> Option<(Self::Output, Self::Reference)>;
+    /// Commands that came too late so far (the heartbeat's losses).
+    fn late_commands(&self) -> u64;
+}
+
+/// Runs a paced source as its process: waits for the launcher's START, then paces the run.
+pub fn run_paced_source<S: PacedSource>(
+    make: impl FnOnce(&ProcessContext) -> Result<S, BoxError>,
+) -> ExitCode {
+    run_process(S::PROCESS, |ctx| {
+        let source = make(ctx)?;
+        serve_paced_source(ctx, source)
+    })
+}
+
+fn serve_paced_source<S: PacedSource>(
+    ctx: &mut ProcessContext,
+    mut source: S,
+) -> Result<(), BoxError> {
+    let mut outputs = ctx.fault_publisher(S::OUTPUT)?;
+    let mut references = ctx.publisher(S::REFERENCE)?;
+    let commands = ctx.subscriber(S::COMMANDS)?;
+    let mut monitor = ctx.monitor(false);
+    let node = std::rc::Rc::clone(&ctx.node);
+    let waiter = Waiter::new(&node, WakeMode::Event)?;
+    let command_wait = waiter.attach(&[&commands])?;
+    let mut latency = ctx.stage_latency();
+    ctx.ready();
+    let Some(start_ns) = ctx.wait_for_start() else {
+        return Ok(());
+    };
+    let period_ns = ctx.timing.wall_period_ns;
+    let last_index = source.last_index();
+    let mut progress = Progress::default();
+    for index in 0..=last_index {
+        let deadline_ns = start_ns + index * period_ns;
+        sleep_until_ns(deadline_ns);
+        let woke_ns = monotonic_now_ns();
+        let patience_ns = woke_ns + source.command_patience_ns(period_ns);
+        loop {
+            while let Some(c) = commands.try_take()? {
+                let checks = monitor.observe(&c, monotonic_now_ns());
+                ctx.report(Some(S::COMMANDS.id), checks, index);
+                source.take_command(&c, checks);
+            }
+            let now_ns = monotonic_now_ns();
+            if source.has_due_command() || now_ns >= patience_ns {
+                source.command_wait_over(source.has_due_command());
+                break;
+            }
+            // Sleep on the command topic: its publisher may share this core.
+            let _ = command_wait.wait(Duration::from_nanos(patience_ns - now_ns))?;
+        }
+        let Some((output, reference)) = source.produce(deadline_ns, index == last_index) else {
+            break;
+        };
+        let work_done_ns = monotonic_now_ns();
+        let published_ns = outputs.publish(output)?;
+        references.publish(reference)?;
+        latency.record(StageTimes {
+            input_publish_ns: None,
+            receive_ns: woke_ns,
+            work_done_ns,
+            sample_time_ns: deadline_ns,
+            output_publish_ns: published_ns,
+        });
+        latency.end_interval_if_due(published_ns);
+        progress = Progress {
+            samples: index + 1,
+            last_sample_index: index,
+            lost: source.late_commands(),
+            deadline_misses: 0,
+        };
+        ctx.note_progress(progress);
+        ctx.check_silence(S::COMMANDS.id, &mut monitor);
+        if ctx.shutdown_requested() {
+            break;
+        }
+    }
     ctx.write_latency(&latency);
     ctx.finish(progress);
     Ok(())
