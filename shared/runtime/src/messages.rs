@@ -25,6 +25,7 @@ pub trait DataMessage: Message + Copy {
     fn sample_index(&self) -> u64;
     /// Its [`flags`] bits.
     fn flags(&self) -> u32;
+    fn set_flags(&mut self, flags: u32);
 }
 
 macro_rules! data_message {
@@ -32,6 +33,7 @@ macro_rules! data_message {
         impl DataMessage for $t {
             fn sample_index(&self) -> u64 { self.sample_index }
             fn flags(&self) -> u32 { self.flags }
+            fn set_flags(&mut self, flags: u32) { self.flags = flags }
         }
     )*};
 }
@@ -50,6 +52,9 @@ impl DataMessage for MotorCommandMsg {
     }
     fn flags(&self) -> u32 {
         self.flags
+    }
+    fn set_flags(&mut self, flags: u32) {
+        self.flags = flags;
     }
 }
 

@@ -64,43 +64,24 @@ impl EndOfRun {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::messages::{
-        AttitudeMsg, DeviceFrame, EstimateMsg, MotorCommandMsg, SensorSampleMsg, TruthMsg,
-        flags::END_OF_RUN,
-    };
+    use crate::messages::{AttitudeMsg, flags::END_OF_RUN};
 
     #[test]
     fn needs_the_attitude_end_then_all_topics_or_the_grace_time() {
         let t0 = Instant::now();
         let mut end = EndOfRun::new(Duration::from_secs(2));
-        let others: [Record; 5] = [
-            DeviceFrame {
-                flags: END_OF_RUN,
-                ..Default::default()
-            }
-            .into(),
-            TruthMsg {
-                flags: END_OF_RUN,
-                ..Default::default()
-            }
-            .into(),
-            SensorSampleMsg {
-                flags: END_OF_RUN,
-                ..Default::default()
-            }
-            .into(),
-            EstimateMsg {
-                flags: END_OF_RUN,
-                ..Default::default()
-            }
-            .into(),
-            MotorCommandMsg {
-                flags: END_OF_RUN,
-                ..Default::default()
-            }
-            .into(),
-        ];
-        for r in &others[..4] {
+        // Every topic but the attitude, each with its end-of-run flag (zeroed messages).
+        let others: Vec<Record> = TopicId::ALL
+            .into_iter()
+            .filter(|k| *k != TopicId::Attitude)
+            .map(|k| {
+                let mut r = Record::decode(k, &vec![0; k.size()]).expect("a zeroed message");
+                r.set_flags(END_OF_RUN);
+                r
+            })
+            .collect();
+        let (last, first) = others.split_last().expect("topics besides the attitude");
+        for r in first {
             end.observe(r, t0);
         }
         assert_eq!(
@@ -122,13 +103,13 @@ mod tests {
             .into(),
             t0,
         );
-        assert!(end.seen(TopicId::Attitude) && !end.seen(TopicId::MotorCommand));
+        assert!(end.seen(TopicId::Attitude) && !end.seen(last.kind()));
         assert_eq!(end.complete(t0 + Duration::from_millis(1999)), None);
         assert_eq!(
             end.complete(t0 + Duration::from_secs(2)),
             Some(StopReason::EndOfRunTimeout)
         );
-        end.observe(&others[4], t0 + Duration::from_secs(1));
+        end.observe(last, t0 + Duration::from_secs(1));
         assert_eq!(
             end.complete(t0 + Duration::from_secs(1)),
             Some(StopReason::EndOfRun)

@@ -53,6 +53,10 @@ macro_rules! declare_records {
                 match self { $( Record::$id(m) => m.flags(), )* }
             }
 
+            pub fn set_flags(&mut self, flags: u32) {
+                match self { $( Record::$id(m) => m.set_flags(flags), )* }
+            }
+
             /// The sample the message belongs to (a motor command's `from_sample`).
             pub fn sample_index(&self) -> u64 {
                 match self { $( Record::$id(m) => m.sample_index(), )* }

@@ -89,7 +89,8 @@ impl RunRecorder {
                     .write(|line| motor_command_line(line, m))?;
                 None
             }
-            Record::DeviceFrame(_) => None,
+            // Recorded in the log only: no CSV of their own.
+            _ => None,
         };
         if let Some(row) = row
             && is_recorded(&row, self.options.decimation)
