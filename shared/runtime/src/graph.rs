@@ -270,6 +270,24 @@ const fn on(core: usize, fifo_priority: i32) -> DefaultPlacement {
 
 use TopicId as T;
 
+/// What a row of [`PROCESSES`] does not say: a restartable flight process with no deadline,
+/// no resumable state and the flight heartbeat patience.
+const FLIGHT: ProcessSpec = ProcessSpec {
+    id: ProcessId::Recorder,
+    name: "",
+    inputs: &[],
+    outputs: &[],
+    stage: None,
+    has_deadline: false,
+    flight: true,
+    clock: false,
+    completes_run: false,
+    restartable: true,
+    resumes: false,
+    heartbeat_patience: FLIGHT_PATIENCE,
+    default_placement: on(0, 0),
+};
+
 /// Every process, in start order. Default placement: an onboard computer's two cores, the
 /// hardware side (sim, acquisition, motor) and the recorder on core 0, the estimation
 /// (filter, attitude) on core 1, so that a fault on the hardware side cannot starve the
@@ -281,18 +299,14 @@ pub const PROCESSES: [ProcessSpec; 6] = [
         id: ProcessId::Recorder,
         name: "recorder",
         inputs: &T::ALL,
-        outputs: &[],
         stage: None,
-        has_deadline: false,
         flight: false,
-        clock: false,
         completes_run: true,
-        restartable: true,
-        resumes: false,
         // It runs at the normal priority and flushes its files at the end: it may be
         // starved or busy for longer without being hung.
         heartbeat_patience: Duration::from_secs(5),
         default_placement: on(0, 0),
+        ..FLIGHT
     },
     ProcessSpec {
         id: ProcessId::Attitude,
@@ -300,14 +314,8 @@ pub const PROCESSES: [ProcessSpec; 6] = [
         inputs: &[T::SensorSample, T::Estimate],
         outputs: &[T::Attitude],
         stage: Some("attitude"),
-        has_deadline: false,
-        flight: true,
-        clock: false,
-        completes_run: false,
-        restartable: true,
-        resumes: false,
-        heartbeat_patience: FLIGHT_PATIENCE,
         default_placement: on(1, 65),
+        ..FLIGHT
     },
     ProcessSpec {
         id: ProcessId::Filter,
@@ -316,13 +324,9 @@ pub const PROCESSES: [ProcessSpec; 6] = [
         outputs: &[T::Estimate],
         stage: Some("estimate"),
         has_deadline: true,
-        flight: true,
-        clock: false,
-        completes_run: false,
-        restartable: true,
         resumes: true,
-        heartbeat_patience: FLIGHT_PATIENCE,
         default_placement: on(1, 70),
+        ..FLIGHT
     },
     ProcessSpec {
         id: ProcessId::Motor,
@@ -330,14 +334,8 @@ pub const PROCESSES: [ProcessSpec; 6] = [
         inputs: &[T::SensorSample],
         outputs: &[T::MotorCommand],
         stage: Some("command"),
-        has_deadline: false,
-        flight: true,
-        clock: false,
-        completes_run: false,
-        restartable: true,
-        resumes: false,
-        heartbeat_patience: FLIGHT_PATIENCE,
         default_placement: on(0, 70),
+        ..FLIGHT
     },
     ProcessSpec {
         id: ProcessId::Acquisition,
@@ -345,14 +343,8 @@ pub const PROCESSES: [ProcessSpec; 6] = [
         inputs: &[T::DeviceFrame],
         outputs: &[T::SensorSample],
         stage: Some("sample"),
-        has_deadline: false,
-        flight: true,
-        clock: false,
-        completes_run: false,
-        restartable: true,
-        resumes: false,
-        heartbeat_patience: FLIGHT_PATIENCE,
         default_placement: on(0, 75),
+        ..FLIGHT
     },
     ProcessSpec {
         id: ProcessId::Sim,
@@ -360,14 +352,10 @@ pub const PROCESSES: [ProcessSpec; 6] = [
         inputs: &[T::MotorCommand],
         outputs: &[T::DeviceFrame, T::Truth],
         stage: Some("frame"),
-        has_deadline: false,
-        flight: true,
         clock: true,
-        completes_run: false,
         restartable: false,
-        resumes: false,
-        heartbeat_patience: FLIGHT_PATIENCE,
         default_placement: on(0, 80),
+        ..FLIGHT
     },
 ];
 
