@@ -4,7 +4,7 @@
 //! sample it answers).
 
 use dimu_core::motor::MotorCommand;
-use dimu_core::simulator::Simulator;
+use dimu_core::simulator::{Simulator, TruthSample};
 use dimu_runtime::faults::Findings;
 use dimu_runtime::graph::{self, ProcessId};
 use dimu_runtime::messages::{DeviceFrame, MotorCommandMsg, TruthMsg, flags};
@@ -24,6 +24,7 @@ pub fn run() -> ExitCode {
             last_index: ctx.scenario.sample_count() as u64,
             lockstep: ctx.scenario.pipeline.lockstep,
             last_was_late: false,
+            truth: None,
         })
     })
 }
@@ -33,6 +34,9 @@ pub struct Sim {
     last_index: u64,
     lockstep: bool,
     last_was_late: bool,
+    /// The truth of the sample last produced (with its flags and deadline), made into its
+    /// message only after the frame went out.
+    truth: Option<(TruthSample, u32, u64)>,
 }
 
 impl PacedSource for Sim {
@@ -83,7 +87,7 @@ impl PacedSource for Sim {
         self.last_was_late = !command_in;
     }
 
-    fn produce(&mut self, deadline_ns: u64, last: bool) -> Option<(DeviceFrame, TruthMsg)> {
+    fn produce(&mut self, deadline_ns: u64, last: bool) -> Option<DeviceFrame> {
         let (sample, truth) = self.sim.next_sample()?;
         let end = if last { flags::END_OF_RUN } else { 0 };
         let mut frame = DeviceFrame {
@@ -97,9 +101,17 @@ impl PacedSource for Sim {
             ..Default::default()
         };
         frame.header.sample_time_ns = deadline_ns;
-        let mut truth = truth_to_message(&truth, self.sim.late_commands(), end);
-        truth.header.sample_time_ns = deadline_ns;
-        Some((frame, truth))
+        self.truth = Some((truth, end, deadline_ns));
+        Some(frame)
+    }
+
+    fn reference(&mut self) -> TruthMsg {
+        let Some((truth, end, deadline_ns)) = self.truth.take() else {
+            return TruthMsg::default();
+        };
+        let mut message = truth_to_message(&truth, self.sim.late_commands(), end);
+        message.header.sample_time_ns = deadline_ns;
+        message
     }
 
     fn late_commands(&self) -> u64 {

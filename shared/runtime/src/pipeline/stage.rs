@@ -187,9 +187,12 @@ pub trait PacedSource {
     fn command_patience_ns(&self, period_ns: u64) -> u64;
     /// The waiting is over (`command_in`: whether the command came).
     fn command_wait_over(&mut self, command_in: bool);
-    /// Produces the next sample (flagged the run's last when `last`) and its reference,
-    /// both stamped with `deadline_ns`; `None` when the source has run out.
-    fn produce(&mut self, deadline_ns: u64, last: bool) -> Option<(Self::Output, Self::Reference)>;
+    /// Produces the next sample (flagged the run's last when `last`), stamped with
+    /// `deadline_ns`; `None` when the source has run out.
+    fn produce(&mut self, deadline_ns: u64, last: bool) -> Option<Self::Output>;
+    /// The reference of the sample just produced; asked for after the sample went out, so
+    /// that it costs the sample's consumers nothing.
+    fn reference(&mut self) -> Self::Reference;
     /// Commands that came too late so far (the heartbeat's losses).
     fn late_commands(&self) -> u64;
 }
@@ -242,12 +245,12 @@ fn serve_paced_source<S: PacedSource>(
             // Sleep on the command topic: its publisher may share this core.
             let _ = command_wait.wait(Duration::from_nanos(patience_ns - now_ns))?;
         }
-        let Some((output, reference)) = source.produce(deadline_ns, index == last_index) else {
+        let Some(output) = source.produce(deadline_ns, index == last_index) else {
             break;
         };
         let work_done_ns = monotonic_now_ns();
         let published_ns = outputs.publish(output)?;
-        references.publish(reference)?;
+        references.publish(source.reference())?;
         latency.record(StageTimes {
             input_publish_ns: None,
             receive_ns: woke_ns,
