@@ -5,6 +5,7 @@ use crate::common::{ScenarioArgs, num, progress, table};
 use crate::estimates_plot::plot_estimate_errors;
 use crate::plot::{Series, lines};
 use anyhow::{Context, Result};
+use dimu_core::fingerprint::{FINGERPRINT_SEED, chain_fingerprint};
 use dimu_core::offline::OfflineRun;
 use dimu_core::state::{STATE_COUNT, STATES};
 use serde_json::json;
@@ -41,8 +42,10 @@ pub fn run(args: &ScenarioArgs) -> Result<()> {
     let mut final_truth = [0.0; STATE_COUNT];
     let mut final_attitude = (0.0, 0.0);
     let mut refusals = Vec::new();
+    let mut fingerprint = FINGERPRINT_SEED;
     let started = Instant::now();
     while let Some(step) = run.next_step() {
+        fingerprint = chain_fingerprint(fingerprint, step.filter.state().as_slice());
         let index = step.sample.index as usize;
         if let Err(refusal) = step.report {
             refusals.push(refusal.to_string());
@@ -107,6 +110,8 @@ pub fn run(args: &ScenarioArgs) -> Result<()> {
     )?;
 
     let counters = run.filter().counters();
+    let alignment = *run.aligner().counters();
+    let fingerprint = format!("{fingerprint:016x}");
     let inside_3_sigma = (2..STATE_COUNT)
         .filter(|&i| (final_estimate[i] - final_truth[i]).abs() <= 3.0 * final_sigma[i])
         .count();
@@ -130,6 +135,15 @@ pub fn run(args: &ScenarioArgs) -> Result<()> {
             "samples_gated": counters.gated,
             "samples_reanchored": counters.reanchored,
             "samples_refused": counters.refused,
+            "estimate_fingerprint": fingerprint,
+            "alignment": {
+                "samples": alignment.samples,
+                "flagged": alignment.flagged,
+                "missing": {"imu_a": alignment.missing[0], "imu_b": alignment.missing[1], "encoder_a": alignment.missing[2], "encoder_b": alignment.missing[3]},
+                "future_timestamps": alignment.future_timestamps,
+                "implausible_timestamps": alignment.implausible_timestamps,
+                "max_age_s": alignment.max_age_s,
+            },
             "files": {"csv": csv_path, "estimate_errors_svg": envelope_path, "attitude_svg": attitude_path},
         });
         println!("{}", serde_json::to_string_pretty(&out)?);
@@ -177,6 +191,20 @@ pub fn run(args: &ScenarioArgs) -> Result<()> {
         "Samples: {} updated, {} gated, {} re-anchored, {} refused. Run took {:.3} s.",
         counters.updated, counters.gated, counters.reanchored, counters.refused, elapsed_s
     );
+    if alignment.flagged + alignment.future_timestamps + alignment.implausible_timestamps > 0 {
+        println!(
+            "Acquisition: {} samples flagged for missing readings (IMU A {}, IMU B {}, encoder A {}, encoder B {}); {} readings refused for a future timestamp, {} for one off their clock; samples made up to {:.3} ms after their interval.",
+            alignment.flagged,
+            alignment.missing[0],
+            alignment.missing[1],
+            alignment.missing[2],
+            alignment.missing[3],
+            alignment.future_timestamps,
+            alignment.implausible_timestamps,
+            alignment.max_age_s * 1e3
+        );
+    }
+    println!("Estimate fingerprint: {fingerprint}.");
     for r in refusals.iter().take(5) {
         println!("  refused: {r}");
     }

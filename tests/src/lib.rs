@@ -42,8 +42,24 @@ pub fn fresh_dir(test: &str) -> PathBuf {
 
 /// The default scenario with `overrides`, written to `dir/scenario.toml`.
 pub fn write_scenario(dir: &Path, overrides: &[&str]) -> (PathBuf, Scenario) {
+    write_scenario_from(None, dir, overrides)
+}
+
+/// The repository's scenario file `name` (in `shared/scenarios/`).
+pub fn shipped_scenario(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/scenarios")
+        .join(name)
+}
+
+/// As [`write_scenario`], from the scenario file `base` (the embedded default if None).
+pub fn write_scenario_from(
+    base: Option<&Path>,
+    dir: &Path,
+    overrides: &[&str],
+) -> (PathBuf, Scenario) {
     let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
-    let scenario = Scenario::load(None, &overrides).expect("valid test scenario");
+    let scenario = Scenario::load(base, &overrides).expect("valid test scenario");
     let path = dir.join("scenario.toml");
     std::fs::write(&path, scenario.to_toml_string()).expect("writing the scenario");
     (path, scenario)

@@ -158,6 +158,37 @@ fn short_run_matches_the_offline_run_bit_for_bit() {
     no_leftovers(&out, &summary);
 }
 
+/// The asynchronous devices (each on its own clock, stamped with jitter, late, some lost)
+/// go through the same alignment in the acquisition process as offline: in lockstep the
+/// estimates are the offline run's bit for bit.
+#[test]
+fn an_asynchronous_run_matches_the_offline_run_bit_for_bit() {
+    let _one = exclusive();
+    let dir = fresh_dir("async_bitwise");
+    let (scenario, _) =
+        write_scenario_from(Some(&shipped_scenario("async.toml")), &dir, &SHORT_RUN);
+    let out = dir.join("run");
+    let output = wait_with_limit(start_run(&scenario, &out), LIMIT);
+    assert!(
+        output.status.success(),
+        "dimu run failed: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let summary = read_json(&out.join("summary.json"));
+    assert_eq!(summary["ending"], "completed");
+    assert_eq!(
+        summary["any_sample_dropped"], false,
+        "lockstep loses nothing: {summary}"
+    );
+    assert_eq!(
+        summary["identical_to_offline"], true,
+        "estimates differ from the offline run"
+    );
+    assert_eq!(summary["recorder"]["estimates"].as_u64(), Some(10_001));
+    assert_compensation_helps(&summary);
+    no_leftovers(&out, &summary);
+}
+
 #[test]
 fn sigterm_mid_run_shuts_down_cleanly_and_keeps_the_record() {
     let _one = exclusive();

@@ -3,6 +3,7 @@
 //! periods late, or is rejected (implausible, stuck, or a jump its covariance forbids), it
 //! goes on with the last good estimate and flags itself degraded.
 
+use dimu_core::devices::align::DeviceSet;
 use dimu_runtime::faults::{Detection, Findings, estimate_jumped};
 use dimu_runtime::graph::{self, ProcessId};
 use dimu_runtime::messages::{AttitudeMsg, EstimateMsg, SensorSampleMsg, flags};
@@ -46,8 +47,11 @@ impl JoinStage for Attitude {
     const OUTPUT: graph::Topic<AttitudeMsg> = graph::ATTITUDE;
 
     /// Pairing by index over the nominal period: only the values matter here.
+    /// A sample is integrated unless its values are unusable or a part the attitude reads
+    /// (IMU B, encoder B) is missing; then the rate is held.
     fn take_first(&mut self, sample: &SensorSampleMsg, checks: Findings) {
-        if checks.values_usable() {
+        let needs = DeviceSet::ATTITUDE_NEEDS.0 as u32;
+        if checks.values_usable() && sample.missing_devices & needs == 0 {
             self.task.on_sample(sample);
         } else {
             self.task.on_unusable_sample(sample);

@@ -2,7 +2,6 @@
 //! modulation profile. A sample whose encoders cannot be used gets the open-loop
 //! feed-forward command, so the platforms keep following the profile.
 
-use dimu_core::motion::ModulationProfile;
 use dimu_core::motor::MotorController;
 use dimu_runtime::faults::Findings;
 use dimu_runtime::graph::{self, ProcessId};
@@ -12,12 +11,7 @@ use std::process::ExitCode;
 
 /// The process body; `main` of the `dimu-motor` binary and of `dimu process motor`.
 pub fn run() -> ExitCode {
-    run_stage(|ctx| {
-        Ok(Motor(MotorController::new(
-            ModulationProfile::from_scenario(&ctx.scenario),
-            ctx.timing.sample_period_s,
-        )))
-    })
+    run_stage(|ctx| Ok(Motor(MotorController::from_scenario(&ctx.scenario))))
 }
 
 pub struct Motor(MotorController);
@@ -64,10 +58,7 @@ mod tests {
 
     fn motor() -> Motor {
         let s = Scenario::default();
-        Motor(MotorController::new(
-            ModulationProfile::from_scenario(&s),
-            s.sample_period_s(),
-        ))
+        Motor(MotorController::from_scenario(&s))
     }
 
     fn sample(index: u64, flags: u32) -> SensorSampleMsg {

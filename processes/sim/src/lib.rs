@@ -1,14 +1,15 @@
-//! `sim`: the hardware stand-in. Paced by absolute deadlines, it produces one device frame
-//! per sample period (both triads and encoders, with their error models) and the truth,
-//! and drives both platforms with the motor's commands (each acts one sample after the
-//! sample it answers).
+//! `sim`: the hardware stand-in. Paced by absolute deadlines, once per period of IMU B (the
+//! master) it hands over the device frame (what each device delivered by then, on its own
+//! clock, with its error models) and the truth, and drives both platforms with the motor's
+//! commands (each acts one period after the acquisition made the sample it answers).
 
+use dimu_core::devices::DeviceReading;
 use dimu_core::motor::MotorCommand;
-use dimu_core::simulator::{Simulator, TruthSample};
+use dimu_core::simulator::{MAX_READINGS_PER_TICK, Simulator, TruthSample};
 use dimu_runtime::faults::Findings;
 use dimu_runtime::graph::{self, ProcessId};
 use dimu_runtime::messages::{DeviceFrame, MotorCommandMsg, TruthMsg, flags};
-use dimu_runtime::pipeline::convert::truth_to_message;
+use dimu_runtime::pipeline::convert::{fill_frame, truth_to_message};
 use dimu_runtime::pipeline::stage::{PacedSource, run_paced_source};
 use std::process::ExitCode;
 
@@ -19,9 +20,11 @@ const LOCKSTEP_PATIENCE_NS: u64 = 200_000_000;
 /// The process body; `main` of the `dimu-sim` binary and of `dimu process sim`.
 pub fn run() -> ExitCode {
     run_paced_source(|ctx| {
+        let sim = Simulator::new(&ctx.scenario);
         Ok(Sim {
-            sim: Simulator::new(&ctx.scenario),
-            last_index: ctx.scenario.sample_count() as u64,
+            last_index: sim.tick_count() - 1,
+            sim,
+            readings: Vec::with_capacity(MAX_READINGS_PER_TICK),
             lockstep: ctx.scenario.pipeline.lockstep,
             last_was_late: false,
             truth: None,
@@ -31,6 +34,8 @@ pub fn run() -> ExitCode {
 
 pub struct Sim {
     sim: Simulator,
+    /// The readings of the tick under way (preallocated).
+    readings: Vec<DeviceReading>,
     last_index: u64,
     lockstep: bool,
     last_was_late: bool,
@@ -88,18 +93,15 @@ impl PacedSource for Sim {
     }
 
     fn produce(&mut self, deadline_ns: u64, last: bool) -> Option<DeviceFrame> {
-        let (sample, truth) = self.sim.next_sample()?;
+        let truth = self.sim.next_tick(&mut self.readings)?;
         let end = if last { flags::END_OF_RUN } else { 0 };
         let mut frame = DeviceFrame {
-            sample_index: sample.index,
-            time_s: sample.time_s,
-            gyro_a_rad_s: sample.gyro_a_rad_s.into(),
-            gyro_b_rad_s: sample.gyro_b_rad_s.into(),
-            encoder_a_rad: sample.encoder_a_rad,
-            encoder_b_rad: sample.encoder_b_rad,
+            sample_index: truth.index,
+            time_s: truth.time_s,
             flags: end,
             ..Default::default()
         };
+        fill_frame(&mut frame, &self.readings);
         frame.header.sample_time_ns = deadline_ns;
         self.truth = Some((truth, end, deadline_ns));
         Some(frame)

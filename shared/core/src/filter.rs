@@ -32,8 +32,8 @@ use crate::frames::{
     rotation_x_derivative,
 };
 use crate::regressor::RatePredictor;
+use crate::sample::SensorSample;
 use crate::scenario::Scenario;
-use crate::simulator::SensorSample;
 use crate::state::*;
 use crate::units::*;
 use nalgebra::{Matrix3, SMatrix, SVector};
@@ -135,6 +135,12 @@ impl FilterSettings {
     #[doc(hidden)]
     pub fn gated(&self, nis: f64) -> bool {
         self.gate_nis > 0.0 && nis > self.gate_nis
+    }
+
+    /// The noise variances of a sample's two encoder angles, rad^2.
+    pub fn reading_variances_rad2(&self, s: &SensorSample) -> [f64; 2] {
+        s.encoder_variance_scale
+            .map(|scale| self.encoder_variance_rad2 * scale)
     }
 
     /// Refuses encoder angles that are not finite or beyond the platform's travel.
@@ -323,6 +329,8 @@ struct LastSample {
     time_s: f64,
     encoder_a_rad: f64,
     encoder_b_rad: f64,
+    /// The encoder angles' noise variances (A, B), rad^2.
+    encoder_variance_rad2: [f64; 2],
 }
 
 impl ModulationFilter {
@@ -424,6 +432,9 @@ pub struct StepModel {
     /// (`dC_pA^b/dphi J_A` and `-dC_pB^b/dphi J_B`, with the predicted rates).
     pub alpha: Vec3,
     pub beta: Vec3,
+    /// Noise variance of each midpoint angle (A, B): a quarter of the sum of its two
+    /// readings' variances, rad^2.
+    pub midpoint_variance_rad2: [f64; 2],
     /// Closed form of Q on the platform angles (rows and columns 0-1).
     pub q_phi: Matrix3<f64>,
     /// Closed form of R.
@@ -450,9 +461,9 @@ pub enum Applied {
 pub trait StepAlgebra {
     /// The current state estimate.
     fn state(&self) -> Cow<'_, StateVector>;
-    /// Sets the platform angles to the encoder angles, with variance `variance` each and
-    /// no correlation to anything; keeps the error states and their covariance.
-    fn anchor(&mut self, encoder_a_rad: f64, encoder_b_rad: f64, variance: f64);
+    /// Sets the platform angles to the encoder angles, with variances `variance_rad2` (A, B)
+    /// and no correlation to anything; keeps the error states and their covariance.
+    fn anchor(&mut self, encoder_a_rad: f64, encoder_b_rad: f64, variance_rad2: [f64; 2]);
     /// The measurement update (skipped when the gate refuses the innovation) and the
     /// prediction of one step, including the bias drift `settings.bias_variance_rate_rad2_s3
     /// * model.dt` on the six bias states. Leaves the covariance as computed: the sequencer
@@ -586,6 +597,7 @@ impl StepSequencer {
             time_s: sample.time_s,
             encoder_a_rad: sample.encoder_a_rad,
             encoder_b_rad: sample.encoder_b_rad,
+            encoder_variance_rad2: self.settings.reading_variances_rad2(sample),
         });
         Ok(StepReport {
             index,
@@ -604,7 +616,7 @@ impl StepSequencer {
         algebra.anchor(
             sample.encoder_a_rad,
             sample.encoder_b_rad,
-            self.settings.encoder_variance_rad2,
+            self.settings.reading_variances_rad2(sample),
         );
         self.predictor_a.reset();
         self.predictor_b.reset();
@@ -614,6 +626,7 @@ impl StepSequencer {
             time_s: sample.time_s,
             encoder_a_rad: sample.encoder_a_rad,
             encoder_b_rad: sample.encoder_b_rad,
+            encoder_variance_rad2: self.settings.reading_variances_rad2(sample),
         });
         let outcome = if initial {
             StepOutcome::Initialised
@@ -641,7 +654,10 @@ impl StepSequencer {
         dt: f64,
     ) -> Option<StepModel> {
         let sg = self.settings.gyro_sigma_rad_s;
-        let var_enc = self.settings.encoder_variance_rad2;
+        // Each encoder angle's variance at the interval's start and end (1 reading's, or
+        // less when the acquisition interpolated it).
+        let [var_a_start, var_b_start] = last.encoder_variance_rad2;
+        let [var_a_end, var_b_end] = self.settings.reading_variances_rad2(sample);
         // Rotate the interval's mean rate with the interval's midpoint angle (model.md 5).
         let mid_a = 0.5 * (last.encoder_a_rad + sample.encoder_a_rad);
         let mid_b = 0.5 * (last.encoder_b_rad + sample.encoder_b_rad);
@@ -682,34 +698,43 @@ impl StepSequencer {
         f[(1, DELTA - 2)] = body_a.x;
 
         // Noise of the rate difference: both triads (isotropic after rotation) and the
-        // midpoint-angle noise, whose variance is half an encoder reading's.
+        // midpoint-angle noise, whose variance is a quarter of its two readings' (half a
+        // reading's when both are whole readings). The start reading is also the angle
+        // measurement, correlated with the midpoint through half its variance.
         let alpha = body_to_platform_a_derivative(mid_a).transpose() * jbar_a;
         let beta = -(rotation_x_derivative(mid_b).transpose() * jbar_b);
-        let half = var_enc / 2.0;
-        let sigma_n: Mat3 = Mat3::identity() * (2.0 * sg * sg)
-            + (alpha * alpha.transpose() + beta * beta.transpose()) * half;
+        let mid_var_a = (var_a_start + var_a_end) / 4.0;
+        let mid_var_b = (var_b_start + var_b_end) / 4.0;
+        let (half_a, half_b) = (var_a_start / 2.0, var_b_start / 2.0);
+        let midpoint_noise = if mid_var_a == mid_var_b {
+            // One product when both midpoints are equally noisy (every synchronous run).
+            (alpha * alpha.transpose() + beta * beta.transpose()) * mid_var_a
+        } else {
+            alpha * alpha.transpose() * mid_var_a + beta * beta.transpose() * mid_var_b
+        };
+        let sigma_n: Mat3 = Mat3::identity() * (2.0 * sg * sg) + midpoint_noise;
         let mut q_phi = Matrix3::zeros();
         q_phi[(0, 0)] = dt * dt * sigma_n[(1, 1)];
         q_phi[(0, 1)] = -dt * dt * sigma_n[(0, 1)];
         q_phi[(1, 0)] = q_phi[(0, 1)];
         q_phi[(1, 1)] = dt * dt * sigma_n[(0, 0)];
         let r = Matrix3::new(
-            var_enc,
+            var_a_start,
             0.0,
-            alpha.z * half,
+            alpha.z * half_a,
             0.0,
-            var_enc,
-            beta.z * half,
-            alpha.z * half,
-            beta.z * half,
+            var_b_start,
+            beta.z * half_b,
+            alpha.z * half_a,
+            beta.z * half_b,
             sigma_n[(2, 2)],
         );
         let s = SMatrix::<f64, 2, 3>::new(
-            -dt * alpha.y * half,
-            -dt * beta.y * half,
+            -dt * alpha.y * half_a,
+            -dt * beta.y * half_b,
             -dt * sigma_n[(1, 2)],
-            dt * alpha.x * half,
-            dt * beta.x * half,
+            dt * alpha.x * half_a,
+            dt * beta.x * half_b,
             dt * sigma_n[(0, 2)],
         );
         Some(StepModel {
@@ -722,6 +747,7 @@ impl StepSequencer {
             c_pb_b,
             alpha,
             beta,
+            midpoint_variance_rad2: [mid_var_a, mid_var_b],
             q_phi,
             r,
             s,
@@ -742,7 +768,7 @@ impl StepAlgebra for StructuredStep {
         Cow::Borrowed(&self.x)
     }
 
-    fn anchor(&mut self, encoder_a_rad: f64, encoder_b_rad: f64, variance: f64) {
+    fn anchor(&mut self, encoder_a_rad: f64, encoder_b_rad: f64, variance_rad2: [f64; 2]) {
         self.x[PHI_A] = encoder_a_rad;
         self.x[PHI_B] = encoder_b_rad;
         for i in 0..STATE_COUNT {
@@ -751,8 +777,8 @@ impl StepAlgebra for StructuredStep {
                 self.p[(i, phi)] = 0.0;
             }
         }
-        self.p[(PHI_A, PHI_A)] = variance;
-        self.p[(PHI_B, PHI_B)] = variance;
+        self.p[(PHI_A, PHI_A)] = variance_rad2[0];
+        self.p[(PHI_B, PHI_B)] = variance_rad2[1];
     }
 
     /// Update and predict, exploiting the structure of Phi and H.

@@ -174,11 +174,10 @@ fn threshold(n: usize, sigmas: f64) -> f64 {
 mod tests {
     use super::*;
     use crate::filter::FilterSettings;
-    use crate::motion::ModulationProfile;
     use crate::motor::MotorController;
+    use crate::offline::SimulatedAcquisition;
     use crate::offline::true_state;
     use crate::scenario::Scenario;
-    use crate::simulator::Simulator;
     use crate::units::deg_h_to_rad_s;
 
     /// Worst |error| / sigma over the 25 error states.
@@ -192,15 +191,13 @@ mod tests {
     /// 12 s to 14 s. Returns the worst ratio over 20..30 s, the most refusals and the alarms.
     fn run(bias_deg_h: f64, guarded: bool) -> (f64, u64) {
         let scenario = Scenario::load(None, &["run.duration_s=30".into()]).unwrap();
-        let mut sim = Simulator::new(&scenario);
-        let mut motor = MotorController::new(
-            ModulationProfile::from_scenario(&scenario),
-            scenario.sample_period_s(),
-        );
+        let mut sim = SimulatedAcquisition::new(&scenario);
+        let mut motor = MotorController::from_scenario(&scenario);
         let mut filter = ModulationFilter::new(FilterSettings::from_scenario(&scenario));
         let mut guard = InnovationGuard::new();
         let mut worst_after: f64 = 0.0;
-        while let Some((mut sample, truth)) = sim.next_sample() {
+        while let Some((aligned, truth)) = sim.next_sample() {
+            let mut sample = aligned.sample;
             sim.submit_command(motor.command(
                 sample.index,
                 sample.encoder_a_rad,

@@ -6,6 +6,8 @@
 //!   load), [`units`].
 //! * Frames and the truth model: [`frames`], [`motion`], [`sensors`], [`simulator`], and the
 //!   platforms' position loop [`motor`].
+//! * The devices as the computer sees them, each on its own clock, and the acquisition's
+//!   alignment of their streams into the filter's [`sample`]: [`devices`].
 //! * The 27-state filter: [`state`], [`regressor`], [`filter`], and its innovation
 //!   [`guard`] against wrong but plausible data.
 //! * Attitude integration: [`attitude`].
@@ -13,6 +15,7 @@
 //!   the run's clock: [`timing`].
 pub mod analysis;
 pub mod attitude;
+pub mod devices;
 pub mod filter;
 pub mod fingerprint;
 pub mod frames;
@@ -21,6 +24,7 @@ pub mod motion;
 pub mod motor;
 pub mod offline;
 pub mod regressor;
+pub mod sample;
 pub mod scenario;
 pub mod sensors;
 pub mod simulator;

@@ -1,9 +1,13 @@
 //! Platform position loops: the motor controller that makes both platforms track the
 //! modulation profile from the encoder angles, and the platform dynamics it drives.
 //!
-//! A command computed from sample `k` acts over the interval `[t_(k+1), t_(k+2)]`: one sample
-//! of actuation delay, which also gives the motor process a whole period to answer in the
-//! real-time pipeline.
+//! A command computed from sample `k` acts over the interval `[t_(k+L-1), t_(k+L)]`, with the
+//! lead `L` = 2 plus the acquisition's alignment delay ([`Scenario::motor_command_lead`]):
+//! the sample is made `delay` periods after its interval ended, and one more period of
+//! actuation delay gives the motor process a whole period to answer in the real-time
+//! pipeline.
+//!
+//! [`Scenario::motor_command_lead`]: crate::scenario::Scenario::motor_command_lead
 
 use crate::motion::{ModulationProfile, PlatformKinematics};
 
@@ -28,6 +32,8 @@ const RATE_FILTER_TIME_CONSTANT_S: f64 = 0.02;
 pub struct MotorController {
     profile: ModulationProfile,
     dt_s: f64,
+    /// From a command's sample to the midpoint of the interval it drives, s.
+    feedforward_lead_s: f64,
     kp: f64,
     kd: f64,
     /// Per-sample weight of the rate low-pass.
@@ -39,12 +45,27 @@ pub struct MotorController {
 }
 
 impl MotorController {
-    pub fn new(profile: ModulationProfile, sample_period_s: f64) -> MotorController {
+    /// The scenario's controller: its profile, sample period and command lead.
+    pub fn from_scenario(s: &crate::scenario::Scenario) -> MotorController {
+        MotorController::new(
+            ModulationProfile::from_scenario(s),
+            s.sample_period_s(),
+            s.motor_command_lead(),
+        )
+    }
+
+    /// The controller for a sample period and a command lead (in samples, at least 2).
+    pub fn new(
+        profile: ModulationProfile,
+        sample_period_s: f64,
+        command_lead: u64,
+    ) -> MotorController {
         let wn = std::f64::consts::TAU * LOOP_BANDWIDTH_HZ;
         let start = profile.at(0.0).rate_rad_s;
         MotorController {
             profile,
             dt_s: sample_period_s,
+            feedforward_lead_s: (command_lead as f64 - 0.5) * sample_period_s,
             kp: wn * wn,
             kd: 2.0 * LOOP_DAMPING * wn,
             rate_smoothing: (sample_period_s / RATE_FILTER_TIME_CONSTANT_S).min(1.0),
@@ -58,7 +79,10 @@ impl MotorController {
     pub fn command(&mut self, index: u64, encoder_a_rad: f64, encoder_b_rad: f64) -> MotorCommand {
         let t = index as f64 * self.dt_s;
         let reference = self.profile.at(t);
-        let feedforward = self.profile.at(t + 1.5 * self.dt_s).acceleration_rad_s2;
+        let feedforward = self
+            .profile
+            .at(t + self.feedforward_lead_s)
+            .acceleration_rad_s2;
         let angles = [encoder_a_rad, encoder_b_rad];
         if let Some((last_index, last_angles)) = self.last
             && index == last_index + 1
@@ -89,7 +113,10 @@ impl MotorController {
     /// feed-forward alone (open loop), and the next good sample restarts the rate estimate.
     pub fn open_loop(&mut self, index: u64) -> MotorCommand {
         let t = index as f64 * self.dt_s;
-        let feedforward = self.profile.at(t + 1.5 * self.dt_s).acceleration_rad_s2;
+        let feedforward = self
+            .profile
+            .at(t + self.feedforward_lead_s)
+            .acceleration_rad_s2;
         self.last = None;
         MotorCommand {
             from_sample: index,
@@ -140,7 +167,7 @@ mod tests {
         };
         for (rate_hz, limit_rad) in [(100.0, 2e-6), (1000.0, 2e-8), (4000.0, 2e-9)] {
             let dt = 1.0 / rate_hz;
-            let mut controller = MotorController::new(profile, dt);
+            let mut controller = MotorController::new(profile, dt, 2);
             let mut platform = PlatformState {
                 angle_rad: 0.0,
                 rate_rad_s: profile.at(0.0).rate_rad_s,

@@ -1,18 +1,83 @@
-//! One run of a scenario in one process: simulator, filter and attitude in lockstep. The
-//! same library code runs across processes in the real-time pipeline.
+//! One run of a scenario in one process: simulator, acquisition, motor, filter and attitude
+//! in lockstep. The same library code runs across processes in the real-time pipeline.
 
 use crate::attitude::{AttitudeIntegrator, attitude_error_rad, body_increment_from_b};
+use crate::devices::DeviceReading;
+use crate::devices::align::{Aligned, Aligner};
+use crate::devices::transport::seconds_to_ns;
 use crate::filter::{FilterSettings, ModulationFilter, Refusal, StepReport};
-use crate::motion::ModulationProfile;
-use crate::motor::MotorController;
+use crate::motor::{MotorCommand, MotorController};
+use crate::sample::SensorSample;
 use crate::scenario::Scenario;
-use crate::simulator::{SensorSample, Simulator, TruthSample};
+use crate::simulator::{MAX_READINGS_PER_TICK, Simulator, TruthSample};
 use crate::state::{GyroErrors, STATE_COUNT, StateVector};
 use nalgebra::UnitQuaternion;
+
+/// The simulator's devices through the acquisition's alignment, as the pipeline's `sim` and
+/// `acquisition` make them: the filter's samples, each with the truth at its end.
+pub struct SimulatedAcquisition {
+    simulator: Simulator,
+    aligner: Aligner,
+    readings: Vec<DeviceReading>,
+    /// The truth of the ticks not yet aligned, by tick index.
+    truths: [Option<TruthSample>; 8],
+}
+
+impl SimulatedAcquisition {
+    pub fn new(scenario: &Scenario) -> SimulatedAcquisition {
+        SimulatedAcquisition {
+            simulator: Simulator::new(scenario),
+            aligner: Aligner::new(scenario),
+            readings: Vec::with_capacity(MAX_READINGS_PER_TICK),
+            truths: [None; 8],
+        }
+    }
+
+    /// The next aligned sample and its truth; None at the end of the run.
+    pub fn next_sample(&mut self) -> Option<(Aligned, TruthSample)> {
+        self.next_sample_with(|_, _| {})
+    }
+
+    /// As [`SimulatedAcquisition::next_sample`], with `transport` editing each tick's
+    /// arrived readings first (tests: a lost, late or mis-stamped reading).
+    pub fn next_sample_with(
+        &mut self,
+        mut transport: impl FnMut(u64, &mut Vec<DeviceReading>),
+    ) -> Option<(Aligned, TruthSample)> {
+        loop {
+            let truth = self.simulator.next_tick(&mut self.readings)?;
+            transport(truth.index, &mut self.readings);
+            self.truths[truth.index as usize % 8] = Some(truth);
+            let now_ns = seconds_to_ns(truth.time_s);
+            let (aligned, _) = self.aligner.align(truth.index, now_ns, &self.readings);
+            if let Some(aligned) = aligned {
+                let k = aligned.sample.index;
+                let truth = self.truths[k as usize % 8]
+                    .filter(|t| t.index == k)
+                    .expect("the truth of a sample within the alignment delay is kept");
+                return Some((aligned, truth));
+            }
+        }
+    }
+
+    pub fn submit_command(&mut self, command: MotorCommand) {
+        self.simulator.submit_command(command);
+    }
+
+    pub fn simulator(&self) -> &Simulator {
+        &self.simulator
+    }
+
+    pub fn aligner(&self) -> &Aligner {
+        &self.aligner
+    }
+}
 
 /// A view of one step, borrowed from the run.
 pub struct StepView<'a> {
     pub sample: &'a SensorSample,
+    /// The aligned sample with what was missing from it.
+    pub aligned: &'a Aligned,
     pub truth: &'a TruthSample,
     pub report: &'a Result<StepReport, Refusal>,
     pub filter: &'a ModulationFilter,
@@ -59,14 +124,10 @@ impl AttitudeTracks {
         }
     }
 
-    /// Integrates one interval, ending at `sample`, that started at `previous`.
-    pub fn step(
-        &mut self,
-        previous: &SensorSample,
-        sample: &SensorSample,
-        estimate: &GyroErrors,
-        dt_s: f64,
-    ) {
+    /// Integrates one interval, ending at `sample`, that started at `previous` (over the
+    /// interval between their times, which the acquisition measured).
+    pub fn step(&mut self, previous: &SensorSample, sample: &SensorSample, estimate: &GyroErrors) {
+        let dt_s = sample.time_s - previous.time_s;
         let (start, end) = (previous.encoder_b_rad, sample.encoder_b_rad);
         match body_increment_from_b(&sample.gyro_b_rad_s, start, end, dt_s, estimate) {
             Some(inc) if inc.iter().all(|v| v.is_finite()) => self.compensated.step(&inc),
@@ -94,26 +155,24 @@ impl AttitudeTracks {
 
 /// The whole chain for one scenario, stepped one sample at a time.
 pub struct OfflineRun {
-    simulator: Simulator,
+    source: SimulatedAcquisition,
     motor: MotorController,
     filter: ModulationFilter,
-    dt_s: f64,
+    /// The last sample integrated (a held one keeps the last usable values).
     previous: Option<SensorSample>,
-    current: Option<(SensorSample, TruthSample, Result<StepReport, Refusal>)>,
+    last_usable: Option<SensorSample>,
+    current: Option<(Aligned, TruthSample, Result<StepReport, Refusal>)>,
     attitude: Option<AttitudeTracks>,
 }
 
 impl OfflineRun {
     pub fn new(scenario: &Scenario) -> OfflineRun {
         OfflineRun {
-            simulator: Simulator::new(scenario),
-            motor: MotorController::new(
-                ModulationProfile::from_scenario(scenario),
-                scenario.sample_period_s(),
-            ),
+            source: SimulatedAcquisition::new(scenario),
+            motor: MotorController::from_scenario(scenario),
             filter: ModulationFilter::new(FilterSettings::from_scenario(scenario)),
-            dt_s: scenario.sample_period_s(),
             previous: None,
+            last_usable: None,
             current: None,
             attitude: None,
         }
@@ -121,39 +180,67 @@ impl OfflineRun {
 
     /// The constant errors the simulator drew.
     pub fn true_errors(&self) -> GyroErrors {
-        *self.simulator.errors()
+        *self.source.simulator().errors()
     }
 
     /// Number of samples the run will produce.
     pub fn sample_count(&self) -> usize {
-        self.simulator.sample_count()
+        self.source.simulator().sample_count()
     }
 
     /// Advances one sample; None at the end of the run.
     pub fn next_step(&mut self) -> Option<StepView<'_>> {
-        let (sample, truth) = self.simulator.next_sample()?;
-        let command = self
-            .motor
-            .command(sample.index, sample.encoder_a_rad, sample.encoder_b_rad);
-        self.simulator.submit_command(command);
-        let report = self.filter.process(&sample);
+        self.next_step_with(|_, _| {})
+    }
+
+    /// As [`OfflineRun::next_step`], with `transport` editing each tick's arrived readings
+    /// (see [`SimulatedAcquisition::next_sample_with`]).
+    pub fn next_step_with(
+        &mut self,
+        transport: impl FnMut(u64, &mut Vec<DeviceReading>),
+    ) -> Option<StepView<'_>> {
+        let (aligned, truth) = self.source.next_sample_with(transport)?;
+        let sample = aligned.sample;
+        // What the pipeline's motor, filter and attitude do with the acquisition's sample.
+        let (command, report) = if aligned.usable() {
+            let command =
+                self.motor
+                    .command(sample.index, sample.encoder_a_rad, sample.encoder_b_rad);
+            (command, self.filter.process(&sample))
+        } else {
+            let refusal = self
+                .filter
+                .refuse_unusable(sample.index, "flagged suspect by the acquisition");
+            (self.motor.open_loop(sample.index), Err(refusal))
+        };
+        self.source.submit_command(command);
         let tracks = self
             .attitude
             .get_or_insert_with(|| AttitudeTracks::new(truth.attitude));
-        if let Some(previous) = &self.previous {
-            tracks.step(
-                previous,
-                &sample,
-                &self.filter.estimated_errors(),
-                self.dt_s,
-            );
-        }
+        let integrated = if aligned.usable_for_attitude() {
+            if let Some(previous) = &self.previous {
+                tracks.step(previous, &sample, &self.filter.estimated_errors());
+            }
+            self.last_usable = Some(sample);
+            sample
+        } else {
+            // The last usable sample's values held over this interval (as the pipeline's
+            // attitude does).
+            let mut held = self.last_usable.unwrap_or_default();
+            held.index = sample.index;
+            held.time_s = sample.time_s;
+            if self.previous.is_some() {
+                tracks.hold_last_increment();
+            }
+            held
+        };
         tracks.measure_against(&truth);
-        self.previous = Some(sample);
-        self.current = Some((sample, truth, report));
-        let (sample, truth, report) = self.current.as_ref().expect("just stored");
+        self.previous = Some(integrated);
+        self.current = Some((aligned, truth, report));
+        let (aligned, truth, report) = self.current.as_ref().expect("just stored");
         Some(StepView {
-            sample,
+            sample: &aligned.sample,
+            aligned,
             truth,
             report,
             filter: &self.filter,
@@ -163,5 +250,10 @@ impl OfflineRun {
 
     pub fn filter(&self) -> &ModulationFilter {
         &self.filter
+    }
+
+    /// The acquisition's alignment (its counters).
+    pub fn aligner(&self) -> &Aligner {
+        self.source.aligner()
     }
 }

@@ -4,6 +4,7 @@
 //! Deserialisation rejects unknown fields and wrong types with the field's path and line;
 //! [`Scenario::validate`] then rejects out-of-range values with the field's name and reason.
 
+pub use crate::devices::config::{AcquisitionConfig, DevicesConfig};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fmt;
@@ -22,6 +23,12 @@ pub struct Scenario {
     pub mounting: MountingConfig,
     pub encoder: EncoderConfig,
     pub filter: FilterConfig,
+    /// Each device's clock, timestamps and transport; omitted, the synchronous case.
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub devices: DevicesConfig,
+    /// How the acquisition aligns the devices' streams.
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub acquisition: AcquisitionConfig,
     #[serde(default)]
     pub pipeline: PipelineConfig,
     /// Faults to inject during a pipeline run: the `[[fault]]` tables as written. They name
@@ -321,6 +328,13 @@ impl Scenario {
         1.0 / self.run.sample_rate_hz
     }
 
+    /// Samples from a motor command's sample to the end of the interval it drives: one
+    /// period of actuation delay after the acquisition made the sample, which it does
+    /// `acquisition.alignment_delay_samples` periods after the sample's interval ended.
+    pub fn motor_command_lead(&self) -> u64 {
+        2 + self.acquisition.alignment_delay_samples as u64
+    }
+
     /// The run's sample and wall-clock periods and deadline, derived once.
     pub fn timing(&self) -> crate::timing::SampleTiming {
         crate::timing::SampleTiming::of(self)
@@ -426,6 +440,8 @@ impl Scenario {
         if let Some(v) = s.filter.encoder_noise_arcsec {
             positive("filter.encoder_noise_arcsec", v)?;
         }
+        s.devices.validate(s.run.sample_rate_hz)?;
+        s.acquisition.validate()?;
         positive("pipeline.time_scale", s.pipeline.time_scale)?;
         at_most("pipeline.time_scale", s.pipeline.time_scale, 1000.0)?;
         for (name, p) in &s.pipeline.placements {
@@ -433,6 +449,10 @@ impl Scenario {
         }
         Ok(())
     }
+}
+
+fn is_default<T: Default + PartialEq>(value: &T) -> bool {
+    *value == T::default()
 }
 
 fn invalid(field: &'static str, reason: String) -> Result<(), ScenarioError> {

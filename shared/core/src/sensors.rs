@@ -110,8 +110,15 @@ impl EncoderModel {
         }
     }
 
-    /// The reading for the true angle `phi_rad`, with `unit_normal` the noise draw.
+    /// The reading for the true angle `phi_rad`, with `unit_normal` the noise draw, rad.
     pub fn measure(&self, phi_rad: f64, unit_normal: f64) -> f64 {
+        let (count, scale) = self.counts(phi_rad, unit_normal);
+        count * scale
+    }
+
+    /// The same reading as the device delivers it: its count and the radians per count (an
+    /// ideal encoder's count is the angle itself, at 1 rad per count).
+    pub fn counts(&self, phi_rad: f64, unit_normal: f64) -> (f64, f64) {
         let harmonic: f64 = self
             .harmonics
             .iter()
@@ -120,8 +127,8 @@ impl EncoderModel {
         let reading =
             phi_rad + self.constant_error_rad + harmonic + self.noise_sigma_rad * unit_normal;
         match self.lsb_rad {
-            Some(lsb) => (reading / lsb).round() * lsb,
-            None => reading,
+            Some(lsb) => ((reading / lsb).round(), lsb),
+            None => (reading, 1.0),
         }
     }
 }

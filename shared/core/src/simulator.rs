@@ -1,6 +1,18 @@
-//! The hardware stand-in: true attitude, platform angles, both gyro triads (equation 1,
-//! exact, each sample the mean rate over its interval) and both encoders.
+//! The hardware stand-in: true attitude, platform angles, and the four devices' streams,
+//! each on its own clock: both gyro triads (equation 1, exact, each reading the mean rate or
+//! the angle increment over its own interval) and both encoders, stamped and delivered
+//! through their simulated transport (`devices::transport`).
+//!
+//! Time advances in ticks of IMU B's true period (IMU B is the master; the motor commands
+//! act per tick). Within a tick the devices' sample instants fall where their clocks put
+//! them; a triad's interval that spans ticks is integrated piece by piece. In the
+//! synchronous case every instant is a tick's end, and each reading is computed exactly as
+//! one mean over the whole tick.
 
+use crate::devices::clock::DeviceClock;
+use crate::devices::config::ImuOutput;
+use crate::devices::transport::{DeviceLink, InFlight, seconds_to_ns};
+use crate::devices::{Device, DeviceReading, Quantity};
 use crate::frames::{Mat3, Vec3, body_to_platform_a, mounting_delta, rotation_x};
 use crate::motion::{BodyMotion, ModulationProfile};
 use crate::motor::{MotorCommand, PlatformState};
@@ -10,19 +22,6 @@ use crate::state::GyroErrors;
 use crate::units::{RAD_PER_DEG, arw_to_sample_sigma_rad_s};
 use nalgebra::{Quaternion, UnitQuaternion};
 use rand_chacha::ChaCha8Rng;
-
-/// What the sensors deliver for one sample time: both triads' mean rates over the interval
-/// that ends at `time_s`, and both encoder angles at `time_s`. Sample 0 carries encoder
-/// angles only (no interval has elapsed); its gyro fields are zero.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct SensorSample {
-    pub index: u64,
-    pub time_s: f64,
-    pub gyro_a_rad_s: Vec3,
-    pub gyro_b_rad_s: Vec3,
-    pub encoder_a_rad: f64,
-    pub encoder_b_rad: f64,
-}
 
 /// What really happened at one sample time; flight code never sees it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -53,15 +52,95 @@ const GAUSS_WEIGHTS: [f64; 4] = [
     0.347_854_845_137_453_9,
 ];
 
+/// The most readings one tick hands over (the transport's capacity per master period);
+/// what arrives beyond it waits for the next tick.
+pub const MAX_READINGS_PER_TICK: usize = 32;
+
+/// Motor commands kept, by the sample they answer.
+const COMMAND_RING: usize = 8;
+
+/// A triad's motion accumulated since its last sample instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Accumulated {
+    Empty,
+    /// One piece: its length and mean rate (kept as they are, so that a reading whose
+    /// interval is one whole tick is that tick's mean, bit for bit).
+    One {
+        len_s: f64,
+        mean: Vec3,
+    },
+    /// Several pieces: their total length and the integral of the rate.
+    Many {
+        len_s: f64,
+        integral: Vec3,
+    },
+}
+
+impl Accumulated {
+    fn add(&mut self, len_s: f64, mean: Vec3) {
+        *self = match *self {
+            Accumulated::Empty => Accumulated::One { len_s, mean },
+            Accumulated::One { len_s: l, mean: m } => Accumulated::Many {
+                len_s: l + len_s,
+                integral: m * l + mean * len_s,
+            },
+            Accumulated::Many { len_s: l, integral } => Accumulated::Many {
+                len_s: l + len_s,
+                integral: integral + mean * len_s,
+            },
+        }
+    }
+
+    /// Length and mean rate of the whole interval.
+    fn take(&mut self) -> (f64, Vec3) {
+        let out = match *self {
+            Accumulated::Empty => (0.0, Vec3::zeros()),
+            Accumulated::One { len_s, mean } => (len_s, mean),
+            Accumulated::Many { len_s, integral } => (len_s, integral / len_s),
+        };
+        *self = Accumulated::Empty;
+        out
+    }
+}
+
+/// One device's stream: its clock, the next sample it will take, its transport.
+#[derive(Debug, Clone)]
+struct DeviceStream {
+    device: Device,
+    clock: DeviceClock,
+    next_seq: u64,
+    link: DeviceLink,
+    /// Triads: output form, per-reading noise, the interval under way.
+    output: ImuOutput,
+    sigma_rad_s: f64,
+    started: bool,
+    piece_start_tau_s: f64,
+    accumulated: Accumulated,
+}
+
+/// A sample instant inside the current tick.
+#[derive(Debug, Clone, Copy)]
+struct Event {
+    tau_s: f64,
+    device: Device,
+    seq: u64,
+    instant_s: f64,
+}
+
 pub struct Simulator {
-    dt_s: f64,
+    /// IMU B's true period: one tick.
+    tick_s: f64,
+    master: DeviceClock,
     sample_count: usize,
+    /// Ticks past the last sample, for the acquisition's alignment delay.
+    extra_ticks: u64,
+    /// Ticks from a motor command's sample to the end of the interval it drives.
+    command_lead: u64,
     motion: BodyMotion,
     errors: GyroErrors,
     transfer_a: Mat3,
     transfer_b: Mat3,
     mounting: Mat3,
-    gyro_sigma_rad_s: f64,
     drift: Option<BiasDrift>,
     drift_a: Vec3,
     drift_b: Vec3,
@@ -69,12 +148,14 @@ pub struct Simulator {
     encoder_b: EncoderModel,
     gyro_noise: ChaCha8Rng,
     encoder_noise: ChaCha8Rng,
+    streams: [DeviceStream; 4],
+    events: Vec<Event>,
+    in_flight: InFlight,
     next_index: u64,
     attitude: UnitQuaternion<f64>,
     platform_a: PlatformState,
     platform_b: PlatformState,
-    /// Commands by `from_sample % 4`.
-    commands: [Option<MotorCommand>; 4],
+    commands: [Option<MotorCommand>; COMMAND_RING],
     in_force: MotorCommand,
     late_commands: u64,
     consecutive_late: u64,
@@ -84,18 +165,35 @@ impl Simulator {
     pub fn new(s: &Scenario) -> Simulator {
         let errors = draw_gyro_errors(s);
         let [x, y, z] = s.motion.initial_attitude_xyz_deg.map(|d| d * RAD_PER_DEG);
+        let stream = |device: Device| {
+            let c = s.devices.of(device);
+            let rate_hz = c.rate_hz(s.run.sample_rate_hz);
+            DeviceStream {
+                device,
+                clock: DeviceClock::new(rate_hz, c.phase_us * 1e-6, c.clock_drift_ppm),
+                next_seq: 0,
+                link: DeviceLink::new(c, s.run.seed, device),
+                output: c.output,
+                sigma_rad_s: arw_to_sample_sigma_rad_s(s.gyro.arw_deg_sqrt_h, rate_hz),
+                started: false,
+                piece_start_tau_s: 0.0,
+                accumulated: Accumulated::Empty,
+            }
+        };
+        let streams = Device::ALL.map(stream);
+        let master = streams[Device::ImuB as usize].clock;
+        let delay = s.acquisition.alignment_delay_samples as u64;
         Simulator {
-            dt_s: s.sample_period_s(),
+            tick_s: master.true_period_s,
+            master,
             sample_count: s.sample_count(),
+            extra_ticks: delay,
+            command_lead: s.motor_command_lead(),
             motion: BodyMotion::from_scenario(s),
             transfer_a: errors.a.transfer_matrix(),
             transfer_b: errors.b.transfer_matrix(),
             mounting: mounting_delta(errors.delta_rad),
             errors,
-            gyro_sigma_rad_s: arw_to_sample_sigma_rad_s(
-                s.gyro.arw_deg_sqrt_h,
-                s.run.sample_rate_hz,
-            ),
             drift: BiasDrift::from_scenario(s),
             drift_a: Vec3::zeros(),
             drift_b: Vec3::zeros(),
@@ -103,11 +201,14 @@ impl Simulator {
             encoder_b: EncoderModel::from_scenario(s, 1),
             gyro_noise: rng(s.run.seed, Stream::GyroNoise),
             encoder_noise: rng(s.run.seed, Stream::EncoderNoise),
+            streams,
+            events: Vec::with_capacity(4 * MAX_READINGS_PER_TICK),
+            in_flight: InFlight::with_capacity(16 * MAX_READINGS_PER_TICK),
             next_index: 0,
             attitude: UnitQuaternion::from_euler_angles(x, y, z),
             platform_a: Self::initial_platform(s),
             platform_b: Self::initial_platform(s),
-            commands: [None; 4],
+            commands: [None; COMMAND_RING],
             in_force: MotorCommand::default(),
             late_commands: 0,
             consecutive_late: 0,
@@ -124,18 +225,19 @@ impl Simulator {
     }
 
     /// Hands the sim a motor command; the command from sample `k` drives the interval that
-    /// ends at sample `k + 2`.
+    /// ends at tick `k + 2 + delay` (one period of actuation delay after the acquisition
+    /// made sample `k`, `delay` periods after its interval ended).
     pub fn submit_command(&mut self, command: MotorCommand) {
-        self.commands[(command.from_sample % 4) as usize] = Some(command);
+        self.commands[(command.from_sample % COMMAND_RING as u64) as usize] = Some(command);
     }
 
-    /// Whether the motor command the next sample's interval needs has arrived (always true
-    /// for the first two samples, which run on the initial command).
+    /// Whether the motor command the next tick's interval needs has arrived (always true
+    /// for the first ticks, which run on the initial command).
     pub fn has_due_command(&self) -> bool {
-        let Some(due) = self.next_index.checked_sub(2) else {
+        let Some(due) = self.next_index.checked_sub(self.command_lead) else {
             return true;
         };
-        self.commands[(due % 4) as usize].is_some_and(|c| c.from_sample == due)
+        self.commands[(due % COMMAND_RING as u64) as usize].is_some_and(|c| c.from_sample == due)
     }
 
     /// Intervals for which the due motor command had not arrived (the last one was held).
@@ -143,13 +245,12 @@ impl Simulator {
         self.late_commands
     }
 
-    /// The command for the interval that ends at sample `index`.
+    /// The command for the interval that ends at tick `index`.
     fn command_for(&mut self, index: u64) -> MotorCommand {
-        if index < 2 {
+        let Some(due) = index.checked_sub(self.command_lead) else {
             return self.in_force;
-        }
-        let due = index - 2;
-        match self.commands[(due % 4) as usize] {
+        };
+        match self.commands[(due % COMMAND_RING as u64) as usize] {
             Some(c) if c.from_sample == due => {
                 self.in_force = c;
                 self.consecutive_late = 0;
@@ -173,48 +274,54 @@ impl Simulator {
         &self.errors
     }
 
-    /// Total number of samples, including the encoder-only sample 0.
+    /// Samples of the run, including the encoder-only sample 0.
     pub fn sample_count(&self) -> usize {
         self.sample_count + 1
     }
 
-    fn time_of(&self, index: u64) -> f64 {
-        index as f64 * self.dt_s
+    /// Ticks the simulator runs: the run's samples and the alignment delay after them.
+    pub fn tick_count(&self) -> u64 {
+        self.sample_count as u64 + 1 + self.extra_ticks
     }
 
-    /// True rate of platform A's frame and of platform B's frame, each in its own frame,
-    /// `tau` into the interval that starts at `t0`.
-    fn platform_rates(&self, t0: f64, tau: f64, command: &MotorCommand) -> (Vec3, Vec3) {
+    /// The true rate of IMU A's or IMU B's platform frame, in its own frame, `tau` into the
+    /// tick that starts at `t0`.
+    fn platform_rate(&self, device: Device, t0: f64, tau: f64, command: &MotorCommand) -> Vec3 {
         let w = self.motion.body_rate_rad_s(t0 + tau);
-        let a = self.platform_a.at(command.accel_a_rad_s2, tau);
-        let b = self.platform_b.at(command.accel_b_rad_s2, tau);
-        let rate_a = body_to_platform_a(a.angle_rad) * (w + Vec3::new(0.0, a.rate_rad_s, 0.0));
-        let rate_b =
-            rotation_x(b.angle_rad) * (self.mounting * w + Vec3::new(b.rate_rad_s, 0.0, 0.0));
-        (rate_a, rate_b)
-    }
-
-    /// Mean platform rates over `[t0, t0 + dt]`.
-    fn mean_platform_rates(&self, t0: f64, command: &MotorCommand) -> (Vec3, Vec3) {
-        let half = self.dt_s / 2.0;
-        let mut sum_a = Vec3::zeros();
-        let mut sum_b = Vec3::zeros();
-        for (node, weight) in GAUSS_NODES.iter().zip(GAUSS_WEIGHTS) {
-            let (a, b) = self.platform_rates(t0, half * (1.0 + node), command);
-            sum_a += a * weight;
-            sum_b += b * weight;
+        if device == Device::ImuA {
+            let a = self.platform_a.at(command.accel_a_rad_s2, tau);
+            body_to_platform_a(a.angle_rad) * (w + Vec3::new(0.0, a.rate_rad_s, 0.0))
+        } else {
+            let b = self.platform_b.at(command.accel_b_rad_s2, tau);
+            rotation_x(b.angle_rad) * (self.mounting * w + Vec3::new(b.rate_rad_s, 0.0, 0.0))
         }
-        (sum_a / 2.0, sum_b / 2.0)
     }
 
-    /// Classical RK4 on the quaternion over `[t0, t0 + dt]` with the analytic body rate,
+    /// Mean platform rate over `[tau0, tau1]` of the tick that starts at `t0`.
+    fn mean_platform_rate(
+        &self,
+        device: Device,
+        t0: f64,
+        tau0: f64,
+        tau1: f64,
+        command: &MotorCommand,
+    ) -> Vec3 {
+        let half = (tau1 - tau0) / 2.0;
+        let mut sum = Vec3::zeros();
+        for (node, weight) in GAUSS_NODES.iter().zip(GAUSS_WEIGHTS) {
+            sum += self.platform_rate(device, t0, tau0 + half * (1.0 + node), command) * weight;
+        }
+        sum / 2.0
+    }
+
+    /// Classical RK4 on the quaternion over the tick from `t0` with the analytic body rate,
     /// in two sub-steps: error far below a nanoradian over the paper's run.
     fn integrate_attitude(&mut self, t0: f64) {
         let derivative = |q: &Quaternion<f64>, t: f64| {
             let w = self.motion.body_rate_rad_s(t);
             q * Quaternion::new(0.0, w.x, w.y, w.z) * 0.5
         };
-        let h = self.dt_s / 2.0;
+        let h = self.tick_s / 2.0;
         let mut q = *self.attitude.quaternion();
         for sub in 0..2 {
             let t = t0 + sub as f64 * h;
@@ -227,97 +334,218 @@ impl Simulator {
         self.attitude = UnitQuaternion::from_quaternion(q);
     }
 
-    /// The next sample and its truth, or None after the run's last sample.
-    pub fn next_sample(&mut self) -> Option<(SensorSample, TruthSample)> {
+    /// The devices' sample instants in the tick `(t0, t1]` (at tick 0, those at 0), in
+    /// order of time, ties in device order.
+    fn collect_events(&mut self, t0: f64, t1: f64, first_tick: bool) {
+        self.events.clear();
+        for stream in &mut self.streams {
+            loop {
+                let instant_s = stream.clock.instant_s(stream.next_seq);
+                let inside = if first_tick {
+                    instant_s <= t1
+                } else {
+                    instant_s > t0 && instant_s <= t1
+                };
+                if !inside {
+                    break;
+                }
+                // An instant at the tick's end is the tick's whole length in, exactly.
+                let tau_s = if instant_s == t1 {
+                    self.tick_s
+                } else {
+                    instant_s - t0
+                };
+                let tau_s = if first_tick { 0.0 } else { tau_s };
+                self.events.push(Event {
+                    tau_s,
+                    device: stream.device,
+                    seq: stream.next_seq,
+                    instant_s,
+                });
+                stream.next_seq += 1;
+            }
+        }
+        self.events
+            .sort_by(|a, b| a.tau_s.total_cmp(&b.tau_s).then(a.device.cmp(&b.device)));
+    }
+
+    /// The reading of triad `device` at the end of its interval, `tau` into the tick.
+    fn triad_reading(
+        &mut self,
+        event: &Event,
+        t0: f64,
+        command: &MotorCommand,
+    ) -> Option<DeviceReading> {
+        let i = event.device as usize;
+        if !self.streams[i].started {
+            let s = &mut self.streams[i];
+            s.started = true;
+            s.piece_start_tau_s = event.tau_s;
+            return None;
+        }
+        let piece_start = self.streams[i].piece_start_tau_s;
+        if event.tau_s > piece_start {
+            let mean = self.mean_platform_rate(event.device, t0, piece_start, event.tau_s, command);
+            self.streams[i]
+                .accumulated
+                .add(event.tau_s - piece_start, mean);
+        }
+        let s = &mut self.streams[i];
+        s.piece_start_tau_s = event.tau_s;
+        let (len_s, mean) = s.accumulated.take();
+        let sigma = s.sigma_rad_s;
+        let output = s.output;
+        let noise = Vec3::from_fn(|_, _| sigma * normal(&mut self.gyro_noise));
+        let rate = if event.device == Device::ImuA {
+            self.transfer_a * mean + self.errors.a.bias_rad_s + self.drift_a + noise
+        } else {
+            self.transfer_b * mean + self.errors.b.bias_rad_s + self.drift_b + noise
+        };
+        let (quantity, raw) = match output {
+            ImuOutput::Rate => (Quantity::Rate, rate),
+            ImuOutput::DeltaAngle => (Quantity::DeltaAngle, rate * len_s),
+        };
+        Some(DeviceReading {
+            device: event.device,
+            seq: event.seq,
+            timestamp_ns: 0,
+            quantity,
+            raw: raw.into(),
+            scale: 1.0,
+            offset: 0.0,
+        })
+    }
+
+    /// The reading of encoder `device`, `tau` into the tick.
+    fn encoder_reading(&mut self, event: &Event, command: &MotorCommand) -> DeviceReading {
+        let (model, platform, accel) = if event.device == Device::EncoderA {
+            (&self.encoder_a, &self.platform_a, command.accel_a_rad_s2)
+        } else {
+            (&self.encoder_b, &self.platform_b, command.accel_b_rad_s2)
+        };
+        let phi = if event.tau_s == 0.0 {
+            platform.angle_rad
+        } else {
+            platform.at(accel, event.tau_s).angle_rad
+        };
+        let (count, scale) = model.counts(phi, normal(&mut self.encoder_noise));
+        DeviceReading {
+            device: event.device,
+            seq: event.seq,
+            timestamp_ns: 0,
+            quantity: Quantity::Angle,
+            raw: [count, 0.0, 0.0],
+            scale,
+            offset: 0.0,
+        }
+    }
+
+    /// Runs one tick: the readings that arrived by its end go into `arrived` (emptied
+    /// first), and the truth at its end is returned; None after the last tick.
+    pub fn next_tick(&mut self, arrived: &mut Vec<DeviceReading>) -> Option<TruthSample> {
+        arrived.clear();
         let index = self.next_index;
-        if index as usize > self.sample_count {
+        if index >= self.tick_count() {
             return None;
         }
         self.next_index += 1;
-        let t = self.time_of(index);
-        let mut sample = SensorSample {
-            index,
-            time_s: t,
-            ..SensorSample::default()
+        let t1 = self.master.instant_s(index);
+        let first_tick = index == 0;
+        let t0 = if first_tick {
+            t1
+        } else {
+            self.master.instant_s(index - 1)
         };
-        if index > 0 {
-            let t0 = self.time_of(index - 1);
-            let command = self.command_for(index);
-            let (mean_a, mean_b) = self.mean_platform_rates(t0, &command);
-            self.platform_a.advance(command.accel_a_rad_s2, self.dt_s);
-            self.platform_b.advance(command.accel_b_rad_s2, self.dt_s);
-            if let Some(drift) = self.drift {
-                drift.step(&mut self.drift_a, &mut self.gyro_noise);
-                drift.step(&mut self.drift_b, &mut self.gyro_noise);
+        let command = if first_tick {
+            self.in_force
+        } else {
+            self.command_for(index)
+        };
+        if !first_tick && let Some(drift) = self.drift {
+            drift.step(&mut self.drift_a, &mut self.gyro_noise);
+            drift.step(&mut self.drift_b, &mut self.gyro_noise);
+        }
+        self.collect_events(t0, t1, first_tick);
+        for n in 0..self.events.len() {
+            let event = self.events[n];
+            let reading = if event.device.is_encoder() {
+                Some(self.encoder_reading(&event, &command))
+            } else {
+                self.triad_reading(&event, t0, &command)
+            };
+            if let Some(mut reading) = reading
+                && let Some(delivery) = self.streams[event.device as usize]
+                    .link
+                    .deliver(event.instant_s)
+            {
+                reading.timestamp_ns = delivery.timestamp_ns;
+                self.in_flight.send(reading, delivery.arrival_ns);
             }
-            let sigma = self.gyro_sigma_rad_s;
-            let noise_a = Vec3::from_fn(|_, _| sigma * normal(&mut self.gyro_noise));
-            let noise_b = Vec3::from_fn(|_, _| sigma * normal(&mut self.gyro_noise));
-            sample.gyro_a_rad_s =
-                self.transfer_a * mean_a + self.errors.a.bias_rad_s + self.drift_a + noise_a;
-            sample.gyro_b_rad_s =
-                self.transfer_b * mean_b + self.errors.b.bias_rad_s + self.drift_b + noise_b;
+        }
+        if !first_tick {
+            // The triads' intervals under way run on to the tick's end.
+            for i in [Device::ImuA as usize, Device::ImuB as usize] {
+                let start = self.streams[i].piece_start_tau_s;
+                if self.streams[i].started && start < self.tick_s {
+                    let device = self.streams[i].device;
+                    let mean = self.mean_platform_rate(device, t0, start, self.tick_s, &command);
+                    self.streams[i].accumulated.add(self.tick_s - start, mean);
+                }
+                self.streams[i].piece_start_tau_s = 0.0;
+            }
+            self.platform_a.advance(command.accel_a_rad_s2, self.tick_s);
+            self.platform_b.advance(command.accel_b_rad_s2, self.tick_s);
             self.integrate_attitude(t0);
         }
+        self.in_flight
+            .arrived(seconds_to_ns(t1), MAX_READINGS_PER_TICK, arrived);
         let (phi_a_rad, phi_b_rad) = (self.platform_a.angle_rad, self.platform_b.angle_rad);
-        sample.encoder_a_rad = self
-            .encoder_a
-            .measure(phi_a_rad, normal(&mut self.encoder_noise));
-        sample.encoder_b_rad = self
-            .encoder_b
-            .measure(phi_b_rad, normal(&mut self.encoder_noise));
         let mut errors = self.errors;
         errors.a.bias_rad_s += self.drift_a;
         errors.b.bias_rad_s += self.drift_b;
-        let truth = TruthSample {
+        Some(TruthSample {
             index,
-            time_s: t,
+            time_s: t1,
             attitude: self.attitude,
-            body_rate_rad_s: self.motion.body_rate_rad_s(t),
+            body_rate_rad_s: self.motion.body_rate_rad_s(t1),
             phi_a_rad,
             phi_b_rad,
             errors,
-        };
-        Some((sample, truth))
-    }
-}
-
-impl Iterator for Simulator {
-    type Item = (SensorSample, TruthSample);
-    fn next(&mut self) -> Option<Self::Item> {
-        self.next_sample()
+        })
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::offline::SimulatedAcquisition;
 
-    fn null_scenario() -> Scenario {
-        Scenario::load(
-            None,
-            &[
-                "gyro.arw_deg_sqrt_h=0".into(),
-                "gyro.bias_deg_h=0".into(),
-                "gyro.scale_factor_ppm=0".into(),
-                "gyro.misalignment_mrad=0".into(),
-                "mounting.delta_mrad=0".into(),
-                "encoder.noise_arcsec=0".into(),
-                "encoder.resolution_bits=0".into(),
-                "run.duration_s=1".into(),
-            ],
-        )
-        .unwrap()
+    fn null_scenario(extra: &[&str]) -> Scenario {
+        let mut overrides: Vec<String> = [
+            "gyro.arw_deg_sqrt_h=0",
+            "gyro.bias_deg_h=0",
+            "gyro.scale_factor_ppm=0",
+            "gyro.misalignment_mrad=0",
+            "mounting.delta_mrad=0",
+            "encoder.noise_arcsec=0",
+            "encoder.resolution_bits=0",
+            "run.duration_s=1",
+        ]
+        .map(String::from)
+        .to_vec();
+        overrides.extend(extra.iter().map(|s| s.to_string()));
+        Scenario::load(None, &overrides).unwrap()
     }
 
     #[test]
     fn error_free_gyro_reads_the_mean_platform_rate() {
-        let s = null_scenario();
-        let mut sim = Simulator::new(&s);
+        let s = null_scenario(&[]);
+        let mut sim = SimulatedAcquisition::new(&s);
         let (first, _) = sim.next_sample().unwrap();
-        assert_eq!(first.gyro_a_rad_s, Vec3::zeros());
-        let (sample, truth) = sim.nth(99).unwrap();
-        assert_eq!(sample.index, 100);
+        assert_eq!(first.sample.gyro_a_rad_s, Vec3::zeros());
+        let (aligned, truth) = (0..99).map(|_| sim.next_sample().unwrap()).last().unwrap();
+        let sample = aligned.sample;
+        assert_eq!(sample.index, 99);
         // The platform-A reading expressed in the body, minus the platform rate, is the body
         // rate (to second order in the interval).
         let phi = truth.phi_a_rad;
@@ -333,10 +561,46 @@ mod tests {
     #[test]
     fn runs_are_reproducible() {
         let s = Scenario::load(None, &["run.duration_s=0.1".into()]).unwrap();
-        let a: Vec<_> = Simulator::new(&s).map(|(x, _)| x).collect();
-        let b: Vec<_> = Simulator::new(&s).map(|(x, _)| x).collect();
-        assert_eq!(a.len(), 101);
-        assert_eq!(a, b);
+        let run = || {
+            let mut sim = Simulator::new(&s);
+            let mut readings = Vec::new();
+            let mut all = Vec::new();
+            while sim.next_tick(&mut readings).is_some() {
+                all.extend_from_slice(&readings);
+            }
+            all
+        };
+        let a = run();
+        // Each tick: both triads (none at tick 0) and both encoders.
+        assert_eq!(a.len(), 101 * 4 - 2);
+        assert_eq!(a, run());
+    }
+
+    /// A triad's interval that spans ticks is integrated piece by piece: with IMU A half a
+    /// period out of phase, its reading over the constant-rate motion is that rate.
+    #[test]
+    fn an_interval_across_ticks_reads_its_mean_rate() {
+        let s = null_scenario(&[
+            "platform.amplitude_deg=0",
+            "motion.body_rate_amplitude_rad_s=[0.1, 0.0, 0.0]",
+            "motion.body_rate_frequency_hz=[0.0, 0.0, 0.0]",
+            "motion.body_rate_phase_deg=[90.0, 0.0, 0.0]",
+            "devices.imu_a.phase_us=500",
+            "devices.imu_a.output=\"delta_angle\"",
+        ]);
+        let mut sim = Simulator::new(&s);
+        let mut readings = Vec::new();
+        let mut seen = 0;
+        while sim.next_tick(&mut readings).is_some() {
+            for r in readings.iter().filter(|r| r.device == Device::ImuA) {
+                assert_eq!(r.quantity, Quantity::DeltaAngle);
+                let expected = 0.1 * 1e-3;
+                assert!((r.raw[0] - expected).abs() < 1e-15, "{:?}", r.raw);
+                assert_eq!(r.timestamp_ns, 500_000 + r.seq as i64 * 1_000_000);
+                seen += 1;
+            }
+        }
+        assert_eq!(seen, 999);
     }
 
     #[test]
@@ -351,8 +615,13 @@ mod tests {
             ],
         )
         .unwrap();
-        let (_, truth) = Simulator::new(&s).last().unwrap();
+        let mut sim = Simulator::new(&s);
+        let mut readings = Vec::new();
+        let mut last = None;
+        while let Some(truth) = sim.next_tick(&mut readings) {
+            last = Some(truth);
+        }
         let expected = UnitQuaternion::from_euler_angles(0.0, 0.0, 3.0);
-        assert!(truth.attitude.angle_to(&expected) < 1e-12);
+        assert!(last.unwrap().attitude.angle_to(&expected) < 1e-12);
     }
 }

@@ -3,8 +3,8 @@
 
 use dimu_core::filter::{FilterSettings, ModulationFilter};
 use dimu_core::offline::OfflineRun;
+use dimu_core::sample::SensorSample;
 use dimu_core::scenario::{DEFAULT_SCENARIO_TOML, Scenario};
-use dimu_core::simulator::SensorSample;
 use dimu_core::state::STATE_COUNT;
 use nalgebra::Vector3;
 use proptest::prelude::*;
@@ -86,6 +86,7 @@ proptest! {
             gyro_b_rad_s: Vector3::from(gyro_b),
             encoder_a_rad: encoder_a,
             encoder_b_rad: encoder_b,
+            ..SensorSample::default()
         };
         let result = filter.process(&bad);
         let x = filter.state();

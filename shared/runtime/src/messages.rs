@@ -67,27 +67,58 @@ macro_rules! impl_message {
     )*};
 }
 
-/// What the hardware (or `sim`) delivers for one sample time.
+/// The most readings one device frame carries (the simulator's transport capacity per tick).
+pub const FRAME_READINGS: usize = dimu_core::simulator::MAX_READINGS_PER_TICK;
+
+/// One device reading as it travels (`dimu_core::devices::DeviceReading`, flattened).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("dimu_device_frame_v1")]
-pub struct DeviceFrame {
-    pub header: Header,
-    pub sample_index: u64,
-    /// `sample_index * dt`, s.
-    pub time_s: f64,
-    pub gyro_a_rad_s: [f64; 3],
-    pub gyro_b_rad_s: [f64; 3],
-    pub encoder_a_rad: f64,
-    pub encoder_b_rad: f64,
-    pub flags: u32,
-    pub _pad: u32,
+#[type_name("dimu_device_reading_v1")]
+pub struct DeviceReadingRecord {
+    /// `dimu_core::devices::Device` code: 0 IMU A, 1 IMU B, 2 encoder A, 3 encoder B.
+    pub device: u32,
+    /// `dimu_core::devices::Quantity` code: 0 rate, 1 delta angle, 2 angle.
+    pub quantity: u32,
+    /// The device's own sample counter.
+    pub seq: u64,
+    /// The sample instant on the machine's monotonic clock, ns.
+    pub timestamp_ns: i64,
+    /// Counts per axis; the SI value is `(raw + offset) * scale`.
+    pub raw: [f64; 3],
+    pub scale: f64,
+    pub offset: f64,
 }
 
-/// A validated, synchronised sensor sample: both triads and both encoders at one time.
+/// What the devices delivered during one period of IMU B (the master), in order of
+/// arrival: each reading with its device, its own counter and its timestamp.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("dimu_sensor_sample_v1")]
+#[type_name("dimu_device_frame_v2")]
+pub struct DeviceFrame {
+    pub header: Header,
+    /// The master period (tick) this frame closes.
+    pub sample_index: u64,
+    /// The instant the frame was handed over on the machine's clock, s: what the
+    /// acquisition takes as now.
+    pub time_s: f64,
+    /// Readings in use, from the front of `readings`.
+    pub count: u32,
+    pub flags: u32,
+    pub readings: [DeviceReadingRecord; FRAME_READINGS],
+}
+
+impl DeviceFrame {
+    /// The readings in use.
+    pub fn used(&self) -> &[DeviceReadingRecord] {
+        &self.readings[..(self.count as usize).min(FRAME_READINGS)]
+    }
+}
+
+/// The filter's sample as the acquisition aligned it: both triads' mean rates over one
+/// interval of IMU B and both encoder angles at its end, on IMU B's fitted clock.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("dimu_sensor_sample_v2")]
 pub struct SensorSampleMsg {
     pub header: Header,
     pub sample_index: u64,
@@ -96,8 +127,33 @@ pub struct SensorSampleMsg {
     pub gyro_b_rad_s: [f64; 3],
     pub encoder_a_rad: f64,
     pub encoder_b_rad: f64,
+    /// Each encoder angle's noise variance in units of one reading's (1: a reading taken
+    /// at `time_s`; less when interpolated).
+    pub encoder_variance_scale: [f64; 2],
+    /// How long after the interval's end the acquisition made the sample, s.
+    pub alignment_age_s: f64,
     pub flags: u32,
-    pub _pad: u32,
+    /// Devices whose readings had not arrived (bit `1 << device code`); such a sample is
+    /// flagged [`flags::SUSPECT`].
+    pub missing_devices: u32,
+}
+
+impl Default for SensorSampleMsg {
+    fn default() -> Self {
+        SensorSampleMsg {
+            header: Header::default(),
+            sample_index: 0,
+            time_s: 0.0,
+            gyro_a_rad_s: [0.0; 3],
+            gyro_b_rad_s: [0.0; 3],
+            encoder_a_rad: 0.0,
+            encoder_b_rad: 0.0,
+            encoder_variance_scale: [1.0; 2],
+            alignment_age_s: 0.0,
+            flags: 0,
+            missing_devices: 0,
+        }
+    }
 }
 
 /// The truth of one sample time; only the recorder and the report read it.

@@ -4,7 +4,8 @@
 use dimu_runtime::graph::TopicId;
 use dimu_runtime::ipc::Header;
 use dimu_runtime::messages::{
-    AttitudeMsg, DeviceFrame, EstimateMsg, MotorCommandMsg, SensorSampleMsg, TruthMsg, flags,
+    AttitudeMsg, DeviceFrame, DeviceReadingRecord, EstimateMsg, MotorCommandMsg, SensorSampleMsg,
+    TruthMsg, flags,
 };
 use dimu_runtime::recorder::log::{
     FORMAT_VERSION, LogContents, LogHeader, LogProblem, read_log_from,
@@ -30,16 +31,24 @@ fn record(kind: TopicId, seed: u64, value: f64) -> Record {
     };
     let flags = (seed % 8) as u32;
     match kind {
-        TopicId::DeviceFrame => DeviceFrame {
-            header,
-            sample_index: seed,
-            time_s: value,
-            gyro_a_rad_s: [value, -value, 1.0],
-            encoder_b_rad: value,
-            flags,
-            ..Default::default()
+        TopicId::DeviceFrame => {
+            let mut frame = DeviceFrame {
+                header,
+                sample_index: seed,
+                time_s: value,
+                count: (seed % 5) as u32,
+                flags,
+                ..Default::default()
+            };
+            frame.readings[(seed % 32) as usize] = DeviceReadingRecord {
+                device: (seed % 4) as u32,
+                seq: seed,
+                timestamp_ns: -(seed as i64),
+                raw: [value, -value, 1.0],
+                ..Default::default()
+            };
+            frame.into()
         }
-        .into(),
         TopicId::Truth => TruthMsg {
             header,
             sample_index: seed,
@@ -321,10 +330,14 @@ fn each_kind_of_damage_is_named() {
         )),
         "{e}"
     );
-    // A device frame relabelled as a sensor sample (same size) is caught by the checksum.
+    // A device frame relabelled as a sensor sample is caught by its length (and, were the
+    // sizes equal, by the checksum).
     let e = problem(&|b| b[at[0]] = TopicId::SensorSample.record_code());
     assert!(
-        matches!(e.problem, LogProblem::ChecksumMismatch { .. }),
+        matches!(
+            e.problem,
+            LogProblem::LengthMismatch { .. } | LogProblem::ChecksumMismatch { .. }
+        ),
         "{e}"
     );
     let e = problem(&|b| b.truncate(at[5] + 100));

@@ -44,8 +44,8 @@ use dimu_core::filter::{
     StepSequencer,
 };
 use dimu_core::offline::OfflineRun;
+use dimu_core::sample::SensorSample;
 use dimu_core::scenario::Scenario;
-use dimu_core::simulator::SensorSample;
 use dimu_core::state::{
     EPS_A, EPS_B, ERROR_STATE_COUNT, PHI_A, PHI_B, STATE_COUNT, StateMatrix, StateVector,
 };
@@ -83,8 +83,15 @@ fn noise_input(
     g.set_column(MID_A, &m.alpha);
     g.set_column(MID_B, &m.beta);
     let sg = settings.gyro_sigma_rad_s;
-    let mut w = SVector::<f64, NOISE_COUNT>::repeat(settings.encoder_variance_rad2 / 2.0);
+    let mut w = SVector::<f64, NOISE_COUNT>::zeros();
     w.fixed_rows_mut::<6>(0).fill(sg * sg);
+    // The start reading is midpoint plus half-difference; the two are independent, each of
+    // the midpoint's variance, when both readings are equally noisy (every synchronous
+    // run, which is what the references are checked on).
+    w[MID_A] = m.midpoint_variance_rad2[0];
+    w[HALF_DIFF_A] = m.midpoint_variance_rad2[0];
+    w[MID_B] = m.midpoint_variance_rad2[1];
+    w[HALF_DIFF_B] = m.midpoint_variance_rad2[1];
     (g, w)
 }
 
@@ -160,10 +167,10 @@ impl StepAlgebra for DynamicAlgebra {
         Cow::Owned(StateVector::from_column_slice(self.x.as_slice()))
     }
 
-    fn anchor(&mut self, encoder_a_rad: f64, encoder_b_rad: f64, variance: f64) {
+    fn anchor(&mut self, encoder_a_rad: f64, encoder_b_rad: f64, variance_rad2: [f64; 2]) {
         self.x[PHI_A] = encoder_a_rad;
         self.x[PHI_B] = encoder_b_rad;
-        for phi in [PHI_A, PHI_B] {
+        for (phi, variance) in [PHI_A, PHI_B].into_iter().zip(variance_rad2) {
             self.p.row_mut(phi).fill(0.0);
             self.p.column_mut(phi).fill(0.0);
             self.p[(phi, phi)] = variance;
@@ -262,10 +269,10 @@ impl StepAlgebra for StaticAlgebra {
         Cow::Borrowed(&self.x)
     }
 
-    fn anchor(&mut self, encoder_a_rad: f64, encoder_b_rad: f64, variance: f64) {
+    fn anchor(&mut self, encoder_a_rad: f64, encoder_b_rad: f64, variance_rad2: [f64; 2]) {
         self.x[PHI_A] = encoder_a_rad;
         self.x[PHI_B] = encoder_b_rad;
-        for phi in [PHI_A, PHI_B] {
+        for (phi, variance) in [PHI_A, PHI_B].into_iter().zip(variance_rad2) {
             self.p.row_mut(phi).fill(0.0);
             self.p.column_mut(phi).fill(0.0);
             self.p[(phi, phi)] = variance;

@@ -1,4 +1,5 @@
-//! Offline analysis: Monte Carlo consistency and covariance studies.
+//! Offline analysis: Monte Carlo consistency, covariance studies, and the effect of timing.
 pub mod chi_square;
 pub mod covariance;
 pub mod montecarlo;
+pub mod timing_trap;

@@ -2,6 +2,7 @@
 //! chi-square bands, and the spread of the errors against the filter's sigma.
 
 use super::chi_square::mean_band_95;
+use crate::filter::StepOutcome;
 use crate::offline::{OfflineRun, StepView};
 use crate::scenario::Scenario;
 use crate::state::{BLOCKS, Block, STATE_COUNT, StateMatrix, StateVector};
@@ -73,17 +74,32 @@ pub fn trace_run(scenario: &Scenario, every: usize) -> RunTrace {
     trace
 }
 
+/// Records one step. A refused sample leaves the estimate at an earlier sample's time, so
+/// its NEES is not this sample's: NaN, left out of the means; the NIS counts only where an
+/// update was tried.
 fn record(trace: &mut RunTrace, step: &StepView<'_>) {
     let e = step.state_error();
     let p = step.filter.covariance();
     trace.time_s.push(step.sample.time_s);
-    trace.nees.push(nees(&e, p, &WHOLE));
+    let (nees_now, nis_now) = match step.report {
+        Ok(r) => {
+            let tried = matches!(r.outcome, StepOutcome::Updated | StepOutcome::Gated);
+            (true, if tried { r.nis } else { f64::NAN })
+        }
+        Err(_) => (false, f64::NAN),
+    };
+    let nees_of = |block: &Block| {
+        if nees_now {
+            nees(&e, p, block)
+        } else {
+            f64::NAN
+        }
+    };
+    trace.nees.push(nees_of(&WHOLE));
     trace
         .nees_blocks
-        .push(std::array::from_fn(|i| nees(&e, p, &BLOCKS[i])));
-    trace
-        .nis
-        .push(step.report.as_ref().map_or(f64::NAN, |r| r.nis));
+        .push(std::array::from_fn(|i| nees_of(&BLOCKS[i])));
+    trace.nis.push(nis_now);
     trace.errors.push(e);
     trace.variances.push(p.diagonal());
 }
@@ -150,9 +166,17 @@ pub fn summarise(traces: &[RunTrace], settle_time_s: f64) -> MonteCarloSummary {
     let runs = traces.len();
     let time_s = traces[0].time_s.clone();
     let steps = time_s.len();
+    // The mean over the runs that have a value at that time (a refused sample has none).
     let mean_of = |f: &dyn Fn(&RunTrace, usize) -> f64| -> Vec<f64> {
         (0..steps)
-            .map(|k| traces.iter().map(|t| f(t, k)).sum::<f64>() / runs as f64)
+            .map(|k| {
+                let (sum, n) = traces
+                    .iter()
+                    .map(|t| f(t, k))
+                    .filter(|v| !v.is_nan())
+                    .fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
+                if n == 0 { f64::NAN } else { sum / n as f64 }
+            })
             .collect()
     };
     let check = |name: &str, dof: usize, mean: Vec<f64>| {
@@ -160,7 +184,7 @@ pub fn summarise(traces: &[RunTrace], settle_time_s: f64) -> MonteCarloSummary {
         let settled: Vec<f64> = time_s
             .iter()
             .zip(&mean)
-            .filter(|(t, _)| **t >= settle_time_s)
+            .filter(|(t, m)| **t >= settle_time_s && !m.is_nan())
             .map(|(_, m)| *m)
             .collect();
         let inside = settled

@@ -41,10 +41,16 @@ pub enum Detection {
     ProcessExit = 12,
     /// The filter missed its sample deadline.
     DeadlineMiss = 13,
+    /// A device's reading had not arrived when the acquisition made its sample.
+    DeviceMissing = 14,
+    /// A device reading stamped later than it arrived.
+    FutureTimestamp = 15,
+    /// A device reading stamped off its device's fitted clock.
+    ImplausibleTimestamp = 16,
 }
 
 impl Detection {
-    pub const COUNT: usize = 14;
+    pub const COUNT: usize = 17;
     pub const ALL: [Detection; Detection::COUNT] = [
         Detection::SequenceGap,
         Detection::OutOfOrder,
@@ -60,6 +66,9 @@ impl Detection {
         Detection::HeartbeatLost,
         Detection::ProcessExit,
         Detection::DeadlineMiss,
+        Detection::DeviceMissing,
+        Detection::FutureTimestamp,
+        Detection::ImplausibleTimestamp,
     ];
 
     pub fn code(self) -> u32 {
@@ -86,6 +95,9 @@ impl Detection {
             Detection::HeartbeatLost => "heartbeat_lost",
             Detection::ProcessExit => "process_exit",
             Detection::DeadlineMiss => "deadline_miss",
+            Detection::DeviceMissing => "device_missing",
+            Detection::FutureTimestamp => "future_timestamp",
+            Detection::ImplausibleTimestamp => "implausible_timestamp",
         }
     }
 
@@ -148,7 +160,8 @@ impl Findings {
 pub struct MonitorConfig {
     /// Sample period, s of sample time.
     pub period_s: f64,
-    /// Check `time_s` against `sample_index * period_s` (messages that carry a time).
+    /// Check `time_s` against `sample_index * period_s` (messages that carry a time), allowing
+    /// for a clock that drifts slowly from nominal.
     pub check_time: bool,
     /// Data older than this on arrival is stale, ns of wall-clock time.
     pub stale_after_ns: u64,
@@ -192,8 +205,15 @@ pub struct InputMonitor {
     repeats: u32,
     last_receive_ns: u64,
     silent: bool,
+    /// The sample clock's offset from `index * period`, followed slowly (s).
+    clock_offset_s: f64,
     counts: [u64; Detection::COUNT],
 }
+
+/// How fast the monitor follows a drifting sample clock: a fraction of each sample's offset
+/// (a 100 ppm drift is followed within a few microseconds at any rate; a jump of half a
+/// period is not followed at all).
+const CLOCK_FOLLOWING: f64 = 0.01;
 
 impl InputMonitor {
     pub fn new(config: MonitorConfig) -> InputMonitor {
@@ -204,6 +224,7 @@ impl InputMonitor {
             repeats: 0,
             last_receive_ns: 0,
             silent: false,
+            clock_offset_s: 0.0,
             counts: [0; Detection::COUNT],
         }
     }
@@ -233,10 +254,15 @@ impl InputMonitor {
             self.last_index = Some(index);
         }
         if self.config.check_time {
-            let expected_s = index as f64 * self.config.period_s;
+            let expected_s = index as f64 * self.config.period_s + self.clock_offset_s;
             let time_s = message.time_s();
-            if time_s.is_finite() && (time_s - expected_s).abs() > 0.5 * self.config.period_s {
-                found.insert(Detection::TimeJump);
+            if time_s.is_finite() {
+                let off_s = time_s - expected_s;
+                if off_s.abs() > 0.5 * self.config.period_s {
+                    found.insert(Detection::TimeJump);
+                } else {
+                    self.clock_offset_s += CLOCK_FOLLOWING * off_s;
+                }
             }
         }
         let sample_time_ns = message.header().sample_time_ns;

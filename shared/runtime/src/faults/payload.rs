@@ -4,12 +4,13 @@
 use super::spec::FaultParams;
 use crate::messages::DataMessage;
 use crate::messages::{AttitudeMsg, DeviceFrame, EstimateMsg, MotorCommandMsg, SensorSampleMsg};
+use dimu_core::devices::{Device, Quantity};
 use dimu_core::state::{EPS_B, ERROR_STATE_COUNT};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
-/// The most physical values any message has (the estimate's state).
-const MAX_VALUES: usize = 32;
+/// The most physical values any message has (a full device frame's readings).
+const MAX_VALUES: usize = 3 * crate::messages::FRAME_READINGS;
 
 /// Bounds beyond which a value is implausible (out of range), per message kind.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -123,7 +124,56 @@ fn sensor_in_range(gyros: [&[f64; 3]; 2], encoders: [f64; 2], limits: &DataLimit
         && encoders.iter().all(|e| e.abs() <= limits.max_angle_rad)
 }
 
-/// Device frames and sensor samples carry the same readings in the same fields.
+/// A device frame's values are its readings' counts; a wrong one is IMU A's rate readings
+/// biased (delta-angle readings, whose interval the frame does not know, are left alone).
+impl FaultPayload for DeviceFrame {
+    indexed!();
+    /// A clock fault: the frame's time and every reading's timestamp move together.
+    fn shift_time(&mut self, dt_s: f64, _period_s: f64) {
+        self.time_s += dt_s;
+        let dt_ns = (dt_s * 1e9).round() as i64;
+        let n = (self.count as usize).min(self.readings.len());
+        for r in &mut self.readings[..n] {
+            r.timestamp_ns = r.timestamp_ns.saturating_add(dt_ns);
+        }
+    }
+    fn for_each_value(&mut self, visit: &mut dyn FnMut(&mut f64)) {
+        let n = (self.count as usize).min(self.readings.len());
+        for r in &mut self.readings[..n] {
+            let axes = if r.quantity == Quantity::Angle as u32 {
+                1
+            } else {
+                3
+            };
+            r.raw[..axes].iter_mut().for_each(&mut *visit);
+        }
+    }
+    fn make_wrong(&mut self, params: &FaultParams) {
+        let n = (self.count as usize).min(self.readings.len());
+        for r in &mut self.readings[..n] {
+            if r.device == Device::ImuA as u32 && r.quantity == Quantity::Rate as u32 {
+                r.raw
+                    .iter_mut()
+                    .for_each(|w| *w += params.bias_rad_s / r.scale);
+            }
+        }
+    }
+    fn in_range(&self, limits: &DataLimits) -> bool {
+        self.used().iter().all(|r| {
+            let bound = match Quantity::from_code(r.quantity as u8) {
+                Some(Quantity::Rate) => limits.max_rate_rad_s,
+                // An increment over at most a tenth of a second.
+                Some(Quantity::DeltaAngle) => limits.max_rate_rad_s * 0.1,
+                Some(Quantity::Angle) => limits.max_angle_rad,
+                None => return false,
+            };
+            Device::from_code(r.device as u8).is_some()
+                && (0..3).all(|axis| ((r.raw[axis] + r.offset) * r.scale).abs() <= bound)
+        })
+    }
+}
+
+/// Sensor samples carry the filter's readings in named fields.
 macro_rules! sensor_payload {
     ($($t:ty),*) => {$(
         impl FaultPayload for $t {
@@ -147,7 +197,7 @@ macro_rules! sensor_payload {
     )*};
 }
 
-sensor_payload!(DeviceFrame, SensorSampleMsg);
+sensor_payload!(SensorSampleMsg);
 
 impl FaultPayload for MotorCommandMsg {
     /// Commands carry no time of their own; faults move the header's sample time only.

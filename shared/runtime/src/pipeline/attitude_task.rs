@@ -22,7 +22,6 @@ const MAX_BRIDGED_SAMPLES: u64 = RING as u64;
 type EstimateSlot = (u64, Option<GyroErrors>);
 
 pub struct AttitudeTask {
-    dt_s: f64,
     samples: Box<[Option<SensorSampleMsg>; RING]>,
     estimates: Box<[Option<EstimateSlot>; RING]>,
     last_usable_sample: Option<SensorSampleMsg>,
@@ -42,7 +41,6 @@ impl AttitudeTask {
             .initial_attitude_xyz_deg
             .map(|d| d * RAD_PER_DEG);
         AttitudeTask {
-            dt_s: scenario.sample_period_s(),
             samples: Box::new([None; RING]),
             estimates: Box::new([None; RING]),
             last_usable_sample: None,
@@ -162,7 +160,6 @@ impl AttitudeTask {
                     &message_to_sample(previous),
                     &message_to_sample(&sample),
                     &errors,
-                    self.dt_s * gap as f64,
                 );
             } else {
                 self.tracks.compensated.break_sequence();

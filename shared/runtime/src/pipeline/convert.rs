@@ -1,12 +1,60 @@
 //! Library types to messages and back. Values are copied bit for bit, which is what makes
 //! the pipeline's estimates identical to the offline run's.
 
-use crate::messages::{EstimateMsg, SensorSampleMsg, TruthMsg, flags};
+use crate::messages::{
+    DeviceFrame, DeviceReadingRecord, EstimateMsg, FRAME_READINGS, SensorSampleMsg, TruthMsg, flags,
+};
+use dimu_core::devices::align::Aligned;
+use dimu_core::devices::{Device, DeviceReading, Quantity};
 use dimu_core::filter::{ModulationFilter, Refusal, StepOutcome, StepReport};
 use dimu_core::frames::Vec3;
 use dimu_core::offline::true_state;
-use dimu_core::simulator::{SensorSample, TruthSample};
+use dimu_core::sample::SensorSample;
+use dimu_core::simulator::TruthSample;
 use dimu_core::state::{STATE_COUNT, StateMatrix, StateVector};
+
+pub fn reading_to_record(r: &DeviceReading) -> DeviceReadingRecord {
+    DeviceReadingRecord {
+        device: r.device as u32,
+        quantity: r.quantity as u32,
+        seq: r.seq,
+        timestamp_ns: r.timestamp_ns,
+        raw: r.raw,
+        scale: r.scale,
+        offset: r.offset,
+    }
+}
+
+/// The reading a record carries; None for a device or quantity code that does not exist.
+pub fn record_to_reading(r: &DeviceReadingRecord) -> Option<DeviceReading> {
+    Some(DeviceReading {
+        device: Device::from_code(u8::try_from(r.device).ok()?)?,
+        quantity: Quantity::from_code(u8::try_from(r.quantity).ok()?)?,
+        seq: r.seq,
+        timestamp_ns: r.timestamp_ns,
+        raw: r.raw,
+        scale: r.scale,
+        offset: r.offset,
+    })
+}
+
+/// Fills `frame` with `readings` (at most [`FRAME_READINGS`]; the simulator never hands
+/// over more).
+pub fn fill_frame(frame: &mut DeviceFrame, readings: &[DeviceReading]) {
+    let n = readings.len().min(FRAME_READINGS);
+    for (record, reading) in frame.readings.iter_mut().zip(&readings[..n]) {
+        *record = reading_to_record(reading);
+    }
+    frame.count = n as u32;
+}
+
+/// The acquisition's aligned sample as its message.
+pub fn aligned_to_message(a: &Aligned, sample_time_ns: u64, flag_bits: u32) -> SensorSampleMsg {
+    let mut m = sample_to_message(&a.sample, sample_time_ns, flag_bits);
+    m.missing_devices = a.missing.0 as u32;
+    m.alignment_age_s = a.age_s;
+    m
+}
 
 pub fn sample_to_message(s: &SensorSample, sample_time_ns: u64, flag_bits: u32) -> SensorSampleMsg {
     SensorSampleMsg {
@@ -16,12 +64,13 @@ pub fn sample_to_message(s: &SensorSample, sample_time_ns: u64, flag_bits: u32) 
         gyro_b_rad_s: s.gyro_b_rad_s.into(),
         encoder_a_rad: s.encoder_a_rad,
         encoder_b_rad: s.encoder_b_rad,
+        encoder_variance_scale: s.encoder_variance_scale,
         flags: flag_bits,
         header: crate::ipc::Header {
             sample_time_ns,
             ..Default::default()
         },
-        _pad: 0,
+        ..Default::default()
     }
 }
 
@@ -33,6 +82,7 @@ pub fn message_to_sample(m: &SensorSampleMsg) -> SensorSample {
         gyro_b_rad_s: Vec3::from(m.gyro_b_rad_s),
         encoder_a_rad: m.encoder_a_rad,
         encoder_b_rad: m.encoder_b_rad,
+        encoder_variance_scale: m.encoder_variance_scale,
     }
 }
 

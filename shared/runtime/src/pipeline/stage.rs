@@ -36,6 +36,13 @@ pub trait Stage {
         checks: Findings,
         output: &mut Self::Output,
     ) -> Findings;
+
+    /// Whether the last answer is to go out: false while the stage has nothing to answer
+    /// yet (the acquisition during its alignment delay). Such an input still counts as
+    /// progress, with no latency of its own.
+    fn has_output(&self) -> bool {
+        true
+    }
 }
 
 /// Runs a stage as its process: `make` builds it from the run context (scenario, arguments),
@@ -64,6 +71,11 @@ fn serve_stage<S: Stage>(ctx: &mut ProcessContext, mut stage: S) -> Result<(), B
             ctx.report(Some(S::INPUT.id), checks, index);
             let own = stage.answer(&input, checks, &mut output);
             ctx.report(None, own, index);
+            if !stage.has_output() {
+                progress = progress.next(index, inputs.lost_samples());
+                ctx.note_progress(progress);
+                continue;
+            }
             let work_done_ns = monotonic_now_ns();
             let published_ns = outputs.publish(*output)?;
             let times =

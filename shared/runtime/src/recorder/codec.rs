@@ -11,7 +11,8 @@
 
 use crate::ipc::Header;
 use crate::messages::{
-    AttitudeMsg, DeviceFrame, EstimateMsg, MotorCommandMsg, SensorSampleMsg, TruthMsg,
+    AttitudeMsg, DeviceFrame, DeviceReadingRecord, EstimateMsg, FRAME_READINGS, MotorCommandMsg,
+    SensorSampleMsg, TruthMsg,
 };
 
 /// A message's byte encoding in the log (its `#[repr(C)]` image, little-endian).
@@ -48,7 +49,7 @@ macro_rules! primitive_field {
     )*};
 }
 
-primitive_field!(u32, u64, f64);
+primitive_field!(u32, u64, i64, f64);
 
 impl<T: Field + Copy + Default, const N: usize> Field for [T; N] {
     const SIZE: usize = T::SIZE * N;
@@ -113,16 +114,23 @@ plain_fields!(Header {
     publish_time_ns: u64
 });
 
+plain_fields!(DeviceReadingRecord {
+    device: u32,
+    quantity: u32,
+    seq: u64,
+    timestamp_ns: i64,
+    raw: [f64; 3],
+    scale: f64,
+    offset: f64,
+});
+
 plain_fields!(DeviceFrame {
     header: Header,
     sample_index: u64,
     time_s: f64,
-    gyro_a_rad_s: [f64; 3],
-    gyro_b_rad_s: [f64; 3],
-    encoder_a_rad: f64,
-    encoder_b_rad: f64,
+    count: u32,
     flags: u32,
-    _pad: u32,
+    readings: [DeviceReadingRecord; FRAME_READINGS],
 });
 
 plain_fields!(SensorSampleMsg {
@@ -133,8 +141,10 @@ plain_fields!(SensorSampleMsg {
     gyro_b_rad_s: [f64; 3],
     encoder_a_rad: f64,
     encoder_b_rad: f64,
+    encoder_variance_scale: [f64; 2],
+    alignment_age_s: f64,
     flags: u32,
-    _pad: u32,
+    missing_devices: u32,
 });
 
 plain_fields!(TruthMsg {
@@ -207,18 +217,29 @@ mod tests {
             sample_time_ns: 8,
             publish_time_ns: 9,
         };
-        round_trip(DeviceFrame {
+        let mut frame = DeviceFrame {
             header,
             sample_index: 3,
             time_s: 0.003,
-            gyro_a_rad_s: [1.0, -2.0, f64::NAN],
+            count: 2,
             flags: 1,
             ..Default::default()
-        });
+        };
+        frame.readings[1] = DeviceReadingRecord {
+            device: 2,
+            quantity: 2,
+            seq: u64::MAX,
+            timestamp_ns: -5,
+            raw: [1.0, -2.0, f64::NAN],
+            scale: 1e-6,
+            offset: 0.5,
+        };
+        round_trip(frame);
         round_trip(SensorSampleMsg {
             header,
             encoder_b_rad: -0.5,
-            _pad: 0xdead,
+            encoder_variance_scale: [0.5, 0.75],
+            missing_devices: 0xdead,
             ..Default::default()
         });
         round_trip(TruthMsg {
@@ -272,7 +293,11 @@ mod tests {
         assert_eq!(registered_type_name::<EstimateMsg>(), "dimu_estimate_v1");
         assert_eq!(
             registered_type_name::<DeviceFrame>(),
-            "dimu_device_frame_v1"
+            "dimu_device_frame_v2"
+        );
+        assert_eq!(
+            registered_type_name::<SensorSampleMsg>(),
+            "dimu_sensor_sample_v2"
         );
     }
 }
