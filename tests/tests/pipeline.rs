@@ -186,6 +186,16 @@ fn an_asynchronous_run_matches_the_offline_run_bit_for_bit() {
     );
     assert_eq!(summary["recorder"]["estimates"].as_u64(), Some(10_001));
     assert_compensation_helps(&summary);
+    // The scenario's 0.1 % losses flag samples, and the acquisition says so in the fault
+    // report.
+    let faults = read_json(&out.join("faults.json"));
+    let missing = faults["events"]
+        .as_array()
+        .expect("fault events")
+        .iter()
+        .filter(|e| e["by"] == "acquisition" && e["what"] == "device_missing")
+        .count();
+    assert!(missing > 0, "no device_missing in {faults}");
     no_leftovers(&out, &summary);
 }
 
