@@ -5,6 +5,7 @@
 //! [`Scenario::validate`] then rejects out-of-range values with the field's name and reason.
 
 pub use crate::devices::config::{AcquisitionConfig, DevicesConfig};
+pub use crate::devices::hardware::HardwareConfig;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fmt;
@@ -29,6 +30,9 @@ pub struct Scenario {
     /// How the acquisition aligns the devices' streams.
     #[serde(default, skip_serializing_if = "is_default")]
     pub acquisition: AcquisitionConfig,
+    /// Real devices (Linux IIO, counter, PWM) instead of simulated ones; omitted, none.
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub hardware: HardwareConfig,
     #[serde(default)]
     pub pipeline: PipelineConfig,
     /// Faults to inject during a pipeline run: the `[[fault]]` tables as written. They name
@@ -442,6 +446,15 @@ impl Scenario {
         }
         s.devices.validate(s.run.sample_rate_hz)?;
         s.acquisition.validate()?;
+        s.hardware.validate()?;
+        if s.hardware.sensors_on_hardware() && s.acquisition.alignment_delay_samples == 0 {
+            return invalid(
+                "acquisition.alignment_delay_samples",
+                "live devices deliver in no set order: give the others at least one IMU B \
+                 period to arrive (alignment_delay_samples = 1 or more)"
+                    .into(),
+            );
+        }
         positive("pipeline.time_scale", s.pipeline.time_scale)?;
         at_most("pipeline.time_scale", s.pipeline.time_scale, 1000.0)?;
         for (name, p) in &s.pipeline.placements {

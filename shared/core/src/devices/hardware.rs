@@ -1,0 +1,190 @@
+//! The scenario's `[hardware]` section: which devices are real Linux devices (read and driven
+//! through the kernel's IIO, generic-counter and PWM interfaces by `dimu-drivers`) instead of
+//! the simulator's, and where `/sys` and `/dev` are (a setting, so that tests point them at a
+//! fake tree). Absent, everything is simulated.
+
+use crate::scenario::ScenarioError;
+use serde::{Deserialize, Serialize};
+
+/// What a gyro triad's IIO channels deliver.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum IioChannels {
+    /// `in_anglvel_{x,y,z}`: angular rate (BMI088 gyro, most parts).
+    #[default]
+    Anglvel,
+    /// `in_deltaangl_{x,y,z}`: angle increments (ADIS1647x).
+    Deltaangl,
+}
+
+/// A gyro triad on Linux IIO, buffered.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IioImuConfig {
+    /// The device's `name` in sysfs (e.g. `adis16470`, `bmi088_gyro`).
+    pub name: String,
+    #[serde(default)]
+    pub channels: IioChannels,
+    /// Written to the device's `sampling_frequency`; omitted: the run's rate for IMU B, the
+    /// device's `[devices]` rate for IMU A.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sampling_frequency_hz: Option<f64>,
+    /// Written to `trigger/current_trigger` when given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trigger: Option<String>,
+    /// Replaces the driver's `_scale` (SI units per count) when given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scale_override: Option<f64>,
+    /// Scans the kernel buffer holds (`buffer/length`).
+    #[serde(default = "default_buffer_length")]
+    pub buffer_length: u32,
+}
+
+fn default_buffer_length() -> u32 {
+    128
+}
+
+/// An encoder on the Linux generic counter subsystem.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CounterEncoderConfig {
+    /// The counter's `name` in sysfs.
+    pub name: String,
+    /// Counts per platform revolution (after the counter's quadrature mode).
+    pub counts_per_revolution: u64,
+    /// The count at zero platform angle.
+    #[serde(default)]
+    pub zero_count: i64,
+}
+
+/// A platform motor on the Linux PWM sysfs interface.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PwmMotorConfig {
+    /// `pwmchipN`.
+    pub chip: u32,
+    /// `pwmM` of that chip.
+    pub channel: u32,
+    pub period_ns: u64,
+    /// The command (platform acceleration) at full duty, rad/s^2; commands are clamped to it.
+    pub max_accel_rad_s2: f64,
+    /// A GPIO `value` file for the direction, where the driver needs one (1: negative).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub direction_path: Option<String>,
+}
+
+/// Which devices are real, and where the kernel's trees are.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HardwareConfig {
+    pub sys_root: String,
+    pub dev_root: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub imu_a: Option<IioImuConfig>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub imu_b: Option<IioImuConfig>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub encoder_a: Option<CounterEncoderConfig>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub encoder_b: Option<CounterEncoderConfig>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub motor_a: Option<PwmMotorConfig>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub motor_b: Option<PwmMotorConfig>,
+    /// The simulator writes its readings into these devices instead of publishing them (for
+    /// a fake tree: the whole pipeline then runs through the drivers with the truth known).
+    pub simulator_feeds_devices: bool,
+}
+
+impl Default for HardwareConfig {
+    fn default() -> Self {
+        HardwareConfig {
+            sys_root: "/sys".into(),
+            dev_root: "/dev".into(),
+            imu_a: None,
+            imu_b: None,
+            encoder_a: None,
+            encoder_b: None,
+            motor_a: None,
+            motor_b: None,
+            simulator_feeds_devices: false,
+        }
+    }
+}
+
+impl HardwareConfig {
+    /// Whether the sensing devices are real (all four, or none).
+    pub fn sensors_on_hardware(&self) -> bool {
+        self.imu_b.is_some()
+    }
+
+    pub fn validate(&self) -> Result<(), ScenarioError> {
+        let fail =
+            |field: &'static str, reason: String| Err(ScenarioError::Invalid { field, reason });
+        let sensors = [
+            self.imu_a.is_some(),
+            self.imu_b.is_some(),
+            self.encoder_a.is_some(),
+            self.encoder_b.is_some(),
+        ];
+        if sensors.iter().any(|&s| s) && !sensors.iter().all(|&s| s) {
+            return fail(
+                "hardware",
+                "give all four sensing devices (imu_a, imu_b, encoder_a, encoder_b) or none: \
+                 the acquisition reads either the devices or the simulator"
+                    .into(),
+            );
+        }
+        if self.simulator_feeds_devices && !self.sensors_on_hardware() {
+            return fail(
+                "hardware.simulator_feeds_devices",
+                "there are no devices to feed: give the [hardware.imu_*] and [hardware.encoder_*] sections".into(),
+            );
+        }
+        for (field, imu) in [
+            ("hardware.imu_a", &self.imu_a),
+            ("hardware.imu_b", &self.imu_b),
+        ] {
+            if let Some(imu) = imu {
+                if imu.name.is_empty() {
+                    return fail(field, "the device name is empty".into());
+                }
+                if let Some(hz) = imu.sampling_frequency_hz
+                    && !(hz.is_finite() && hz > 0.0)
+                {
+                    return fail(field, format!("sampling_frequency_hz {hz} is not positive"));
+                }
+                if imu.buffer_length == 0 {
+                    return fail(field, "buffer_length must be at least 1".into());
+                }
+            }
+        }
+        for (field, enc) in [
+            ("hardware.encoder_a", &self.encoder_a),
+            ("hardware.encoder_b", &self.encoder_b),
+        ] {
+            if let Some(enc) = enc
+                && enc.counts_per_revolution == 0
+            {
+                return fail(field, "counts_per_revolution must be positive".into());
+            }
+        }
+        for (field, motor) in [
+            ("hardware.motor_a", &self.motor_a),
+            ("hardware.motor_b", &self.motor_b),
+        ] {
+            if let Some(m) = motor {
+                if m.period_ns == 0 {
+                    return fail(field, "period_ns must be positive".into());
+                }
+                if !(m.max_accel_rad_s2.is_finite() && m.max_accel_rad_s2 > 0.0) {
+                    return fail(
+                        field,
+                        format!("max_accel_rad_s2 {} is not positive", m.max_accel_rad_s2),
+                    );
+                }
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,160 @@
+//! The other end of a fake device: the simulator writing its readings into a fake tree's
+//! char devices as the kernel would deliver them (IIO scans in the enabled layout, with the
+//! device's scale; counter events), so that the whole pipeline runs through the drivers with
+//! the truth still known. Writes never block: a reading the reader has no room for is
+//! dropped and counted, as a kernel buffer overflow drops scans.
+
+use std::fs::File;
+use std::io::{ErrorKind, Write};
+use std::os::unix::fs::OpenOptionsExt;
+use std::path::{Path, PathBuf};
+
+use dimu_core::devices::DeviceReading;
+use dimu_core::devices::hardware::{CounterEncoderConfig, HardwareConfig, IioImuConfig};
+
+use crate::counter::{CounterDevice, CounterEvent, CounterWatch};
+use crate::error::{DriverError, Result};
+use crate::iio::{IioDevice, ScanLayout, TIMESTAMP};
+use crate::scenario::roots;
+
+/// A non-blocking writer to a char device (FIFO or file).
+#[derive(Debug)]
+struct Sink {
+    file: File,
+    path: PathBuf,
+    dropped: u64,
+}
+
+impl Sink {
+    fn open(path: &Path) -> Result<Sink> {
+        let file = std::fs::OpenOptions::new()
+            .append(true)
+            .custom_flags(libc::O_NONBLOCK)
+            .open(path)
+            .map_err(|e| DriverError::io("open for writing", path, e))?;
+        Ok(Sink {
+            file,
+            path: path.to_path_buf(),
+            dropped: 0,
+        })
+    }
+
+    fn write(&mut self, bytes: &[u8]) -> Result<()> {
+        match self.file.write(bytes) {
+            Ok(n) if n == bytes.len() => Ok(()),
+            Ok(_) => Err(DriverError::InvalidArgument(format!(
+                "{}: a record was written in part",
+                self.path.display()
+            ))),
+            Err(e) if e.kind() == ErrorKind::WouldBlock => {
+                self.dropped += 1;
+                Ok(())
+            }
+            Err(e) => Err(DriverError::io("write", &self.path, e)),
+        }
+    }
+}
+
+/// Feeds one gyro's scans.
+#[derive(Debug)]
+pub struct GyroFeed {
+    sink: Sink,
+    layout: ScanLayout,
+    /// The enabled triad's element names and SI units per count.
+    axes: [(String, f64, f64); 3],
+}
+
+impl GyroFeed {
+    /// The gyro's enabled layout and calibration as the acquisition set them up (call after
+    /// it has started the buffer).
+    pub fn open(hw: &HardwareConfig, config: &IioImuConfig) -> Result<GyroFeed> {
+        let (sys, dev) = roots(hw);
+        let device = IioDevice::find(&sys, &dev, &config.name)?;
+        let elements = device.scan_elements()?;
+        let layout = ScanLayout::from_elements(&elements);
+        let prefix = match config.channels {
+            dimu_core::devices::hardware::IioChannels::Anglvel => "anglvel",
+            dimu_core::devices::hardware::IioChannels::Deltaangl => "deltaangl",
+        };
+        let axis = |a: &str| -> Result<(String, f64, f64)> {
+            let name = format!("{prefix}_{a}");
+            let c = device.calibration(&name)?;
+            Ok((name, c.scale, c.offset))
+        };
+        Ok(GyroFeed {
+            sink: Sink::open(device.char_dev_path())?,
+            layout,
+            axes: [axis("x")?, axis("y")?, axis("z")?],
+        })
+    }
+
+    /// Writes `reading` as one scan stamped `timestamp_ns` (machine clock).
+    pub fn feed(&mut self, reading: &DeviceReading, timestamp_ns: i64) -> Result<()> {
+        let counts: Vec<(&str, i64)> = self
+            .axes
+            .iter()
+            .enumerate()
+            .map(|(i, (name, scale, offset))| {
+                (
+                    name.as_str(),
+                    (reading.value(i) / scale - offset).round() as i64,
+                )
+            })
+            .chain(std::iter::once((TIMESTAMP, timestamp_ns)))
+            .collect();
+        let bytes = crate::fake::encode_scan(&self.layout, &counts)?;
+        self.sink.write(&bytes)
+    }
+
+    /// Scans dropped for want of room.
+    pub fn dropped(&self) -> u64 {
+        self.sink.dropped
+    }
+}
+
+/// Feeds one encoder's counter: its count file and a counter event per reading.
+#[derive(Debug)]
+pub struct EncoderFeed {
+    sink: Sink,
+    counter: CounterDevice,
+    rad_per_count: f64,
+    zero_count: i64,
+}
+
+impl EncoderFeed {
+    /// The encoder's counter and event stream.
+    pub fn open(hw: &HardwareConfig, config: &CounterEncoderConfig) -> Result<EncoderFeed> {
+        let (sys, dev) = roots(hw);
+        let counter = CounterDevice::find(&sys, &dev, &config.name)?;
+        Ok(EncoderFeed {
+            sink: Sink::open(counter.char_dev_path())?,
+            counter,
+            rad_per_count: std::f64::consts::TAU / config.counts_per_revolution as f64,
+            zero_count: config.zero_count,
+        })
+    }
+
+    /// Writes `reading`'s angle as a count event stamped `timestamp_ns`.
+    pub fn feed(&mut self, reading: &DeviceReading, timestamp_ns: i64) -> Result<()> {
+        let count = (reading.value(0) / self.rad_per_count).round() as i64 + self.zero_count;
+        let count = u64::try_from(count).map_err(|_| {
+            DriverError::InvalidArgument(format!(
+                "angle {} rad is below the counter's zero count",
+                reading.value(0)
+            ))
+        })?;
+        let event = CounterEvent {
+            timestamp_ns: timestamp_ns.max(0) as u64,
+            value: count,
+            watch: CounterWatch::default(),
+            status: 0,
+        };
+        self.sink.write(&event.to_bytes())?;
+        self.counter.count(0)?.write(count)
+    }
+
+    /// Events dropped for want of room.
+    pub fn dropped(&self) -> u64 {
+        self.sink.dropped
+    }
+}

@@ -1,0 +1,168 @@
+//! The devices a scenario's `[hardware]` section names, opened and set up: the gyros'
+//! buffers, the encoders' counters and event streams, the motors' PWM drives. What the
+//! acquisition, the motor process, the launcher and the simulator (feeding a fake tree)
+//! share.
+
+use std::path::{Path, PathBuf};
+
+use dimu_core::devices::Device;
+use dimu_core::devices::hardware::{
+    CounterEncoderConfig, HardwareConfig, IioChannels, IioImuConfig, PwmMotorConfig,
+};
+
+use crate::counter::{CounterDevice, CounterEvent, EncoderScale};
+use crate::error::{DriverError, Result};
+use crate::iio::{BufferConfig, GyroChannels, GyroKind, IioDevice};
+use crate::pwm::{Direction, MotorDrive, MotorDriveConfig, PwmChip};
+use crate::record_stream::RecordStream;
+
+/// `[hardware]`'s sysfs and /dev roots.
+pub fn roots(hw: &HardwareConfig) -> (PathBuf, PathBuf) {
+    (PathBuf::from(&hw.sys_root), PathBuf::from(&hw.dev_root))
+}
+
+/// A gyro's buffer, started, and its char device opened for non-blocking reads.
+#[derive(Debug)]
+pub struct GyroInput {
+    /// The device in sysfs (its buffer disabled when dropped).
+    pub device: IioDevice,
+    /// The enabled triad's layout and calibration.
+    pub channels: GyroChannels,
+    /// Its char device, read without blocking.
+    pub stream: RecordStream,
+}
+
+/// Finds the gyro, enables its triad and timestamp, sets its rate (`rate_hz` unless the
+/// config gives one) and starts its buffer.
+pub fn open_gyro(hw: &HardwareConfig, config: &IioImuConfig, rate_hz: f64) -> Result<GyroInput> {
+    let (sys, dev) = roots(hw);
+    let mut device = IioDevice::find(&sys, &dev, &config.name)?;
+    let buffer = BufferConfig {
+        kind: match config.channels {
+            IioChannels::Anglvel => GyroKind::Rate,
+            IioChannels::Deltaangl => GyroKind::DeltaAngle,
+        },
+        sampling_frequency_hz: Some(config.sampling_frequency_hz.unwrap_or(rate_hz)),
+        trigger: config.trigger.clone(),
+        buffer_length: config.buffer_length,
+        watermark: None,
+        timestamp: true,
+    };
+    let channels = device.start_buffer(&buffer)?;
+    let stream = RecordStream::open(device.char_dev_path(), channels.layout().scan_bytes())?;
+    Ok(GyroInput {
+        device,
+        channels,
+        stream,
+    })
+}
+
+/// The sysfs description of a gyro as the simulator needs it to feed a fake device: its
+/// layout and calibration, without starting anything.
+pub fn describe_gyro(hw: &HardwareConfig, config: &IioImuConfig) -> Result<(IioDevice, PathBuf)> {
+    let (sys, dev) = roots(hw);
+    let device = IioDevice::find(&sys, &dev, &config.name)?;
+    let path = device.char_dev_path().to_path_buf();
+    Ok((device, path))
+}
+
+/// An encoder's counter, enabled, its scale, and its event stream.
+#[derive(Debug)]
+pub struct EncoderInput {
+    /// The counter in sysfs.
+    pub counter: CounterDevice,
+    /// Counts to radians.
+    pub scale: EncoderScale,
+    /// Its char device, read without blocking.
+    pub stream: RecordStream,
+}
+
+/// Finds the encoder's counter, enables count 0 and opens its event stream.
+pub fn open_encoder(hw: &HardwareConfig, config: &CounterEncoderConfig) -> Result<EncoderInput> {
+    let (sys, dev) = roots(hw);
+    let counter = CounterDevice::find(&sys, &dev, &config.name)?;
+    counter.count(0)?.enable()?;
+    let scale = EncoderScale::new(config.counts_per_revolution as f64, config.zero_count)?;
+    let stream = RecordStream::open(counter.char_dev_path(), CounterEvent::SIZE)?;
+    Ok(EncoderInput {
+        counter,
+        scale,
+        stream,
+    })
+}
+
+/// The gyro config of `device`.
+pub fn gyro_config(hw: &HardwareConfig, device: Device) -> Option<&IioImuConfig> {
+    match device {
+        Device::ImuA => hw.imu_a.as_ref(),
+        Device::ImuB => hw.imu_b.as_ref(),
+        _ => None,
+    }
+}
+
+/// The encoder config of `device`.
+pub fn encoder_config(hw: &HardwareConfig, device: Device) -> Option<&CounterEncoderConfig> {
+    match device {
+        Device::EncoderA => hw.encoder_a.as_ref(),
+        Device::EncoderB => hw.encoder_b.as_ref(),
+        _ => None,
+    }
+}
+
+fn motor_configs(hw: &HardwareConfig) -> [Option<&PwmMotorConfig>; 2] {
+    [hw.motor_a.as_ref(), hw.motor_b.as_ref()]
+}
+
+fn drive_config(m: &PwmMotorConfig) -> MotorDriveConfig {
+    MotorDriveConfig {
+        period_ns: m.period_ns,
+        max_command: m.max_accel_rad_s2,
+        direction: match &m.direction_path {
+            Some(path) => Direction::Gpio(PathBuf::from(path)),
+            None => Direction::Polarity,
+        },
+    }
+}
+
+/// Platform A's and B's PWM drives, exported, set up at rest and enabled, where the
+/// scenario names them.
+pub fn open_motor_drives(hw: &HardwareConfig) -> Result<[Option<MotorDrive>; 2]> {
+    let sys = PathBuf::from(&hw.sys_root);
+    let open = |m: Option<&PwmMotorConfig>| -> Result<Option<MotorDrive>> {
+        let Some(m) = m else { return Ok(None) };
+        let channel = PwmChip::open(&sys, m.chip)?.export(m.channel)?;
+        MotorDrive::new(channel, drive_config(m)).map(Some)
+    };
+    let [a, b] = motor_configs(hw);
+    Ok([open(a)?, open(b)?])
+}
+
+/// Puts every drive the scenario names at rest and disables it (duty 0, enable 0), without
+/// exporting anything: what the launcher does when the motor process is gone. Returns what
+/// could not be done.
+pub fn disable_motor_drives(hw: &HardwareConfig) -> Vec<DriverError> {
+    let sys = Path::new(&hw.sys_root);
+    let mut problems = Vec::new();
+    for m in motor_configs(hw).into_iter().flatten() {
+        // No chip, no drive left on.
+        if !crate::pwm::pwm_class_dir(sys)
+            .join(format!("pwmchip{}", m.chip))
+            .is_dir()
+        {
+            continue;
+        }
+        let result = PwmChip::open(sys, m.chip).and_then(|chip| {
+            let dir = chip.dir().join(format!("pwm{}", m.channel));
+            if !dir.is_dir() {
+                return Ok(());
+            }
+            let channel = chip.export(m.channel)?;
+            channel.set_duty_cycle_ns(0)?;
+            channel.disable()
+        });
+        if let Err(e) = result {
+            problems.push(e);
+        }
+    }
+    problems
+}
