@@ -78,6 +78,8 @@ pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> 
         .unwrap_or_default();
     supervisor.finish_faults();
     let exits = supervisor.shut_down();
+    // Whatever became of the motor process, its drives end at rest.
+    safe_motor_drives(scenario);
     let restarts = supervisor.restarts().to_vec();
     drop(supervisor);
     drop(node);
@@ -93,6 +95,16 @@ pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> 
         steal_ms_per_core: &steal_ms_per_core,
         output,
     })
+}
+
+/// Puts the scenario's PWM motor drives at rest and disables them (the motor process does
+/// so itself when it ends; this is for when it could not: killed, hung, failed).
+pub fn safe_motor_drives(scenario: &Scenario) {
+    for problem in dimu_drivers::scenario::disable_motor_drives(&scenario.hardware) {
+        dimu_runtime::log_line!(
+            "launcher: warning: a motor drive could not be disabled: {problem}"
+        );
+    }
 }
 
 /// Unique per run on this machine: seconds, pid, and a counter for runs of one process.

@@ -132,6 +132,8 @@ pub struct Supervisor<'n> {
     /// Wall-clock time the run may take before it is declared stuck.
     run_limit: Duration,
     sample_rate_hz: f64,
+    /// The PWM drives the launcher stops when the motor process dies.
+    hardware: dimu_core::devices::hardware::HardwareConfig,
     bar: ProgressBar,
     faults: FaultDesk,
     scheduled_faults: Vec<FaultSpec>,
@@ -205,6 +207,7 @@ impl<'n> Supervisor<'n> {
             time_scale: scenario.pipeline.time_scale,
             run_limit: scenario.timing().wall_duration(scenario.run.duration_s) + RUN_MARGIN,
             sample_rate_hz: scenario.run.sample_rate_hz,
+            hardware: scenario.hardware.clone(),
             bar,
             faults,
             scheduled_faults: scheduled(scenario)?,
@@ -349,6 +352,12 @@ impl<'n> Supervisor<'n> {
                 && let Ok(Some(exit)) = p.child.try_wait()
             {
                 p.exit = Some(describe(exit));
+                if p.id == ProcessId::Motor {
+                    // A dead motor process leaves its drives as they were: stop them.
+                    for problem in dimu_drivers::scenario::disable_motor_drives(&self.hardware) {
+                        dimu_runtime::log_line!("launcher: a motor drive stays on: {problem}");
+                    }
+                }
                 if p.last.state != process_state::FINISHED {
                     let index =
                         current_index(self.last_estimate.as_deref(), self.last_sample_index);

@@ -2,21 +2,48 @@
 //! on its own clock, stamped, some late or lost) and aligns them into the filter's samples
 //! (`dimu_core::devices::align`): IMU B's interval as the master, IMU A's motion over the
 //! same interval, both encoder angles at its end. A sample whose parts had not arrived goes
-//! out flagged, with what was missing, instead of a guess.
+//! out flagged, with what was missing, instead of a guess. With `[hardware]` devices it
+//! reads them (Linux IIO gyros, generic-counter encoders) instead of the simulator's frames
+//! ([`devices`]).
+
+pub mod devices;
 
 use dimu_core::devices::DeviceReading;
-use dimu_core::devices::align::{Aligner, Refused};
+use dimu_core::devices::align::{Aligned, Aligner, Refused};
 use dimu_core::simulator::MAX_READINGS_PER_TICK;
 use dimu_runtime::faults::{Detection, Findings};
 use dimu_runtime::graph::{self, ProcessId};
 use dimu_runtime::messages::{DeviceFrame, SensorSampleMsg, flags};
+use dimu_runtime::pipeline::context::run_process;
 use dimu_runtime::pipeline::convert::{aligned_to_message, record_to_reading};
-use dimu_runtime::pipeline::stage::{Stage, run_stage};
+use dimu_runtime::pipeline::stage::{Stage, serve_stage};
 use std::process::ExitCode;
 
 /// The process body; `main` of the `dimu-acquisition` binary and of `dimu process acquisition`.
 pub fn run() -> ExitCode {
-    run_stage(|ctx| Ok(Acquisition::new(&ctx.scenario)))
+    run_process(ProcessId::Acquisition, |ctx| {
+        if ctx.scenario.hardware.sensors_on_hardware() {
+            devices::serve_devices(ctx)
+        } else {
+            let stage = Acquisition::new(&ctx.scenario);
+            serve_stage(ctx, stage)
+        }
+    })
+}
+
+/// The acquisition's own findings: readings it refused, and a sample with missing parts.
+pub fn findings_of(refused: Refused, aligned: Option<&Aligned>) -> Findings {
+    let mut own = Findings::default();
+    if refused.future > 0 {
+        own.insert(Detection::FutureTimestamp);
+    }
+    if refused.implausible > 0 {
+        own.insert(Detection::ImplausibleTimestamp);
+    }
+    if aligned.is_some_and(|a| !a.usable()) {
+        own.insert(Detection::DeviceMissing);
+    }
+    own
 }
 
 pub struct Acquisition {
@@ -65,28 +92,16 @@ impl Stage for Acquisition {
             }
         }
         let now_ns = (frame.time_s * 1e9).round() as i64;
-        let (
-            aligned,
-            Refused {
-                future,
-                implausible,
-            },
-        ) = self
+        let (aligned, refused) = self
             .aligner
             .align(frame.sample_index, now_ns, &self.readings);
-        if future > 0 {
-            own.insert(Detection::FutureTimestamp);
-        }
-        if implausible > 0 {
-            own.insert(Detection::ImplausibleTimestamp);
+        for d in findings_of(refused, aligned.as_ref()).iter() {
+            own.insert(d);
         }
         self.answered = aligned.is_some();
         let Some(aligned) = aligned else {
             return own;
         };
-        if !aligned.usable() {
-            own.insert(Detection::DeviceMissing);
-        }
         let suspect = if checks.usable() && aligned.usable() {
             0
         } else {

@@ -1,8 +1,13 @@
 //! `motor`: closes both platforms' position loops on the encoder angles and tracks the
 //! modulation profile. A sample whose encoders cannot be used gets the open-loop
-//! feed-forward command, so the platforms keep following the profile.
+//! feed-forward command, so the platforms keep following the profile. Where the scenario
+//! names PWM motor drives (`[hardware.motor_a]`, `[hardware.motor_b]`), each command also
+//! goes to its drive, clamped to the drive's limit; a drive is disabled when its command is
+//! not finite, at the end of the run, and by the launcher if this process dies.
 
 use dimu_core::motor::MotorController;
+use dimu_drivers::pwm::MotorDrive;
+use dimu_drivers::scenario::open_motor_drives;
 use dimu_runtime::faults::Findings;
 use dimu_runtime::graph::{self, ProcessId};
 use dimu_runtime::messages::{MotorCommandMsg, SensorSampleMsg, flags};
@@ -11,10 +16,41 @@ use std::process::ExitCode;
 
 /// The process body; `main` of the `dimu-motor` binary and of `dimu process motor`.
 pub fn run() -> ExitCode {
-    run_stage(|ctx| Ok(Motor(MotorController::from_scenario(&ctx.scenario))))
+    run_stage(|ctx| {
+        Ok(Motor {
+            controller: MotorController::from_scenario(&ctx.scenario),
+            drives: open_motor_drives(&ctx.scenario.hardware)?,
+        })
+    })
 }
 
-pub struct Motor(MotorController);
+pub struct Motor {
+    controller: MotorController,
+    /// Platform A's and B's PWM drives, where the scenario has them.
+    drives: [Option<MotorDrive>; 2],
+}
+
+impl Motor {
+    pub fn simulated(controller: MotorController) -> Motor {
+        Motor {
+            controller,
+            drives: [None, None],
+        }
+    }
+
+    /// Sends each platform's command to its drive; a drive that cannot take it (a command
+    /// that is not finite, a write that fails) is disabled and reported once.
+    fn drive(&mut self, accel_rad_s2: [f64; 2]) {
+        for (drive, accel) in self.drives.iter_mut().zip(accel_rad_s2) {
+            let Some(d) = drive else { continue };
+            if let Err(e) = d.command(accel) {
+                dimu_runtime::log_line!("motor: drive disabled: {e}");
+                let _ = d.disable();
+                *drive = None;
+            }
+        }
+    }
+}
 
 impl Stage for Motor {
     type Input = SensorSampleMsg;
@@ -30,14 +66,15 @@ impl Stage for Motor {
         command: &mut MotorCommandMsg,
     ) -> Findings {
         let c = if checks.usable() && sample.flags & flags::SUSPECT == 0 {
-            self.0.command(
+            self.controller.command(
                 sample.sample_index,
                 sample.encoder_a_rad,
                 sample.encoder_b_rad,
             )
         } else {
-            self.0.open_loop(sample.sample_index)
+            self.controller.open_loop(sample.sample_index)
         };
+        self.drive([c.accel_a_rad_s2, c.accel_b_rad_s2]);
         *command = MotorCommandMsg {
             from_sample: c.from_sample,
             accel_a_rad_s2: c.accel_a_rad_s2,
@@ -58,7 +95,7 @@ mod tests {
 
     fn motor() -> Motor {
         let s = Scenario::default();
-        Motor(MotorController::from_scenario(&s))
+        Motor::simulated(MotorController::from_scenario(&s))
     }
 
     fn sample(index: u64, flags: u32) -> SensorSampleMsg {
@@ -77,7 +114,7 @@ mod tests {
         let mut expected = motor();
         let mut c = MotorCommandMsg::default();
         closed.answer(&sample(5, 0), Findings::default(), &mut c);
-        let loop_command = expected.0.command(5, 0.3, -0.2);
+        let loop_command = expected.controller.command(5, 0.3, -0.2);
         assert_eq!(
             (c.from_sample, c.accel_a_rad_s2),
             (5, loop_command.accel_a_rad_s2)
@@ -85,7 +122,7 @@ mod tests {
         let mut checks = Findings::default();
         checks.insert(Detection::OutOfRange);
         open.answer(&sample(5, flags::END_OF_RUN), checks, &mut c);
-        let feed_forward = motor().0.open_loop(5);
+        let feed_forward = motor().controller.open_loop(5);
         assert_eq!(c.accel_a_rad_s2, feed_forward.accel_a_rad_s2);
         assert_eq!(
             c.flags,

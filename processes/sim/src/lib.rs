@@ -2,10 +2,15 @@
 //! master) it hands over the device frame (what each device delivered by then, on its own
 //! clock, with its error models) and the truth, and drives both platforms with the motor's
 //! commands (each acts one period after the acquisition made the sample it answers).
+//! With `[hardware] simulator_feeds_devices` (a fake tree), it writes each reading into its
+//! device instead, as the kernel would deliver it, and the frame goes out empty.
 
+use dimu_core::devices::Device;
 use dimu_core::devices::DeviceReading;
+use dimu_core::devices::hardware::HardwareConfig;
 use dimu_core::motor::MotorCommand;
 use dimu_core::simulator::{MAX_READINGS_PER_TICK, Simulator, TruthSample};
+use dimu_drivers::feed::{EncoderFeed, GyroFeed};
 use dimu_runtime::faults::Findings;
 use dimu_runtime::graph::{self, ProcessId};
 use dimu_runtime::messages::{DeviceFrame, MotorCommandMsg, TruthMsg, flags};
@@ -25,6 +30,14 @@ pub fn run() -> ExitCode {
             last_index: sim.tick_count() - 1,
             sim,
             readings: Vec::with_capacity(MAX_READINGS_PER_TICK),
+            feeds: None,
+            hardware: ctx
+                .scenario
+                .hardware
+                .simulator_feeds_devices
+                .then(|| ctx.scenario.hardware.clone()),
+            wall_period_ns: ctx.timing.wall_period_ns,
+            time_scale: ctx.timing.time_scale,
             lockstep: ctx.scenario.pipeline.lockstep,
             last_was_late: false,
             truth: None,
@@ -36,12 +49,71 @@ pub struct Sim {
     sim: Simulator,
     /// The readings of the tick under way (preallocated).
     readings: Vec<DeviceReading>,
+    /// The devices fed instead of the frame, opened at the first tick (once the
+    /// acquisition has set them up).
+    feeds: Option<Feeds>,
+    hardware: Option<HardwareConfig>,
+    wall_period_ns: u64,
+    time_scale: f64,
     last_index: u64,
     lockstep: bool,
     last_was_late: bool,
     /// The truth of the sample last produced (with its flags and deadline), made into its
     /// message only after the frame went out.
     truth: Option<(TruthSample, u32, u64)>,
+}
+
+/// The four devices of a fake tree, fed.
+struct Feeds {
+    gyros: [GyroFeed; 2],
+    encoders: [EncoderFeed; 2],
+    failed: bool,
+}
+
+impl Feeds {
+    fn open(hw: &HardwareConfig) -> Result<Feeds, dimu_drivers::DriverError> {
+        let missing = |what: &str| {
+            dimu_drivers::DriverError::InvalidArgument(format!("[hardware.{what}] is missing"))
+        };
+        let gyro = |c: &Option<_>, what| {
+            c.as_ref()
+                .ok_or_else(|| missing(what))
+                .and_then(|c| GyroFeed::open(hw, c))
+        };
+        let encoder = |c: &Option<_>, what| {
+            c.as_ref()
+                .ok_or_else(|| missing(what))
+                .and_then(|c| EncoderFeed::open(hw, c))
+        };
+        Ok(Feeds {
+            gyros: [gyro(&hw.imu_a, "imu_a")?, gyro(&hw.imu_b, "imu_b")?],
+            encoders: [
+                encoder(&hw.encoder_a, "encoder_a")?,
+                encoder(&hw.encoder_b, "encoder_b")?,
+            ],
+            failed: false,
+        })
+    }
+
+    /// Writes every reading into its device, stamped on the machine's clock by `machine_ns`
+    /// (from its sample-time stamp).
+    fn feed(&mut self, readings: &[DeviceReading], machine_ns: impl Fn(i64) -> i64) {
+        for r in readings {
+            let t = machine_ns(r.timestamp_ns);
+            let result = match r.device {
+                Device::ImuA => self.gyros[0].feed(r, t),
+                Device::ImuB => self.gyros[1].feed(r, t),
+                Device::EncoderA => self.encoders[0].feed(r, t),
+                Device::EncoderB => self.encoders[1].feed(r, t),
+            };
+            if let Err(e) = result
+                && !self.failed
+            {
+                self.failed = true;
+                dimu_runtime::log_line!("sim: a device could not be fed: {e}");
+            }
+        }
+    }
 }
 
 impl PacedSource for Sim {
@@ -101,7 +173,23 @@ impl PacedSource for Sim {
             flags: end,
             ..Default::default()
         };
-        fill_frame(&mut frame, &self.readings);
+        if let Some(hardware) = &self.hardware {
+            let start_ns = deadline_ns.saturating_sub(truth.index * self.wall_period_ns);
+            if self.feeds.is_none() {
+                match Feeds::open(hardware) {
+                    Ok(feeds) => self.feeds = Some(feeds),
+                    Err(e) => dimu_runtime::log_line!("sim: cannot feed the devices: {e}"),
+                }
+            }
+            if let Some(feeds) = &mut self.feeds {
+                let scale = self.time_scale;
+                feeds.feed(&self.readings, |t| {
+                    start_ns as i64 + (t as f64 / scale).round() as i64
+                });
+            }
+        } else {
+            fill_frame(&mut frame, &self.readings);
+        }
         frame.header.sample_time_ns = deadline_ns;
         self.truth = Some((truth, end, deadline_ns));
         Some(frame)

@@ -54,7 +54,9 @@ pub fn run_stage<S: Stage>(make: impl FnOnce(&ProcessContext) -> Result<S, BoxEr
     })
 }
 
-fn serve_stage<S: Stage>(ctx: &mut ProcessContext, mut stage: S) -> Result<(), BoxError> {
+/// Serves `stage` in a process already set up (for a process that chooses its shape from
+/// the scenario).
+pub fn serve_stage<S: Stage>(ctx: &mut ProcessContext, mut stage: S) -> Result<(), BoxError> {
     let inputs = ctx.subscriber(S::INPUT)?;
     let mut outputs = ctx.fault_publisher(S::OUTPUT)?;
     let mut monitor = ctx.monitor(true);

@@ -1,0 +1,298 @@
+//! The whole pipeline on Linux devices: two IIO gyros (ADIS16470-like), two generic
+//! counters and a PWM chip in a fake kernel tree (`dimu_drivers::fake`). The simulator
+//! writes its readings into the fake devices as the kernel would deliver them (scans, count
+//! events), the acquisition reads them through the drivers, the motor drives the PWM
+//! channels; the truth is still known, so the estimates are checked.
+
+use dimu_core::devices::hardware::{
+    CounterEncoderConfig, HardwareConfig, IioImuConfig, PwmMotorConfig,
+};
+use dimu_core::offline::OfflineRun;
+use dimu_core::scenario::Scenario;
+use dimu_core::state::STATES;
+use dimu_drivers::fake::{CharDevKind, FakeIioSpec, FakeTree};
+use dimu_integration_tests::*;
+use std::path::{Path, PathBuf};
+use std::sync::{Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+const LIMIT: Duration = Duration::from_secs(120);
+
+/// One rig at a time: three pipelines at once on two cores would starve each other into
+/// silences of their own.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn exclusive() -> MutexGuard<'static, ()> {
+    ONE_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+/// 2^20 counts per revolution, counted from half a revolution so that counts stay positive.
+const COUNTS_PER_REVOLUTION: u64 = 1 << 20;
+
+struct Rig {
+    dir: PathBuf,
+    tree: FakeTree,
+    scenario: PathBuf,
+}
+
+fn rig(test: &str, overrides: &[&str]) -> Rig {
+    let dir = fresh_dir(test);
+    let tree = FakeTree::new(&dir.join("tree")).expect("fake tree");
+    for name in ["gyro_a", "gyro_b"] {
+        tree.add_iio(&FakeIioSpec::adis16470(name).char_dev(CharDevKind::Fifo))
+            .expect("fake gyro");
+    }
+    for name in ["encoder_a", "encoder_b"] {
+        tree.add_counter(name, COUNTS_PER_REVOLUTION / 2)
+            .expect("fake counter");
+    }
+    tree.add_pwm_chip(2, &[0, 1]).expect("fake PWM chip");
+    let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+    let mut scenario = Scenario::load(None, &overrides).expect("scenario");
+    let imu = |name: &str| IioImuConfig {
+        name: name.into(),
+        channels: Default::default(),
+        sampling_frequency_hz: None,
+        trigger: None,
+        scale_override: None,
+        buffer_length: 128,
+    };
+    let encoder = |name: &str| CounterEncoderConfig {
+        name: name.into(),
+        counts_per_revolution: COUNTS_PER_REVOLUTION,
+        zero_count: (COUNTS_PER_REVOLUTION / 2) as i64,
+    };
+    let motor = |channel| PwmMotorConfig {
+        chip: 0,
+        channel,
+        period_ns: 1_000_000,
+        max_accel_rad_s2: 20.0,
+        direction_path: None,
+    };
+    scenario.hardware = HardwareConfig {
+        sys_root: tree.sys_root().display().to_string(),
+        dev_root: tree.dev_root().display().to_string(),
+        imu_a: Some(imu("gyro_a")),
+        imu_b: Some(imu("gyro_b")),
+        encoder_a: Some(encoder("encoder_a")),
+        encoder_b: Some(encoder("encoder_b")),
+        motor_a: Some(motor(0)),
+        motor_b: Some(motor(1)),
+        simulator_feeds_devices: true,
+    };
+    scenario.validate().expect("valid scenario");
+    let path = dir.join("scenario.toml");
+    std::fs::write(&path, scenario.to_toml_string()).expect("writing the scenario");
+    Rig {
+        dir,
+        tree,
+        scenario: path,
+    }
+}
+
+fn pwm(tree: &FakeTree, channel: u32, file: &str) -> String {
+    let path: PathBuf = tree
+        .sys_root()
+        .join(format!("class/pwm/pwmchip0/pwm{channel}/{file}"));
+    std::fs::read_to_string(&path)
+        .unwrap_or_default()
+        .trim()
+        .to_string()
+}
+
+fn drives_at_rest(tree: &FakeTree) -> bool {
+    (0..2).all(|m| pwm(tree, m, "enable") == "0" && pwm(tree, m, "duty_cycle") == "0")
+}
+
+/// Largest duty cycle either channel showed until `until` says the run is over.
+fn watch_duty(tree: &FakeTree, mut until: impl FnMut() -> bool) -> u64 {
+    let mut most = 0;
+    let started = Instant::now();
+    while !until() && started.elapsed() < LIMIT {
+        for m in 0..2 {
+            most = most.max(pwm(tree, m, "duty_cycle").parse().unwrap_or(0));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    most
+}
+
+/// The final sigma of every state (display units) of the offline run of the scenario at
+/// `path` with simulated devices.
+fn offline_sigmas(path: &Path) -> Vec<f64> {
+    let mut scenario = Scenario::load(Some(path), &[]).expect("scenario");
+    scenario.hardware = HardwareConfig::default();
+    let mut run = OfflineRun::new(&scenario);
+    while run.next_step().is_some() {}
+    let p = run.filter().covariance();
+    STATES
+        .iter()
+        .enumerate()
+        .map(|(i, s)| p[(i, i)].sqrt() * s.to_display.abs())
+        .collect()
+}
+
+fn out_dir(dir: &Path) -> PathBuf {
+    dir.join("run")
+}
+
+#[test]
+fn the_pipeline_runs_on_fake_linux_devices_and_converges() {
+    let _one = exclusive();
+    let rig = rig(
+        "hardware_run",
+        &[
+            "run.duration_s=10",
+            "pipeline.time_scale=2",
+            "pipeline.lockstep=true",
+            "acquisition.alignment_delay_samples=1",
+        ],
+    );
+    let out = out_dir(&rig.dir);
+    let mut child = start_run(&rig.scenario, &out);
+    let most_duty = watch_duty(&rig.tree, || child.try_wait().ok().flatten().is_some());
+    let output = wait_with_limit(child, LIMIT);
+    let summary = read_json(&out.join("summary.json"));
+    assert!(
+        output.status.success(),
+        "dimu run failed: {}\n{summary}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert_eq!(summary["ending"], "completed");
+    assert!(most_duty > 0, "the motors' PWM never showed a command");
+    assert_eq!(pwm(&rig.tree, 0, "period"), "1000000");
+    assert!(
+        drives_at_rest(&rig.tree),
+        "the drives are left on after the run"
+    );
+    let states = summary["recorder"]["final_states"]
+        .as_object()
+        .expect("final states");
+    assert_eq!(states.len(), 27);
+    for (name, v) in states {
+        if name.starts_with("phi") {
+            continue;
+        }
+        let (e, t, s) = (
+            v["estimate"].as_f64().unwrap(),
+            v["truth"].as_f64().unwrap(),
+            v["sigma"].as_f64().unwrap(),
+        );
+        assert!(
+            (e - t).abs() <= 3.0 * s,
+            "{name}: estimate {e}, truth {t}, sigma {s}"
+        );
+    }
+    let estimates = summary["recorder"]["estimates"].as_u64().unwrap_or(0);
+    assert!(estimates >= 9_900, "{estimates} estimates of 10001");
+    // The estimates are the filter's work on the devices' data, not its prior: nearly every
+    // sample updated, and every bias known far better than its 100 deg/h prior.
+    let updated = summary["recorder"]["filter_counts"]["updated"]
+        .as_u64()
+        .unwrap_or(0);
+    assert!(
+        updated >= 9_900,
+        "only {updated} samples updated the filter"
+    );
+    // As with the simulator: each error state's sigma within 5 % of the offline run's on
+    // the same scenario (the devices quantise a little; the information is the same).
+    let offline = offline_sigmas(&rig.scenario);
+    for (i, state) in STATES.iter().enumerate().skip(2) {
+        let sigma = states[state.name]["sigma"].as_f64().unwrap();
+        let ratio = sigma / offline[i];
+        assert!(
+            (0.95..1.05).contains(&ratio),
+            "{}: sigma {sigma} through the devices, {} offline",
+            state.name,
+            offline[i]
+        );
+    }
+}
+
+#[test]
+fn a_killed_motor_process_leaves_its_drives_at_rest() {
+    let _one = exclusive();
+    let rig = rig(
+        "hardware_motor_killed",
+        &[
+            "run.duration_s=50",
+            "pipeline.time_scale=5",
+            "acquisition.alignment_delay_samples=1",
+            "pipeline.motor={ restart = \"never\" }",
+        ],
+    );
+    let out = out_dir(&rig.dir);
+    let child = start_run(&rig.scenario, &out);
+    assert!(
+        wait_for_file(&out.join("processes.json"), Duration::from_secs(30)),
+        "the run did not start"
+    );
+    let started = Instant::now();
+    while pwm(&rig.tree, 0, "enable") != "1" && started.elapsed() < Duration::from_secs(20) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert_eq!(
+        pwm(&rig.tree, 0, "enable"),
+        "1",
+        "the drive was never enabled"
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    signal_process(&out, "motor", libc::SIGKILL);
+    let output = wait_with_limit(child, LIMIT);
+    assert!(
+        !output.status.success(),
+        "the run survived without its motor"
+    );
+    assert!(
+        drives_at_rest(&rig.tree),
+        "a drive stays on after the motor died"
+    );
+}
+
+/// In this rig the simulator is the devices: stopping it stalls every device at once. The
+/// acquisition reports IMU B's silence, and the run goes on when the devices come back.
+#[test]
+fn a_stalled_device_is_reported_as_a_silent_input() {
+    let _one = exclusive();
+    let rig = rig(
+        "hardware_stall",
+        &[
+            "run.duration_s=10",
+            "pipeline.time_scale=2",
+            "pipeline.lockstep=true",
+            "acquisition.alignment_delay_samples=1",
+        ],
+    );
+    let out = out_dir(&rig.dir);
+    let child = start_run(&rig.scenario, &out);
+    assert!(
+        wait_for_file(&out.join("processes.json"), Duration::from_secs(30)),
+        "the run did not start"
+    );
+    std::thread::sleep(Duration::from_secs(2));
+    signal_process(&out, "sim", libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(300));
+    signal_process(&out, "sim", libc::SIGCONT);
+    let output = wait_with_limit(child, LIMIT);
+    let faults = read_json(&out.join("faults.json"));
+    let silences: Vec<_> = faults["events"]
+        .as_array()
+        .expect("fault events")
+        .iter()
+        .filter(|e| e["by"] == "acquisition" && e["what"] == "silence")
+        .collect();
+    assert!(
+        silences
+            .iter()
+            .any(|e| e["wall_s"].as_f64().unwrap_or(0.0) > 1.0),
+        "the stall was not reported: {silences:?} (run: {})",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert!(
+        silences
+            .iter()
+            .all(|e| e["wall_s"].as_f64().unwrap_or(0.0) > 1.0),
+        "silence reported before the stall: {silences:?}"
+    );
+}
