@@ -8,26 +8,30 @@ use std::process::{Child, Command, Output, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
-/// The `dimu` executable of this build profile, built first if it is missing.
+/// The `dimu` executable of this build profile, brought up to date once per test binary
+/// (cargo does not rebuild another package's binary for these tests: a stale `dimu` from an
+/// earlier build would otherwise be run).
 pub fn dimu_exe() -> PathBuf {
-    // target/<profile>/deps/<test binary> -> target/<profile>/dimu
-    let test_exe = std::env::current_exe().expect("test executable path");
-    let profile_dir = test_exe
-        .parent()
-        .and_then(Path::parent)
-        .expect("target/<profile>");
-    let exe = profile_dir.join("dimu");
-    if !exe.exists() {
-        let release = profile_dir.file_name().is_some_and(|n| n == "release");
-        let mut build = Command::new(env!("CARGO"));
-        build.args(["build", "-p", "dimu-launch", "--bin", "dimu"]);
-        if release {
-            build.arg("--release");
-        }
-        let status = build.status().expect("running cargo build for dimu");
-        assert!(status.success(), "cargo build of dimu failed");
-    }
-    exe
+    static BUILT: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    BUILT
+        .get_or_init(|| {
+            // target/<profile>/deps/<test binary> -> target/<profile>/dimu
+            let test_exe = std::env::current_exe().expect("test executable path");
+            let profile_dir = test_exe
+                .parent()
+                .and_then(Path::parent)
+                .expect("target/<profile>");
+            let release = profile_dir.file_name().is_some_and(|n| n == "release");
+            let mut build = Command::new(env!("CARGO"));
+            build.args(["build", "-p", "dimu-launch", "--bin", "dimu"]);
+            if release {
+                build.arg("--release");
+            }
+            let status = build.status().expect("running cargo build for dimu");
+            assert!(status.success(), "cargo build of dimu failed");
+            profile_dir.join("dimu")
+        })
+        .clone()
 }
 
 /// A fresh folder for one test's run.

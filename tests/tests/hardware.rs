@@ -5,7 +5,7 @@
 //! channels; the truth is still known, so the estimates are checked.
 
 use dimu_core::devices::hardware::{
-    CounterEncoderConfig, HardwareConfig, IioImuConfig, PwmMotorConfig,
+    CounterEncoderConfig, CounterRead, HardwareConfig, IioImuConfig, PwmMotorConfig,
 };
 use dimu_core::offline::OfflineRun;
 use dimu_core::scenario::Scenario;
@@ -37,6 +37,10 @@ struct Rig {
 }
 
 fn rig(test: &str, overrides: &[&str]) -> Rig {
+    rig_reading(test, overrides, CounterRead::Events)
+}
+
+fn rig_reading(test: &str, overrides: &[&str], read: CounterRead) -> Rig {
     let dir = fresh_dir(test);
     let tree = FakeTree::new(&dir.join("tree")).expect("fake tree");
     for name in ["gyro_a", "gyro_b"] {
@@ -62,6 +66,7 @@ fn rig(test: &str, overrides: &[&str]) -> Rig {
         name: name.into(),
         counts_per_revolution: COUNTS_PER_REVOLUTION,
         zero_count: (COUNTS_PER_REVOLUTION / 2) as i64,
+        read,
     };
     let motor = |channel| PwmMotorConfig {
         chip: 0,
@@ -131,6 +136,24 @@ fn offline_sigmas(path: &Path) -> Vec<f64> {
         .enumerate()
         .map(|(i, s)| p[(i, i)].sqrt() * s.to_display.abs())
         .collect()
+}
+
+/// The sample after which the longest pause in publishing came (`sensor_samples.csv`).
+fn longest_publish_gap(csv: &Path) -> u64 {
+    let text = std::fs::read_to_string(csv).expect("sensor_samples.csv");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("a header").split(',').collect();
+    let column = |name: &str| header.iter().position(|h| *h == name).expect(name);
+    let (index, published) = (column("sample_index"), column("publish_time_ns"));
+    let rows: Vec<(u64, u64)> = lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[index].parse().unwrap(), f[published].parse().unwrap())
+        })
+        .collect();
+    rows.windows(2)
+        .max_by_key(|w| w[1].1.saturating_sub(w[0].1))
+        .map_or(0, |w| w[0].0)
 }
 
 fn out_dir(dir: &Path) -> PathBuf {
@@ -252,10 +275,12 @@ fn a_killed_motor_process_leaves_its_drives_at_rest() {
 
 /// In this rig the simulator is the devices: stopping it stalls every device at once. The
 /// acquisition reports IMU B's silence, and the run goes on when the devices come back.
+/// (Encoders read as counts, `read = "count"`, are not tested here: they are stamped on the
+/// wall clock when read, which a lockstep rig does not keep in step with the sample clock.)
 #[test]
 fn a_stalled_device_is_reported_as_a_silent_input() {
     let _one = exclusive();
-    let rig = rig(
+    let rig = rig_reading(
         "hardware_stall",
         &[
             "run.duration_s=10",
@@ -263,6 +288,7 @@ fn a_stalled_device_is_reported_as_a_silent_input() {
             "pipeline.lockstep=true",
             "acquisition.alignment_delay_samples=1",
         ],
+        CounterRead::Events,
     );
     let out = out_dir(&rig.dir);
     let child = start_run(&rig.scenario, &out);
@@ -282,17 +308,26 @@ fn a_stalled_device_is_reported_as_a_silent_input() {
         .iter()
         .filter(|e| e["by"] == "acquisition" && e["what"] == "silence")
         .collect();
+    // The stall is where the samples stop: the longest gap between two published sensor
+    // samples. Its silence is reported there. (A loaded machine may add silences of its
+    // own, as a lockstep sim waiting on its motor does; they are not what this test is
+    // about.)
+    let stall_index = longest_publish_gap(&out.join("sensor_samples.csv"));
     assert!(
-        silences
-            .iter()
-            .any(|e| e["wall_s"].as_f64().unwrap_or(0.0) > 1.0),
-        "the stall was not reported: {silences:?} (run: {})",
+        silences.iter().any(|e| {
+            let at = e["sample_index"].as_u64().unwrap_or(0);
+            (stall_index.saturating_sub(50)..=stall_index + 50).contains(&at)
+        }),
+        "the stall after sample {stall_index} was not reported: {silences:?} (run: {})",
         String::from_utf8_lossy(&output.stderr)
     );
+    // The run goes on after the stall.
+    let summary = read_json(&out.join("summary.json"));
+    let updated = summary["recorder"]["filter_counts"]["updated"]
+        .as_u64()
+        .unwrap_or(0);
     assert!(
-        silences
-            .iter()
-            .all(|e| e["wall_s"].as_f64().unwrap_or(0.0) > 1.0),
-        "silence reported before the stall: {silences:?}"
+        updated >= 9_000,
+        "only {updated} samples updated the filter"
     );
 }

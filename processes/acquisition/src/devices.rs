@@ -3,10 +3,12 @@
 //! waits on IMU B's with a timeout, so that heartbeats go on and a device that stops
 //! delivering is reported as a silent input. Timestamps are on the machine's monotonic
 //! clock; the alignment works in sample time, `(t - start) * time_scale` from the run's
-//! START (1:1 on a real-time run).
+//! START (1:1 on a real-time run). Encoders are read as their `count0/count` when IMU B's
+//! scan arrives (every counter driver has it), or as timestamped count events.
 
 use crate::findings_of;
 use dimu_core::devices::align::Aligner;
+use dimu_core::devices::hardware::CounterRead;
 use dimu_core::devices::{Device, DeviceReading};
 use dimu_core::scenario::Scenario;
 use dimu_drivers::clock::monotonic_now_ns;
@@ -69,6 +71,7 @@ impl Counter {
 struct Inputs {
     gyros: [GyroInput; 2],
     encoders: [EncoderInput; 2],
+    read: [CounterRead; 2],
     counters: [Counter; 4],
 }
 
@@ -87,6 +90,7 @@ impl Inputs {
                 open_gyro(hw, imu_b, rate(Device::ImuB))?,
             ],
             encoders: [open_encoder(hw, enc_a)?, open_encoder(hw, enc_b)?],
+            read: [enc_a.read, enc_b.read],
             counters: Device::ALL.map(|d| Counter::new(rate(d))),
         })
     }
@@ -100,7 +104,8 @@ impl Inputs {
         others: &mut Vec<DeviceReading>,
     ) -> Result<(), BoxError> {
         let now = monotonic_now_ns()?;
-        for (i, device) in [Device::ImuA, Device::ImuB].into_iter().enumerate() {
+        // IMU B first: whether its scans came decides whether the counts are read.
+        for (i, device) in [(1, Device::ImuB), (0, Device::ImuA)] {
             let input = &mut self.gyros[i];
             let counter = &mut self.counters[device as usize];
             let out = if device == Device::ImuB {
@@ -118,10 +123,25 @@ impl Inputs {
                 }
             })?;
         }
+        masters.sort_by_key(|r| r.seq);
         for (i, device) in [Device::EncoderA, Device::EncoderB].into_iter().enumerate() {
             let input = &mut self.encoders[i];
             let counter = &mut self.counters[device as usize];
             let scale = input.scale;
+            if self.read[i] == CounterRead::Count {
+                // Read with IMU B's scans only, so that the readings keep a period.
+                // A read that fails is a missing reading, which the alignment flags.
+                if !masters.is_empty()
+                    && let Ok(count) = input.counter.count(0).and_then(|c| c.read())
+                {
+                    // Read when asked, not clocked: numbered in order, placed by its stamp.
+                    let t = clock.sample_ns(monotonic_now_ns()?);
+                    let seq = counter.last.map_or(0, |(seq, _)| seq + 1);
+                    counter.last = Some((seq, t));
+                    others.push(scale.reading(device, seq, count, t));
+                }
+                continue;
+            }
             input.stream.drain(|bytes| {
                 if let Ok(record) = <&[u8; CounterEvent::SIZE]>::try_from(bytes) {
                     let event = CounterEvent::from_bytes(record);
@@ -131,7 +151,6 @@ impl Inputs {
                 }
             })?;
         }
-        masters.sort_by_key(|r| r.seq);
         Ok(())
     }
 }
@@ -143,6 +162,14 @@ pub fn serve_devices(ctx: &mut ProcessContext) -> Result<(), BoxError> {
     let mut outputs = ctx.fault_publisher(graph::SENSOR_SAMPLE)?;
     let mut latency = ctx.stage_latency();
     let mut aligner = Aligner::new(&scenario);
+    for (device, read) in [Device::EncoderA, Device::EncoderB]
+        .into_iter()
+        .zip(inputs.read)
+    {
+        if read == CounterRead::Count {
+            aligner.set_stamped(device);
+        }
+    }
     let delay = aligner.delay_samples();
     let last_sample = scenario.sample_count() as u64;
     let wall_period_ns = ctx.timing.wall_period_ns;

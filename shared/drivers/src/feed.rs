@@ -150,7 +150,12 @@ impl EncoderFeed {
             status: 0,
         };
         self.sink.write(&event.to_bytes())?;
-        self.counter.count(0)?.write(count)
+        // Replaced whole, as a sysfs read sees it: never a half-written file.
+        let path = self.counter.count(0)?.dir().join("count");
+        let staged = path.with_extension("staged");
+        std::fs::write(&staged, format!("{count}\n"))
+            .map_err(|e| DriverError::io("write", &staged, e))?;
+        std::fs::rename(&staged, &path).map_err(|e| DriverError::io("rename", &path, e))
     }
 
     /// Events dropped for want of room.

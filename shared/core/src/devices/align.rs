@@ -103,12 +103,16 @@ struct Kept {
     seq: u64,
     quantity: Quantity,
     value: Vec3,
+    /// Its timestamp, s (used as its instant on a stamped track).
+    stamped_s: f64,
 }
 
 #[derive(Debug)]
 struct DeviceTrack {
     clock: ClockFit,
     ring: Box<[Option<Kept>; RING]>,
+    /// Readings' instants are their stamps rather than the fitted clock's.
+    stamped: bool,
 }
 
 impl DeviceTrack {
@@ -119,6 +123,11 @@ impl DeviceTrack {
     }
 
     fn time(&self, seq: u64) -> f64 {
+        if self.stamped
+            && let Some(k) = self.get(seq)
+        {
+            return k.stamped_s;
+        }
         self.clock
             .time_s(seq)
             .unwrap_or(seq as f64 * self.clock.nominal_period_s())
@@ -164,6 +173,7 @@ impl Aligner {
                 a.clock_prior_ppm,
             ),
             ring: Box::new([None; RING]),
+            stamped: false,
         };
         Aligner {
             delay: a.alignment_delay_samples as u64,
@@ -172,6 +182,12 @@ impl Aligner {
             max_encoder_gap: a.max_encoder_gap_periods.floor() as u64,
             counters: AlignmentCounters::default(),
         }
+    }
+
+    /// Takes `device`'s readings at their stamps (a device read when asked, not sampled on
+    /// a clock of its own: an encoder's count read at IMU B's scan).
+    pub fn set_stamped(&mut self, device: Device) {
+        self.tracks[device as usize].stamped = true;
     }
 
     /// Master periods between an interval's end and its aligned sample.
@@ -198,7 +214,8 @@ impl Aligner {
                 continue;
             }
             let track = &mut self.tracks[r.device as usize];
-            if track.clock.take(r.seq, r.timestamp_ns).is_err() {
+            // A stamped reading's instant is its stamp: the fit only finds its neighbours.
+            if track.clock.take(r.seq, r.timestamp_ns).is_err() && !track.stamped {
                 refused.implausible += 1;
                 continue;
             }
@@ -206,6 +223,7 @@ impl Aligner {
                 seq: r.seq,
                 quantity: r.quantity,
                 value: r.values(),
+                stamped_s: r.timestamp_ns as f64 * 1e-9,
             });
         }
         self.counters.future_timestamps += refused.future as u64;
@@ -310,12 +328,17 @@ impl Aligner {
     /// An encoder's angle at `t` and its noise variance in units of one reading's.
     fn encoder_angle(&self, device: Device, t: f64) -> Option<(f64, f64)> {
         let e = &self.tracks[device as usize];
+        if e.stamped {
+            return self.stamped_angle(e, t);
+        }
         let m = e.clock.seq_at_or_before(t)?;
         if let Some(at) = e.get(m)
             && e.time(m) == t
         {
             return Some((at.value.x, 1.0));
         }
+        // The last reading at or before `t` and the first after it, at most `gap` apart
+        // (on a fitted clock the fit's order; on a stamped one, the stamps').
         let gap = self.max_encoder_gap;
         let below = (m.saturating_sub(gap - 1)..=m)
             .rev()
@@ -323,5 +346,79 @@ impl Aligner {
         let above = (m + 1..=below + gap).find(|&s| e.get(s).is_some())?;
         let (v0, v1) = (e.get(below)?.value.x, e.get(above)?.value.x);
         Some(linear(e.time(below), v0, e.time(above), v1, t))
+    }
+
+    /// On a stamped track: between the last reading stamped at or before `t` and the first
+    /// after it, at most `max_encoder_gap` nominal periods apart.
+    fn stamped_angle(&self, e: &DeviceTrack, t: f64) -> Option<(f64, f64)> {
+        let kept = || e.ring.iter().flatten();
+        let below = kept()
+            .filter(|k| k.stamped_s <= t)
+            .max_by(|a, b| a.stamped_s.total_cmp(&b.stamped_s))?;
+        let above = kept()
+            .filter(|k| k.stamped_s > t)
+            .min_by(|a, b| a.stamped_s.total_cmp(&b.stamped_s))?;
+        let widest_s = self.max_encoder_gap as f64 * e.clock.nominal_period_s();
+        (above.stamped_s - below.stamped_s <= widest_s).then(|| {
+            linear(
+                below.stamped_s,
+                below.value.x,
+                above.stamped_s,
+                above.value.x,
+                t,
+            )
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn encoder(device: Device, seq: u64, t_s: f64, angle_rad: f64) -> DeviceReading {
+        DeviceReading {
+            device,
+            seq,
+            timestamp_ns: (t_s * 1e9).round() as i64,
+            quantity: Quantity::Angle,
+            raw: [angle_rad, 0.0, 0.0],
+            scale: 1.0,
+            offset: 0.0,
+        }
+    }
+
+    /// A stamped encoder (read when asked) is interpolated at its stamps, however
+    /// irregular, and only across the widest gap allowed.
+    #[test]
+    fn a_stamped_encoder_is_placed_by_its_stamps() {
+        let s = Scenario::default();
+        let mut aligner = Aligner::new(&s);
+        aligner.set_stamped(Device::EncoderA);
+        let rate_rad_s = 0.5;
+        let stamps = [0.0001, 0.0013, 0.0019, 0.0032, 0.0041];
+        let readings: Vec<_> = stamps
+            .iter()
+            .enumerate()
+            .map(|(n, &t)| encoder(Device::EncoderA, n as u64, t, rate_rad_s * t))
+            .collect();
+        aligner.take(10_000_000, &readings);
+        for t in [0.001, 0.002, 0.003] {
+            let (angle, variance) = aligner.encoder_angle(Device::EncoderA, t).unwrap();
+            assert!((angle - rate_rad_s * t).abs() < 1e-12, "{angle} at {t}");
+            assert!((0.5..=1.0).contains(&variance));
+        }
+        // Beyond the last stamp there is nothing to interpolate with.
+        assert!(aligner.encoder_angle(Device::EncoderA, 0.005).is_none());
+        // A gap wider than max_encoder_gap_periods (3 ms here) is not bridged.
+        let mut sparse = Aligner::new(&s);
+        sparse.set_stamped(Device::EncoderA);
+        sparse.take(
+            10_000_000,
+            &[
+                encoder(Device::EncoderA, 0, 0.000, 0.0),
+                encoder(Device::EncoderA, 1, 0.0045, 0.00225),
+            ],
+        );
+        assert!(sparse.encoder_angle(Device::EncoderA, 0.002).is_none());
     }
 }

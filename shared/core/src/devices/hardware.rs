@@ -44,6 +44,19 @@ fn default_buffer_length() -> u32 {
     128
 }
 
+/// How an encoder's count is read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CounterRead {
+    /// `count0/count`, read when IMU B's scan arrives and stamped at the read: works with
+    /// every counter driver.
+    #[default]
+    Count,
+    /// Timestamped `struct counter_event`s from `/dev/counterN`, for a counter whose driver
+    /// pushes count events (the watches set up beforehand).
+    Events,
+}
+
 /// An encoder on the Linux generic counter subsystem.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -55,6 +68,8 @@ pub struct CounterEncoderConfig {
     /// The count at zero platform angle.
     #[serde(default)]
     pub zero_count: i64,
+    #[serde(default)]
+    pub read: CounterRead,
 }
 
 /// A platform motor on the Linux PWM sysfs interface.
