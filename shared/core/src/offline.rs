@@ -160,6 +160,8 @@ pub struct OfflineRun {
     filter: ModulationFilter,
     /// The last sample integrated (a held one keeps the last usable values).
     previous: Option<SensorSample>,
+    /// Whether `previous` holds the last usable values rather than its own.
+    previous_held: bool,
     last_usable: Option<SensorSample>,
     current: Option<(Aligned, TruthSample, Result<StepReport, Refusal>)>,
     attitude: Option<AttitudeTracks>,
@@ -172,6 +174,7 @@ impl OfflineRun {
             motor: MotorController::from_scenario(scenario),
             filter: ModulationFilter::new(FilterSettings::from_scenario(scenario)),
             previous: None,
+            previous_held: false,
             last_usable: None,
             current: None,
             attitude: None,
@@ -218,8 +221,12 @@ impl OfflineRun {
             .attitude
             .get_or_insert_with(|| AttitudeTracks::new(truth.attitude));
         let integrated = if aligned.usable_for_attitude() {
-            if let Some(previous) = &self.previous {
-                tracks.step(previous, &sample, &self.filter.estimated_errors());
+            match &self.previous {
+                // After held values the previous encoder angle is stale: hold the body
+                // rate over this interval too (as the pipeline's attitude does).
+                Some(_) if self.previous_held => tracks.hold_last_increment(),
+                Some(previous) => tracks.step(previous, &sample, &self.filter.estimated_errors()),
+                None => {}
             }
             self.last_usable = Some(sample);
             sample
@@ -235,6 +242,7 @@ impl OfflineRun {
             held
         };
         tracks.measure_against(&truth);
+        self.previous_held = !aligned.usable_for_attitude();
         self.previous = Some(integrated);
         self.current = Some((aligned, truth, report));
         let (aligned, truth, report) = self.current.as_ref().expect("just stored");

@@ -214,3 +214,51 @@ fn aligned_times_track_the_master_clock() {
     }
     assert!(worst_s < 2e-6, "aligned time off by {worst_s} s");
 }
+
+/// While IMU B is missing the attitude holds the body rate, and afterwards it resumes from
+/// the new sample's angles: 2 s without IMU B cost the attitude no more than holding the
+/// last body rate for 2 s can (the integral of how far the true rate moves from it), far
+/// below the platform's own turn over those 2 s, which a held encoder angle would leave in.
+#[test]
+fn two_seconds_without_imu_b_cost_no_more_than_holding_the_body_rate() {
+    use dimu_core::motion::{BodyMotion, ModulationProfile};
+    let s = Scenario::load(None, &["run.duration_s=30".into()]).unwrap();
+    let (from_ns, to_ns) = (20_000_000_000i64, 22_000_000_000i64);
+    let mut run = OfflineRun::new(&s);
+    let (mut before_rad, mut after_rad, mut held) = (0.0, 0.0_f64, 0);
+    while let Some(step) = run.next_step_with(|_, readings| {
+        readings
+            .retain(|r| !(r.device == Device::ImuB && (from_ns..to_ns).contains(&r.timestamp_ns)))
+    }) {
+        let t = step.truth.time_s;
+        if !step.aligned.usable_for_attitude() {
+            held += 1;
+        }
+        if t < 20.0 {
+            before_rad = step.attitude.compensated_error_rad;
+        } else if t > 22.01 {
+            after_rad = after_rad.max(step.attitude.compensated_error_rad);
+        }
+    }
+    assert!((2000..=2003).contains(&held), "{held} samples held");
+    let motion = BodyMotion::from_scenario(&s);
+    let held_rate = motion.body_rate_rad_s(20.0);
+    let bound_rad: f64 = (0..2000)
+        .map(|i| (motion.body_rate_rad_s(20.0 + i as f64 * 1e-3) - held_rate).norm() * 1e-3)
+        .sum();
+    let profile = ModulationProfile::from_scenario(&s);
+    let platform_turn_rad = (profile.at(22.0).angle_rad - profile.at(20.0).angle_rad).abs();
+    let cost_rad = after_rad - before_rad;
+    println!(
+        "2 s without IMU B: attitude cost {:.1} mrad; holding the body rate can cost {:.1} mrad; \
+         the platform turned {:.0} mrad",
+        cost_rad * 1e3,
+        bound_rad * 1e3,
+        platform_turn_rad * 1e3
+    );
+    assert!(
+        cost_rad <= bound_rad + 1e-3,
+        "{cost_rad} rad > bound {bound_rad} rad"
+    );
+    assert!(bound_rad < platform_turn_rad / 2.0);
+}

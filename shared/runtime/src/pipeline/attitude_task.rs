@@ -151,9 +151,18 @@ impl AttitudeTask {
     ) -> AttitudeMsg {
         if let Some(previous) = &self.previous {
             let gap = sample.sample_index.saturating_sub(previous.sample_index);
+            let previous_held = previous.flags & flags::DEGRADED != 0;
             if sample.flags & flags::DEGRADED != 0 && gap == 1 {
                 // Unusable values: the body rate of the last good interval is held.
                 self.tracks.hold_last_increment();
+            } else if previous_held && (1..=MAX_BRIDGED_SAMPLES).contains(&gap) {
+                // After held values the previous encoder angle is the last usable one: the
+                // platform's turn since then cannot be taken out of this interval's reading
+                // (up to 0.66 rad/s, far more than the body's). The body rate stays held
+                // over this interval too, and integration resumes from this sample.
+                for _ in 0..gap {
+                    self.tracks.hold_last_increment();
+                }
             } else if (1..=MAX_BRIDGED_SAMPLES).contains(&gap) {
                 // A gap of missing samples is bridged with this sample's rate held over it.
                 self.tracks.step(
