@@ -25,11 +25,25 @@ pub fn body_increment_from_b(
     Some(mounting_delta(errors.delta_rad).transpose() * increment)
 }
 
+/// Increments kept for the body rate held over unusable intervals.
+const RECENT_INCREMENTS: usize = 64;
+
+/// The newest increments left out of the held body rate: data that went stuck is found only
+/// after three repeats (the pipeline's input checks), and increments made with a frozen
+/// encoder angle carry the platform's own rate.
+const HOLD_SKIPS_NEWEST: usize = 4;
+
 /// Quaternion integrator (body to reference frame).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AttitudeIntegrator {
     attitude: UnitQuaternion<f64>,
     previous_increment: Option<Vec3>,
+    /// The last increments stepped (a ring, `recent_count` of them valid).
+    recent: [Vec3; RECENT_INCREMENTS],
+    recent_next: usize,
+    recent_count: usize,
+    /// The increment being held over unusable intervals.
+    held: Option<Vec3>,
 }
 
 impl AttitudeIntegrator {
@@ -37,6 +51,10 @@ impl AttitudeIntegrator {
         AttitudeIntegrator {
             attitude: initial,
             previous_increment: None,
+            recent: [Vec3::zeros(); RECENT_INCREMENTS],
+            recent_next: 0,
+            recent_count: 0,
+            held: None,
         }
     }
 
@@ -47,6 +65,36 @@ impl AttitudeIntegrator {
     /// Applies one interval's body increment `dtheta` (rad). The rotation vector is
     /// `dtheta + dtheta_prev x dtheta / 12`; the quaternion is renormalised every step.
     pub fn step(&mut self, dtheta: &Vec3) {
+        self.held = None;
+        self.recent[self.recent_next] = *dtheta;
+        self.recent_next = (self.recent_next + 1) % RECENT_INCREMENTS;
+        self.recent_count = (self.recent_count + 1).min(RECENT_INCREMENTS);
+        self.advance(dtheta);
+    }
+
+    /// Holds the body rate over an interval whose readings cannot be used. One interval's
+    /// increment is as noisy as two encoder readings' difference (20 arcsec each: about a
+    /// 0.14 rad/s rate at 1 kHz, which held for 2 s would cost 0.3 rad), so the rate held is
+    /// the mean of the last increments, less the newest few (see `HOLD_SKIPS_NEWEST`),
+    /// taken when the hold begins and kept while it lasts.
+    pub fn hold_body_rate(&mut self) {
+        if self.held.is_none() && self.recent_count > 0 {
+            let skip = HOLD_SKIPS_NEWEST.min(self.recent_count - 1);
+            let used = self.recent_count - skip;
+            let sum: Vec3 = (skip..self.recent_count)
+                .map(|back| {
+                    self.recent
+                        [(self.recent_next + RECENT_INCREMENTS - 1 - back) % RECENT_INCREMENTS]
+                })
+                .sum();
+            self.held = Some(sum / used as f64);
+        }
+        if let Some(h) = self.held {
+            self.advance(&h);
+        }
+    }
+
+    fn advance(&mut self, dtheta: &Vec3) {
         let rotation_vector = match self.previous_increment {
             Some(prev) => dtheta + prev.cross(dtheta) / 12.0,
             None => *dtheta,
@@ -55,13 +103,6 @@ impl AttitudeIntegrator {
             *(self.attitude * UnitQuaternion::from_scaled_axis(rotation_vector)).quaternion(),
         );
         self.previous_increment = Some(*dtheta);
-    }
-
-    /// Applies the previous increment once more (nothing, if there is none).
-    pub fn repeat_last_increment(&mut self) {
-        if let Some(previous) = self.previous_increment {
-            self.step(&previous);
-        }
     }
 
     /// Forgets the previous increment (after a gap, the coning term has no partner).

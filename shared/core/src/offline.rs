@@ -108,6 +108,8 @@ pub fn true_state(truth: &TruthSample) -> StateVector {
 /// Attitude integrated with the compensated and with the raw rate of IMU B.
 #[derive(Debug, Clone, Copy)]
 pub struct AttitudeTracks {
+    /// The nominal sample period, s.
+    pub nominal_period_s: f64,
     pub compensated: AttitudeIntegrator,
     pub raw: AttitudeIntegrator,
     pub compensated_error_rad: f64,
@@ -115,8 +117,9 @@ pub struct AttitudeTracks {
 }
 
 impl AttitudeTracks {
-    pub fn new(initial: UnitQuaternion<f64>) -> AttitudeTracks {
+    pub fn new(initial: UnitQuaternion<f64>, nominal_period_s: f64) -> AttitudeTracks {
         AttitudeTracks {
+            nominal_period_s,
             compensated: AttitudeIntegrator::new(initial),
             raw: AttitudeIntegrator::new(initial),
             compensated_error_rad: 0.0,
@@ -127,7 +130,15 @@ impl AttitudeTracks {
     /// Integrates one interval, ending at `sample`, that started at `previous` (over the
     /// interval between their times, which the acquisition measured).
     pub fn step(&mut self, previous: &SensorSample, sample: &SensorSample, estimate: &GyroErrors) {
-        let dt_s = sample.time_s - previous.time_s;
+        // The acquisition's interval, unless a time fault moved a sample's time: then the
+        // nominal one for the samples between.
+        let nominal_s = self.nominal_period_s * sample.index.saturating_sub(previous.index) as f64;
+        let measured_s = sample.time_s - previous.time_s;
+        let dt_s = if (measured_s - nominal_s).abs() <= 0.5 * self.nominal_period_s {
+            measured_s
+        } else {
+            nominal_s
+        };
         let (start, end) = (previous.encoder_b_rad, sample.encoder_b_rad);
         match body_increment_from_b(&sample.gyro_b_rad_s, start, end, dt_s, estimate) {
             Some(inc) if inc.iter().all(|v| v.is_finite()) => self.compensated.step(&inc),
@@ -139,11 +150,11 @@ impl AttitudeTracks {
         }
     }
 
-    /// Repeats the last interval's body increment on both tracks (the rate held over an
-    /// interval whose readings cannot be used).
+    /// Holds the body rate on both tracks over an interval whose readings cannot be used
+    /// ([`AttitudeIntegrator::hold_body_rate`]).
     pub fn hold_last_increment(&mut self) {
-        self.compensated.repeat_last_increment();
-        self.raw.repeat_last_increment();
+        self.compensated.hold_body_rate();
+        self.raw.hold_body_rate();
     }
 
     pub fn measure_against(&mut self, truth: &TruthSample) {
@@ -159,6 +170,7 @@ pub struct OfflineRun {
     motor: MotorController,
     filter: ModulationFilter,
     /// The last sample integrated (a held one keeps the last usable values).
+    nominal_period_s: f64,
     previous: Option<SensorSample>,
     /// Whether `previous` holds the last usable values rather than its own.
     previous_held: bool,
@@ -173,6 +185,7 @@ impl OfflineRun {
             source: SimulatedAcquisition::new(scenario),
             motor: MotorController::from_scenario(scenario),
             filter: ModulationFilter::new(FilterSettings::from_scenario(scenario)),
+            nominal_period_s: scenario.sample_period_s(),
             previous: None,
             previous_held: false,
             last_usable: None,
@@ -203,6 +216,7 @@ impl OfflineRun {
         transport: impl FnMut(u64, &mut Vec<DeviceReading>),
     ) -> Option<StepView<'_>> {
         let (aligned, truth) = self.source.next_sample_with(transport)?;
+        let period_s = self.nominal_period_s;
         let sample = aligned.sample;
         // What the pipeline's motor, filter and attitude do with the acquisition's sample.
         let (command, report) = if aligned.usable() {
@@ -219,7 +233,7 @@ impl OfflineRun {
         self.source.submit_command(command);
         let tracks = self
             .attitude
-            .get_or_insert_with(|| AttitudeTracks::new(truth.attitude));
+            .get_or_insert_with(|| AttitudeTracks::new(truth.attitude, period_s));
         let integrated = if aligned.usable_for_attitude() {
             match &self.previous {
                 // After held values the previous encoder angle is stale: hold the body

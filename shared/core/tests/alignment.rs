@@ -217,8 +217,9 @@ fn aligned_times_track_the_master_clock() {
 
 /// While IMU B is missing the attitude holds the body rate, and afterwards it resumes from
 /// the new sample's angles: 2 s without IMU B cost the attitude no more than holding the
-/// last body rate for 2 s can (the integral of how far the true rate moves from it), far
-/// below the platform's own turn over those 2 s, which a held encoder angle would leave in.
+/// recent body rate for 2 s can (the integral of how far the true rate moves from it, with
+/// 5 % for the held rate's noise and the rotations' order), far below the platform's own
+/// turn over those 2 s, which a held encoder angle would leave in.
 #[test]
 fn two_seconds_without_imu_b_cost_no_more_than_holding_the_body_rate() {
     use dimu_core::motion::{BodyMotion, ModulationProfile};
@@ -241,8 +242,12 @@ fn two_seconds_without_imu_b_cost_no_more_than_holding_the_body_rate() {
         }
     }
     assert!((2000..=2003).contains(&held), "{held} samples held");
+    // The rate held is the mean over the 60 intervals before the last 4 (attitude.rs).
     let motion = BodyMotion::from_scenario(&s);
-    let held_rate = motion.body_rate_rad_s(20.0);
+    let held_rate = (4..64)
+        .map(|back| motion.body_rate_rad_s(20.0 - (back as f64 + 0.5) * 1e-3))
+        .sum::<dimu_core::frames::Vec3>()
+        / 60.0;
     let bound_rad: f64 = (0..2000)
         .map(|i| (motion.body_rate_rad_s(20.0 + i as f64 * 1e-3) - held_rate).norm() * 1e-3)
         .sum();

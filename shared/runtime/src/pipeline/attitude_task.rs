@@ -47,7 +47,10 @@ impl AttitudeTask {
             newest_index: 0,
             next: 0,
             previous: None,
-            tracks: AttitudeTracks::new(UnitQuaternion::from_euler_angles(x, y, z)),
+            tracks: AttitudeTracks::new(
+                UnitQuaternion::from_euler_angles(x, y, z),
+                scenario.sample_period_s(),
+            ),
             last_good: GyroErrors::ZERO,
             last_good_index: 0,
         }
