@@ -9,22 +9,12 @@
 //! ```
 
 use dimu_core::analysis::timing_trap::{
-    aligned_final_error, naive_final_error, worst_bias_and_scale,
+    PERFECT_SENSORS, aligned_final_error, naive_final_error, worst_bias_and_scale,
 };
 use dimu_core::scenario::Scenario;
 
-const PERFECT: &[&str] = &[
-    "gyro.arw_deg_sqrt_h=0",
-    "gyro.bias_deg_h=0",
-    "gyro.scale_factor_ppm=0",
-    "gyro.misalignment_mrad=0",
-    "mounting.delta_mrad=0",
-    "encoder.noise_arcsec=0",
-    "encoder.resolution_bits=0",
-    "filter.gyro_arw_deg_sqrt_h=0.3",
-    "filter.encoder_noise_arcsec=20",
-    "acquisition.alignment_delay_samples=2",
-];
+/// The perfect sensors, aligned 2 periods late (async.toml's delay).
+const DELAY: &str = "acquisition.alignment_delay_samples=2";
 
 const ALL: &str = "devices.imu_a.*,devices.imu_b.*,devices.encoder_a.*,devices.encoder_b.*";
 
@@ -64,8 +54,7 @@ fn main() {
         report(name, &scenario);
     }
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/async.toml");
-    let mut overrides: Vec<String> = PERFECT.iter().map(|s| s.to_string()).collect();
-    overrides.pop();
+    let overrides: Vec<String> = PERFECT_SENSORS.iter().map(|s| s.to_string()).collect();
     let all = Scenario::load(Some(std::path::Path::new(path)), &overrides).unwrap();
     report("all of them (async.toml)", &all);
     let mut fast = overrides.clone();
@@ -89,7 +78,8 @@ fn expand(overrides: &[&str]) -> Vec<String> {
 }
 
 fn scenario(extra: &[String]) -> Scenario {
-    let mut overrides: Vec<String> = PERFECT.iter().map(|s| s.to_string()).collect();
+    let mut overrides: Vec<String> = PERFECT_SENSORS.iter().map(|s| s.to_string()).collect();
+    overrides.push(DELAY.to_string());
     overrides.extend_from_slice(extra);
     Scenario::load(None, &overrides).unwrap()
 }

@@ -8,7 +8,7 @@
 //! acquisition keeps every bias within 0.05 deg/h and every scale factor within 1 ppm.
 
 use dimu_core::analysis::timing_trap::{
-    aligned_final_error, naive_final_error, worst_bias_and_scale,
+    PERFECT_SENSORS, aligned_final_error, naive_final_error, worst_bias_and_scale,
 };
 use dimu_core::devices::align::Aligned;
 use dimu_core::devices::{Device, DeviceReading};
@@ -26,17 +26,7 @@ fn async_scenario(overrides: &[&str]) -> Scenario {
 
 /// The asynchronous timing with perfect sensors; the filter assumes the usual noise.
 fn perfect_sensors() -> Scenario {
-    async_scenario(&[
-        "gyro.arw_deg_sqrt_h=0",
-        "gyro.bias_deg_h=0",
-        "gyro.scale_factor_ppm=0",
-        "gyro.misalignment_mrad=0",
-        "mounting.delta_mrad=0",
-        "encoder.noise_arcsec=0",
-        "encoder.resolution_bits=0",
-        "filter.gyro_arw_deg_sqrt_h=0.3",
-        "filter.encoder_noise_arcsec=20",
-    ])
+    async_scenario(PERFECT_SENSORS)
 }
 
 #[test]

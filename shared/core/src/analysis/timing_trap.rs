@@ -15,6 +15,20 @@ use crate::state::{STATES, StateVector};
 use crate::units::{rad_s_to_deg_h, ratio_to_ppm};
 use std::collections::VecDeque;
 
+/// Overrides that make every sensor perfect (no gyro or encoder errors, no noise) while the
+/// filter assumes the usual noise: what is left of an estimate error is the timing's.
+pub const PERFECT_SENSORS: &[&str] = &[
+    "gyro.arw_deg_sqrt_h=0",
+    "gyro.bias_deg_h=0",
+    "gyro.scale_factor_ppm=0",
+    "gyro.misalignment_mrad=0",
+    "mounting.delta_mrad=0",
+    "encoder.noise_arcsec=0",
+    "encoder.resolution_bits=0",
+    "filter.gyro_arw_deg_sqrt_h=0.3",
+    "filter.encoder_noise_arcsec=20",
+];
+
 /// The worst bias error (deg/h) and scale-factor error (ppm) in an estimate error.
 pub fn worst_bias_and_scale(error: &StateVector) -> (f64, f64) {
     let mut bias: f64 = 0.0;
