@@ -1,5 +1,5 @@
 //! `dimu-recorder`: records every data topic of a run into its folder: `recorder_log.bin`
-//! (every message), `estimates.csv`, `sensor_samples.csv`, `motor_commands.csv` and
+//! and `run.mcap` (every message; the MCAP also with channels Foxglove draws), `estimates.csv`, `sensor_samples.csv`, `motor_commands.csv` and
 //! `recorder_summary.json`.
 //!
 //! This thread only receives: each message is copied into a bounded queue (a full queue drops
@@ -13,6 +13,7 @@ use dimu_runtime::graph::{ProcessId, TopicId};
 use dimu_runtime::ipc::{IpcError, WaitOutcome, Waiter, WakeSource, monotonic_now_ns};
 use dimu_runtime::pipeline::{ProcessContext, Progress, lagging_qos, run_process};
 use dimu_runtime::recorder::csv::{ESTIMATE_RATE_HZ, decimation};
+use dimu_runtime::recorder::mcap::RecordingInfo;
 use dimu_runtime::recorder::{
     EndOfRun, InputStats, PerTopic, Record, RecordQueue, RecordSource, RecorderOptions,
     RunRecorder, StopReason, TopicInput, subscribe_all,
@@ -36,7 +37,8 @@ pub fn run() -> ExitCode {
             decimation: decimation(ctx.scenario.run.sample_rate_hz, ESTIMATE_RATE_HZ),
             ..Default::default()
         };
-        let recorder = RunRecorder::create(&ctx.args.run_dir, options)?;
+        let recorder = RunRecorder::create(&ctx.args.run_dir, options)?
+            .with_mcap(&RecordingInfo::new("pipeline", &ctx.scenario))?;
         let mut intake = Intake::new(
             RecordQueue::start(recorder, QUEUE_CAPACITY)?,
             ctx.monitor(true).with_stale_after(RECORDER_STALE_AFTER_NS),

@@ -18,6 +18,11 @@ pub enum RecorderError {
         path: PathBuf,
         error: serde_json::Error,
     },
+    #[error("writing the MCAP file {}: {error}", path.display())]
+    Mcap {
+        path: PathBuf,
+        error: mcap::McapError,
+    },
     #[error("starting the recorder's writer thread: {0}")]
     Spawn(std::io::Error),
     /// The writer thread ended without handing back its summary.

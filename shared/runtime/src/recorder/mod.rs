@@ -8,6 +8,7 @@
 //!   bounded [`SampleJoin`] pairs them by `sample_index`.
 //! * [`csv`]: `estimates.csv` (decimated, the columns of `simulate`), `sensor_samples.csv`,
 //!   `motor_commands.csv`.
+//! * [`mcap`]: the same run as an MCAP file (`run.mcap`) that Foxglove opens, and its reader.
 //! * [`summary`]: `recorder_summary.json` ([`RunSummary`]).
 //! * [`sink`]: [`RunRecorder`], all of the above in one run folder; [`queue`]: [`RecordQueue`],
 //!   the non-blocking hand-over to the writer thread that owns it; [`end_of_run`]: when a run's
@@ -20,6 +21,7 @@ pub mod error;
 pub mod inputs;
 pub mod join;
 pub mod log;
+pub mod mcap;
 pub mod queue;
 pub mod record;
 pub mod sink;

@@ -8,6 +8,7 @@ use super::csv::{
 use super::error::RecorderError;
 use super::join::{DEFAULT_WINDOW, SampleJoin};
 use super::log::LogWriter;
+use super::mcap::{MCAP_FILE, McapRecorder, RecordingInfo};
 use super::record::Record;
 use super::summary::{InputStats, OutputCounts, RunSummary, SummaryBuilder};
 use std::path::{Path, PathBuf};
@@ -49,6 +50,8 @@ pub struct RunRecorder {
     motor_commands: CsvWriter,
     join: SampleJoin,
     summary: SummaryBuilder,
+    /// The same run as MCAP, when asked for ([`RunRecorder::with_mcap`]).
+    mcap: Option<McapRecorder>,
 }
 
 impl RunRecorder {
@@ -68,12 +71,22 @@ impl RunRecorder {
             motor_commands: CsvWriter::create(dir.join(MOTOR_COMMANDS_CSV), MOTOR_COMMANDS_HEADER)?,
             join: SampleJoin::new(options.window),
             summary: SummaryBuilder::new(),
+            mcap: None,
         })
+    }
+
+    /// Also records the run into `run.mcap` in the same folder, with `info`'s metadata.
+    pub fn with_mcap(mut self, info: &RecordingInfo) -> Result<RunRecorder, RecorderError> {
+        self.mcap = Some(McapRecorder::create(self.dir.join(MCAP_FILE), info)?);
+        Ok(self)
     }
 
     /// Logs `record` and adds it to the CSVs and the summary.
     pub fn record(&mut self, record: &Record) -> Result<(), RecorderError> {
         self.log.write(record)?;
+        if let Some(mcap) = &mut self.mcap {
+            mcap.record(record)?;
+        }
         self.summary.observe(record);
         let row = match record {
             Record::Truth(m) => self.join.insert_truth(m),
@@ -92,10 +105,13 @@ impl RunRecorder {
             // Recorded in the log only: no CSV of their own.
             _ => None,
         };
-        if let Some(row) = row
-            && is_recorded(&row, self.options.decimation)
-        {
-            self.estimates.write(|line| estimate_line(line, &row))?;
+        if let Some(row) = row {
+            if let Some(mcap) = &mut self.mcap {
+                mcap.record_row(&row)?;
+            }
+            if is_recorded(&row, self.options.decimation) {
+                self.estimates.write(|line| estimate_line(line, &row))?;
+            }
         }
         Ok(())
     }
@@ -116,6 +132,7 @@ impl RunRecorder {
             estimates_rows: self.estimates.rows(),
             sensor_samples_rows: self.sensor_samples.rows(),
             motor_commands_rows: self.motor_commands.rows(),
+            mcap: self.mcap.as_ref().map(McapRecorder::counts),
         };
         self.summary.finish(&self.join, input, files)
     }
@@ -124,7 +141,10 @@ impl RunRecorder {
     pub fn finish(mut self, input: &InputStats) -> Result<RunSummary, RecorderError> {
         self.flush()?;
         self.log.sync()?;
-        let summary = self.summary(input);
+        let mut summary = self.summary(input);
+        if let Some(mcap) = self.mcap.take() {
+            summary.files.mcap = Some(mcap.finish()?);
+        }
         write_summary(&self.dir.join(SUMMARY_FILE), &summary)?;
         Ok(summary)
     }
@@ -166,6 +186,7 @@ fn keep_earlier_files(dir: &Path) -> Result<(), RecorderError> {
         SENSOR_SAMPLES_CSV,
         MOTOR_COMMANDS_CSV,
         SUMMARY_FILE,
+        MCAP_FILE,
     ] {
         let from = dir.join(name);
         if from.exists() {

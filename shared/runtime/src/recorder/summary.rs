@@ -95,6 +95,9 @@ pub struct OutputCounts {
     pub estimates_rows: u64,
     pub sensor_samples_rows: u64,
     pub motor_commands_rows: u64,
+    /// What `run.mcap` holds (absent when the run was not recorded as MCAP).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mcap: Option<super::mcap::McapCounts>,
 }
 
 /// How the joining of truth, estimate and attitude by sample went.

@@ -1,0 +1,83 @@
+//! Runs as MCAP files (`run.mcap`): what Foxglove, rosbag2's tools and the `mcap` CLI open.
+//!
+//! * [`layout`]: the raw channels' schemas, each message's `#[repr(C)]` layout;
+//! * [`view`]: the viewable JSON channels (estimates with 3-sigma bounds and truth, frames,
+//!   log, latency);
+//! * [`writer`]: [`McapRecorder`], a run into one file, chunked and zstd-compressed;
+//! * [`reader`]: [`read_recording`], every message back, from a file cut anywhere.
+//!
+//! Channels: `/raw/<topic>` for every topic of the graph (the exact bytes of every
+//! message, what replay reads), `/estimate`, `/tf`, `/log`, `/latency`. Log times are the
+//! sample's time on the run's clock (`sample_index * period`); publish times the pipeline's
+//! monotonic clock where a message was published.
+
+pub mod layout;
+pub mod reader;
+pub mod view;
+pub mod writer;
+
+pub use reader::{Damage, Recording, read_recording};
+pub use writer::{McapCounts, McapRecorder, raw_topic};
+
+use std::collections::BTreeMap;
+
+/// The recorder's MCAP file in a run folder.
+pub const MCAP_FILE: &str = "run.mcap";
+/// The metadata record that says what made the recording, with what settings.
+pub const RUN_METADATA: &str = "dimu.run";
+/// Bumped when the channels or the metadata change meaning.
+pub const RECORDING_FORMAT_VERSION: u32 = 1;
+
+/// What made a recording, with the settings it ran with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordingInfo {
+    /// `pipeline`, `simulate`, `export`.
+    pub source: String,
+    pub sample_rate_hz: f64,
+    /// The run's scenario, as TOML: replay's recorded settings.
+    pub scenario_toml: String,
+    pub format_version: u32,
+}
+
+impl RecordingInfo {
+    pub fn new(source: &str, scenario: &dimu_core::scenario::Scenario) -> RecordingInfo {
+        RecordingInfo {
+            source: source.into(),
+            sample_rate_hz: scenario.run.sample_rate_hz,
+            scenario_toml: scenario.to_toml_string(),
+            format_version: RECORDING_FORMAT_VERSION,
+        }
+    }
+
+    pub fn to_metadata(&self) -> BTreeMap<String, String> {
+        BTreeMap::from([
+            ("source".into(), self.source.clone()),
+            ("sample_rate_hz".into(), self.sample_rate_hz.to_string()),
+            ("scenario_toml".into(), self.scenario_toml.clone()),
+            ("format_version".into(), self.format_version.to_string()),
+        ])
+    }
+
+    /// The info in a metadata record; what is missing or malformed, by name.
+    pub fn from_metadata(m: &BTreeMap<String, String>) -> Result<RecordingInfo, String> {
+        let get = |k: &str| {
+            m.get(k)
+                .ok_or_else(|| format!("no `{k}` in the `{RUN_METADATA}` metadata"))
+        };
+        let parse_err = |k: &str, v: &str| {
+            format!("`{k}` = {v:?} in the `{RUN_METADATA}` metadata is not a number")
+        };
+        let rate = get("sample_rate_hz")?;
+        let version = get("format_version")?;
+        Ok(RecordingInfo {
+            source: get("source")?.clone(),
+            sample_rate_hz: rate
+                .parse()
+                .map_err(|_| parse_err("sample_rate_hz", rate))?,
+            scenario_toml: get("scenario_toml")?.clone(),
+            format_version: version
+                .parse()
+                .map_err(|_| parse_err("format_version", version))?,
+        })
+    }
+}
