@@ -8,6 +8,7 @@ mod inject;
 mod jitter;
 mod montecarlo;
 mod plot;
+mod replay;
 mod run;
 mod simulate;
 
@@ -28,7 +29,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// One run of the scenario in one process: estimates, sigmas, truth, attitude error.
-    Simulate(common::ScenarioArgs),
+    Simulate(simulate::SimulateArgs),
     /// N runs on all cores: NEES and NIS against their 95 % bands, spread against sigma.
     Montecarlo(montecarlo::MonteCarloArgs),
     /// The paper's Fig. 5: end-of-run sigma of IMU A's bias and scale factor over a grid
@@ -40,6 +41,10 @@ enum Command {
     /// Every topic fault on every topic and every process fault on every process, each in a
     /// sped-up run of the scenario, and a table of detection, response and recovery.
     Campaign(campaign::CampaignArgs),
+    /// The filter and attitude on a recording's sensor samples, against the recorded
+    /// estimates: bit for bit with the recorded settings, a table of differences with
+    /// `--set` changes.
+    Replay(replay::ReplayArgs),
     /// Injects one fault into a live run: `dimu inject RUN_DIR topic=estimate kind=stuck`.
     Inject(inject::InjectArgs),
     /// The platform's own wake-up jitter on one core (like cyclictest): the floor under
@@ -68,6 +73,7 @@ fn main() -> ExitCode {
         Command::Jitter(args) => jitter::run(args).map(|()| true),
         Command::Campaign(args) => campaign::run(args),
         Command::Inject(args) => inject::run(args).map(|()| true),
+        Command::Replay(args) => replay::run(args),
         Command::Graph => {
             print!("{}", dimu_runtime::graph::markdown_table());
             Ok(true)

@@ -8,6 +8,7 @@ use anyhow::{Context, Result};
 use dimu_core::fingerprint::{FINGERPRINT_SEED, chain_fingerprint};
 use dimu_core::offline::OfflineRun;
 use dimu_core::state::{STATE_COUNT, STATES};
+use dimu_runtime::recorder::mcap::{MCAP_FILE, OfflineRecorder, RecordingInfo};
 use serde_json::json;
 use std::fmt::Write as _;
 use std::io::Write as _;
@@ -16,7 +17,17 @@ use std::time::Instant;
 /// Rows written to the CSV per second of run.
 const RECORD_RATE_HZ: f64 = 100.0;
 
-pub fn run(args: &ScenarioArgs) -> Result<()> {
+#[derive(clap::Args)]
+pub struct SimulateArgs {
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// Also record the run as `run.mcap` in the output folder (for Foxglove and `dimu replay`).
+    #[arg(long)]
+    pub mcap: bool,
+}
+
+pub fn run(simulate: &SimulateArgs) -> Result<()> {
+    let args = &simulate.scenario;
     let scenario = args.load()?;
     let dir = args.output_dir("simulate", &scenario)?;
     let every = ((scenario.run.sample_rate_hz / RECORD_RATE_HZ).round() as usize).max(1);
@@ -43,10 +54,21 @@ pub fn run(args: &ScenarioArgs) -> Result<()> {
     let mut final_attitude = (0.0, 0.0);
     let mut refusals = Vec::new();
     let mut fingerprint = FINGERPRINT_SEED;
+    let mcap_path = dir.join(MCAP_FILE);
+    let mut mcap = match simulate.mcap {
+        true => Some(OfflineRecorder::create(
+            &mcap_path,
+            &RecordingInfo::new("simulate", &scenario),
+        )?),
+        false => None,
+    };
     let started = Instant::now();
     while let Some(step) = run.next_step() {
         fingerprint = chain_fingerprint(fingerprint, step.filter.state().as_slice());
         let index = step.sample.index as usize;
+        if let Some(mcap) = &mut mcap {
+            mcap.record(&step, index + 1 == run_len(&scenario))?;
+        }
         if let Err(refusal) = step.report {
             refusals.push(refusal.to_string());
         }
@@ -80,6 +102,7 @@ pub fn run(args: &ScenarioArgs) -> Result<()> {
         attitude_compensated_mrad.push(final_attitude.0);
         attitude_raw_mrad.push(final_attitude.1);
     }
+    let mcap_counts = mcap.map(OfflineRecorder::finish).transpose()?;
     let elapsed_s = started.elapsed().as_secs_f64();
     bar.finish_and_clear();
     csv.flush()?;
@@ -144,7 +167,8 @@ pub fn run(args: &ScenarioArgs) -> Result<()> {
                 "implausible_timestamps": alignment.implausible_timestamps,
                 "max_age_s": alignment.max_age_s,
             },
-            "files": {"csv": csv_path, "estimate_errors_svg": envelope_path, "attitude_svg": attitude_path},
+            "files": {"csv": csv_path, "estimate_errors_svg": envelope_path, "attitude_svg": attitude_path, "mcap": mcap_counts.map(|_| &mcap_path)},
+            "mcap": mcap_counts,
         });
         println!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());
@@ -214,6 +238,14 @@ pub fn run(args: &ScenarioArgs) -> Result<()> {
         envelope_path.display(),
         attitude_path.display()
     );
+    if let Some(counts) = mcap_counts {
+        println!(
+            "Recording: {} ({} messages, {:.1} MB).",
+            mcap_path.display(),
+            counts.raw_messages + counts.view_messages,
+            counts.bytes as f64 / 1e6
+        );
+    }
     Ok(())
 }
 

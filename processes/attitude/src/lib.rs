@@ -4,6 +4,7 @@
 //! goes on with the last good estimate and flags itself degraded.
 
 use dimu_core::devices::align::DeviceSet;
+use dimu_core::scenario::Scenario;
 use dimu_runtime::faults::{Detection, Findings, estimate_jumped};
 use dimu_runtime::graph::{self, ProcessId};
 use dimu_runtime::messages::{AttitudeMsg, EstimateMsg, SensorSampleMsg, flags};
@@ -19,12 +20,10 @@ const ESTIMATE_JUMP_SIGMAS: f64 = 10.0;
 /// The process body; `main` of the `dimu-attitude` binary and of `dimu process attitude`.
 pub fn run() -> ExitCode {
     run_join_stage(|ctx| {
-        Ok(Attitude {
-            task: AttitudeTask::new(&ctx.scenario),
-            accepted: None,
-            patience_ns: ctx.timing.wall_periods_ns(ESTIMATE_PATIENCE_PERIODS),
-            degraded: 0,
-        })
+        Ok(Attitude::new(
+            &ctx.scenario,
+            ctx.timing.wall_periods_ns(ESTIMATE_PATIENCE_PERIODS),
+        ))
     })
 }
 
@@ -35,6 +34,19 @@ pub struct Attitude {
     /// How long a sample waits for its estimate, wall-clock ns.
     patience_ns: u64,
     degraded: u64,
+}
+
+impl Attitude {
+    /// The stage for `scenario`; a sample waits `patience_ns` of wall-clock time for its
+    /// estimate.
+    pub fn new(scenario: &Scenario, patience_ns: u64) -> Attitude {
+        Attitude {
+            task: AttitudeTask::new(scenario),
+            accepted: None,
+            patience_ns,
+            degraded: 0,
+        }
+    }
 }
 
 impl JoinStage for Attitude {

@@ -30,16 +30,23 @@ pub fn run() -> ExitCode {
             }
             None => ModulationFilter::new(settings),
         };
-        Ok(Filter {
-            filter,
-            guard: InnovationGuard::new(),
-        })
+        Ok(Filter::with(filter))
     })
 }
 
 pub struct Filter {
     filter: ModulationFilter,
     guard: InnovationGuard,
+}
+
+impl Filter {
+    /// The stage around `filter` (a fresh one, or one resumed), with a fresh guard.
+    pub fn with(filter: ModulationFilter) -> Filter {
+        Filter {
+            filter,
+            guard: InnovationGuard::new(),
+        }
+    }
 }
 
 impl Stage for Filter {
@@ -86,10 +93,9 @@ mod tests {
     use dimu_core::scenario::Scenario;
 
     fn filter() -> Filter {
-        Filter {
-            filter: ModulationFilter::new(FilterSettings::from_scenario(&Scenario::default())),
-            guard: InnovationGuard::new(),
-        }
+        Filter::with(ModulationFilter::new(FilterSettings::from_scenario(
+            &Scenario::default(),
+        )))
     }
 
     /// Suspect or unusable samples are refused unseen: the state does not move, and the

@@ -24,6 +24,26 @@ pub struct DataLimits {
     pub estimate_sigmas: f64,
 }
 
+/// Largest plausible platform acceleration command, rad/s^2 (the profile needs 0.3, the
+/// loop's start-up transient a few).
+const MAX_ACCEL_RAD_S2: f64 = 100.0;
+/// An estimate beyond this many prior sigmas is implausible.
+const ESTIMATE_SIGMAS: f64 = 20.0;
+
+impl DataLimits {
+    /// The pipeline's bounds for `scenario`: the filter's own rate and angle limits and prior.
+    pub fn for_scenario(scenario: &dimu_core::scenario::Scenario) -> DataLimits {
+        let settings = dimu_core::filter::FilterSettings::from_scenario(scenario);
+        DataLimits {
+            max_rate_rad_s: settings.max_rate_rad_s,
+            max_angle_rad: settings.max_angle_rad,
+            max_accel_rad_s2: MAX_ACCEL_RAD_S2,
+            prior_sigma: settings.prior_sigma,
+            estimate_sigmas: ESTIMATE_SIGMAS,
+        }
+    }
+}
+
 /// Why a message's data is unusable.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DataProblem {

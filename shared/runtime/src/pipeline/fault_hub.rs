@@ -9,7 +9,6 @@ use crate::faults::{
 use crate::graph::{ProcessId, TopicId, control_topic};
 use crate::ipc::{IpcError, IpcNode, TopicPublisher, TopicQos, TopicSubscriber, monotonic_now_ns};
 use crate::messages::{FaultCommandMsg, FaultEventMsg, fault_event};
-use dimu_core::filter::FilterSettings;
 use dimu_core::scenario::Scenario;
 use dimu_core::timing::SampleTiming;
 use std::cell::RefCell;
@@ -18,11 +17,6 @@ use std::rc::Rc;
 /// A detection of the same kind on the same topic within this much sample time of the last
 /// one belongs to the same episode and sends no new event.
 const EPISODE_GAP_S: f64 = 0.5;
-/// Largest plausible platform acceleration command, rad/s^2 (the profile needs 0.3, the
-/// loop's start-up transient a few).
-const MAX_ACCEL_RAD_S2: f64 = 100.0;
-/// An estimate beyond this many prior sigmas is implausible.
-const ESTIMATE_SIGMAS: f64 = 20.0;
 
 /// The fault topics' QoS: one publisher (the launcher, or `dimu inject`) and every process
 /// listening, with room for restarted processes.
@@ -74,7 +68,6 @@ impl FaultHub {
         timing: SampleTiming,
     ) -> Result<FaultHub, IpcError> {
         let qos = fault_qos();
-        let settings = FilterSettings::from_scenario(scenario);
         Ok(FaultHub {
             process,
             timing,
@@ -85,13 +78,7 @@ impl FaultHub {
             slow_loops: Vec::new(),
             last_detection_s: [[f64::NEG_INFINITY; Detection::COUNT]; TopicId::ALL.len() + 1],
             counts: [[0; Detection::COUNT]; TopicId::ALL.len() + 1],
-            limits: DataLimits {
-                max_rate_rad_s: settings.max_rate_rad_s,
-                max_angle_rad: settings.max_angle_rad,
-                max_accel_rad_s2: MAX_ACCEL_RAD_S2,
-                prior_sigma: settings.prior_sigma,
-                estimate_sigmas: ESTIMATE_SIGMAS,
-            },
+            limits: DataLimits::for_scenario(scenario),
         })
     }
 

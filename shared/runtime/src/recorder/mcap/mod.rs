@@ -4,6 +4,7 @@
 //! * [`view`]: the viewable JSON channels (estimates with 3-sigma bounds and truth, frames,
 //!   log, latency);
 //! * [`writer`]: [`McapRecorder`], a run into one file, chunked and zstd-compressed;
+//! * [`offline`]: [`OfflineRecorder`], the offline `simulate` into the same channels;
 //! * [`reader`]: [`read_recording`], every message back, from a file cut anywhere.
 //!
 //! Channels: `/raw/<topic>` for every topic of the graph (the exact bytes of every
@@ -12,11 +13,13 @@
 //! monotonic clock where a message was published.
 
 pub mod layout;
+pub mod offline;
 pub mod reader;
 pub mod view;
 pub mod writer;
 
-pub use reader::{Damage, Recording, read_recording};
+pub use offline::OfflineRecorder;
+pub use reader::{Damage, ReadError, Recording, read_recording, scan_recording};
 pub use writer::{McapCounts, McapRecorder, raw_topic};
 
 use std::collections::BTreeMap;

@@ -53,7 +53,7 @@ pub struct ChannelCount {
 pub struct Recording {
     /// The `dimu.run` metadata, or why it could not be had.
     pub info: Result<RecordingInfo, String>,
-    /// Every raw message in the order of the file.
+    /// Every raw message in the order of the file (empty from [`scan_recording`]).
     pub records: Vec<Record>,
     /// Raw messages whose bytes did not decode (a size that is not the message's).
     pub undecodable: u64,
@@ -70,14 +70,26 @@ impl Recording {
     }
 }
 
-/// Reads the recording at `path`.
+/// Reads the recording at `path`, every record into [`Recording::records`].
 pub fn read_recording(path: impl AsRef<Path>) -> Result<Recording, ReadError> {
+    let mut records = Vec::new();
+    let mut recording = scan_recording(path, &mut |r| records.push(r))?;
+    recording.records = records;
+    Ok(recording)
+}
+
+/// Reads the recording at `path`, handing each record to `each` in file order instead of
+/// keeping it ([`Recording::records`] stays empty): a 50 s run holds 300 MB of estimates.
+pub fn scan_recording(
+    path: impl AsRef<Path>,
+    each: &mut dyn FnMut(Record),
+) -> Result<Recording, ReadError> {
     let path = path.as_ref();
     let bytes = std::fs::read(path).map_err(|error| ReadError::Io {
         path: path.to_owned(),
         error,
     })?;
-    parse_recording(&bytes).ok_or_else(|| ReadError::NotMcap {
+    parse_recording_with(&bytes, each).ok_or_else(|| ReadError::NotMcap {
         path: path.to_owned(),
     })
 }
@@ -104,8 +116,16 @@ fn intact_prefix(bytes: &[u8]) -> Option<(usize, bool)> {
     Some((at, false))
 }
 
-/// The recording in `bytes`; None if they are not MCAP.
+/// The recording in `bytes`, every record kept; None if they are not MCAP.
 pub fn parse_recording(bytes: &[u8]) -> Option<Recording> {
+    let mut records = Vec::new();
+    let mut recording = parse_recording_with(bytes, &mut |r| records.push(r))?;
+    recording.records = records;
+    Some(recording)
+}
+
+/// The recording in `bytes`, each record handed to `each`; None if they are not MCAP.
+pub fn parse_recording_with(bytes: &[u8], each: &mut dyn FnMut(Record)) -> Option<Recording> {
     let (intact, complete) = intact_prefix(bytes)?;
     let mut damage = (!complete).then(|| Damage {
         file_bytes: bytes.len() as u64,
@@ -126,7 +146,6 @@ pub fn parse_recording(bytes: &[u8]) -> Option<Recording> {
         }
     }
 
-    let mut records = Vec::new();
     let mut undecodable = 0;
     let mut channels: BTreeMap<String, ChannelCount> = BTreeMap::new();
     let topics: BTreeMap<String, TopicId> = TopicId::ALL
@@ -164,7 +183,7 @@ pub fn parse_recording(bytes: &[u8]) -> Option<Recording> {
                 count.messages += 1;
                 if let Some(&topic) = topics.get(&channel.topic) {
                     match Record::decode(topic, &message.data) {
-                        Some(r) => records.push(r),
+                        Some(r) => each(r),
                         None => undecodable += 1,
                     }
                 }
@@ -180,7 +199,7 @@ pub fn parse_recording(bytes: &[u8]) -> Option<Recording> {
     }
     Some(Recording {
         info,
-        records,
+        records: Vec::new(),
         undecodable,
         channels,
         damage,

@@ -1,0 +1,263 @@
+//! `dimu replay RECORDING`: the filter and the attitude on a recording's sensor samples
+//! (not the simulator), offline, against the estimates and attitudes the recorded run made:
+//! bit for bit the same with the recorded settings; with `--set filter.…` changed, the
+//! table of what the change did (tuning on recorded data).
+
+mod engine;
+mod load;
+
+use crate::common::{num, table};
+use anyhow::{Context, Result};
+use dimu_core::attitude::attitude_error_rad;
+use dimu_core::fingerprint::{FINGERPRINT_SEED, chain_fingerprint};
+use dimu_core::scenario::Scenario;
+use dimu_core::state::{STATE_COUNT, STATES};
+use dimu_runtime::messages::AttitudeMsg;
+pub use engine::Replay;
+pub use load::{Loaded, RecordedEstimate, load};
+use nalgebra::{Quaternion, UnitQuaternion};
+use serde_json::json;
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct ReplayArgs {
+    /// A recording: a `run.mcap`, a run folder, or an older run's `recorder_log.bin` (with
+    /// the `scenario.toml` beside it).
+    pub recording: PathBuf,
+    /// Change one recorded setting, e.g. `--set filter.gate_sigma=4` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub overrides: Vec<String>,
+    /// Print one machine-readable JSON object instead of the tables.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// How the replayed run compares with the recorded one.
+#[derive(Debug, Clone, Default)]
+pub struct Comparison {
+    pub samples: u64,
+    /// Samples with a recorded estimate to compare with, and those bit for bit the same.
+    pub estimates_compared: u64,
+    pub estimates_identical: u64,
+    pub first_estimate_difference: Option<u64>,
+    pub attitudes_compared: u64,
+    pub attitudes_identical: u64,
+    pub first_attitude_difference: Option<u64>,
+    pub replayed_fingerprint: u64,
+    pub recorded_fingerprint: u64,
+    /// Per state, display units: the largest |replayed - recorded| over the run.
+    pub max_difference: [f64; STATE_COUNT],
+    /// The last compared sample's recorded and replayed estimates.
+    pub last_recorded: Option<RecordedEstimate>,
+    pub last_replayed: Option<RecordedEstimate>,
+    /// The last compared attitudes (compensated), and how far apart, rad.
+    pub final_attitude_difference_rad: Option<f64>,
+}
+
+impl Comparison {
+    pub fn identical(&self) -> bool {
+        self.estimates_compared > 0
+            && self.estimates_identical == self.estimates_compared
+            && self.attitudes_identical == self.attitudes_compared
+            && self.replayed_fingerprint == self.recorded_fingerprint
+    }
+}
+
+fn quaternion([w, x, y, z]: [f64; 4]) -> UnitQuaternion<f64> {
+    UnitQuaternion::new_unchecked(Quaternion::new(w, x, y, z))
+}
+
+fn same_attitude(a: &AttitudeMsg, b: &AttitudeMsg) -> bool {
+    a.compensated_wxyz.map(f64::to_bits) == b.compensated_wxyz.map(f64::to_bits)
+        && a.raw_wxyz.map(f64::to_bits) == b.raw_wxyz.map(f64::to_bits)
+        && a.flags == b.flags
+        && a.estimate_index == b.estimate_index
+}
+
+/// Replays `loaded` with `scenario` and compares.
+pub fn compare(loaded: &Loaded, scenario: &Scenario) -> Comparison {
+    let mut replay = Replay::new(scenario);
+    let mut c = Comparison {
+        replayed_fingerprint: FINGERPRINT_SEED,
+        recorded_fingerprint: loaded
+            .estimates
+            .values()
+            .fold(FINGERPRINT_SEED, |f, e| chain_fingerprint(f, &e.state)),
+        ..Default::default()
+    };
+    let mut attitudes = Vec::new();
+    let mut last_attitudes = None;
+    for sample in &loaded.samples {
+        let estimate = RecordedEstimate::of(replay.step(sample, &mut attitudes));
+        c.samples += 1;
+        c.replayed_fingerprint = chain_fingerprint(c.replayed_fingerprint, &estimate.state);
+        if let Some(recorded) = loaded.estimates.get(&sample.sample_index) {
+            c.estimates_compared += 1;
+            if recorded.same_as(&estimate) {
+                c.estimates_identical += 1;
+            } else {
+                c.first_estimate_difference
+                    .get_or_insert(sample.sample_index);
+            }
+            for (i, s) in STATES.iter().enumerate() {
+                let d = ((estimate.state[i] - recorded.state[i]) * s.to_display).abs();
+                c.max_difference[i] = c.max_difference[i].max(d);
+            }
+            c.last_recorded = Some(*recorded);
+            c.last_replayed = Some(estimate);
+        }
+        for a in attitudes.drain(..) {
+            if let Some(recorded) = loaded.attitudes.get(&a.sample_index) {
+                c.attitudes_compared += 1;
+                if same_attitude(recorded, &a) {
+                    c.attitudes_identical += 1;
+                } else {
+                    c.first_attitude_difference.get_or_insert(a.sample_index);
+                }
+                last_attitudes = Some((*recorded, a));
+            }
+        }
+    }
+    c.final_attitude_difference_rad = last_attitudes.map(|(r, a)| {
+        attitude_error_rad(
+            &quaternion(a.compensated_wxyz),
+            &quaternion(r.compensated_wxyz),
+        )
+    });
+    c
+}
+
+pub fn run(args: &ReplayArgs) -> Result<bool> {
+    let loaded = load(&args.recording)?;
+    let scenario = Scenario::from_toml_str(
+        &loaded.scenario_toml,
+        &format!("the recorded scenario of {}", loaded.path.display()),
+        &args.overrides,
+    )
+    .context("the recorded settings with the changes asked for")?;
+    let c = compare(&loaded, &scenario);
+    let settings = if args.overrides.is_empty() {
+        "the recorded settings".to_string()
+    } else {
+        format!("the recorded settings but {}", args.overrides.join(", "))
+    };
+    if args.json {
+        let states: serde_json::Map<String, serde_json::Value> = STATES
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                let k = s.to_display;
+                let value = |e: &Option<RecordedEstimate>| e.map(|e| e.state[i] * k);
+                let sigma = |e: &Option<RecordedEstimate>| e.map(|e| e.sigma[i] * k.abs());
+                (s.name.to_string(), json!({
+                    "recorded": value(&c.last_recorded), "replayed": value(&c.last_replayed),
+                    "recorded_sigma": sigma(&c.last_recorded), "replayed_sigma": sigma(&c.last_replayed),
+                    "max_abs_difference": c.max_difference[i],
+                }))
+            })
+            .collect();
+        let out = json!({
+            "command": "replay",
+            "recording": loaded.path,
+            "recorded_by": loaded.source,
+            "overrides": args.overrides,
+            "damage": loaded.damage,
+            "samples": c.samples,
+            "estimates_compared": c.estimates_compared,
+            "estimates_identical": c.estimates_identical,
+            "first_estimate_difference": c.first_estimate_difference,
+            "attitudes_compared": c.attitudes_compared,
+            "attitudes_identical": c.attitudes_identical,
+            "first_attitude_difference": c.first_attitude_difference,
+            "final_attitude_difference_mrad": c.final_attitude_difference_rad.map(|r| r * 1e3),
+            "replayed_fingerprint": format!("{:016x}", c.replayed_fingerprint),
+            "recorded_fingerprint": format!("{:016x}", c.recorded_fingerprint),
+            "identical": c.identical(),
+            "recorded_counters": c.last_recorded.map(|e| e.counters),
+            "replayed_counters": c.last_replayed.map(|e| e.counters),
+            "final": states,
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        print_text(&loaded, &c, &settings);
+    }
+    // With the recorded settings anything but identical is a failure of replay.
+    Ok(c.identical() || !args.overrides.is_empty())
+}
+
+fn print_text(loaded: &Loaded, c: &Comparison, settings: &str) {
+    println!(
+        "Replayed {} samples of {} (recorded by {}) through the filter and the attitude, with {settings}.",
+        c.samples,
+        loaded.path.display(),
+        loaded.source
+    );
+    if let Some(damage) = &loaded.damage {
+        println!("The recording is incomplete: {damage}.");
+    }
+    let first = |d: Option<u64>| {
+        d.map_or(String::new(), |i| {
+            format!("; the first differs at sample {i}")
+        })
+    };
+    println!(
+        "Estimates: {} of {} bit for bit the recorded ones (state, covariance, NIS, flags){}.",
+        c.estimates_identical,
+        c.estimates_compared,
+        first(c.first_estimate_difference)
+    );
+    println!(
+        "Attitudes: {} of {} bit for bit the recorded ones{}.",
+        c.attitudes_identical,
+        c.attitudes_compared,
+        first(c.first_attitude_difference)
+    );
+    println!(
+        "Estimate fingerprint: replayed {:016x}, recorded {:016x}.",
+        c.replayed_fingerprint, c.recorded_fingerprint
+    );
+    if c.identical() {
+        return;
+    }
+    let (Some(recorded), Some(replayed)) = (c.last_recorded, c.last_replayed) else {
+        return;
+    };
+    let mut rows = vec![vec![
+        "state".to_string(),
+        "recorded".into(),
+        "replayed".into(),
+        "difference".into(),
+        "recorded 3 sigma".into(),
+        "replayed 3 sigma".into(),
+        "largest |difference|".into(),
+    ]];
+    for (i, s) in STATES.iter().enumerate().skip(2) {
+        let k = s.to_display;
+        rows.push(vec![
+            s.name.to_string(),
+            num(recorded.state[i] * k),
+            num(replayed.state[i] * k),
+            num((replayed.state[i] - recorded.state[i]) * k),
+            num(3.0 * recorded.sigma[i] * k.abs()),
+            num(3.0 * replayed.sigma[i] * k.abs()),
+            num(c.max_difference[i]),
+        ]);
+    }
+    let counts = |e: &RecordedEstimate| {
+        let [u, g, a, r] = e.counters;
+        format!("{u} updated, {g} gated, {a} re-anchored, {r} refused")
+    };
+    println!(
+        "Samples: recorded {}; replayed {}.",
+        counts(&recorded),
+        counts(&replayed)
+    );
+    println!("\nAt the last sample compared (display units, as the names say):\n");
+    print!("{}", table(&rows));
+    if let Some(d) = c.final_attitude_difference_rad {
+        println!(
+            "\nThe replayed attitude ends {:.4} mrad from the recorded one.",
+            d * 1e3
+        );
+    }
+}
