@@ -34,14 +34,36 @@ pub fn dimu_exe() -> PathBuf {
         .clone()
 }
 
-/// A fresh folder for one test's run.
+/// A fresh folder for one test's run (`dimu-it-<test>-<pid>-<n>` in the temp folder). The
+/// folders of earlier test processes that are gone are removed first, once per process: a
+/// run folder holds up to a few hundred MB, and a failed test's stays for inspection only
+/// until the next run.
 pub fn fresh_dir(test: &str) -> PathBuf {
+    static SWEPT: std::sync::Once = std::sync::Once::new();
+    SWEPT.call_once(remove_dirs_of_finished_tests);
     static COUNTER: AtomicU32 = AtomicU32::new(0);
     let n = COUNTER.fetch_add(1, Ordering::Relaxed);
     let dir = std::env::temp_dir().join(format!("dimu-it-{test}-{}-{n}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("creating the test folder");
     dir
+}
+
+fn remove_dirs_of_finished_tests() {
+    let Ok(entries) = std::fs::read_dir(std::env::temp_dir()) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let Some(rest) = name.strip_prefix("dimu-it-") else {
+            continue;
+        };
+        // <test>-<pid>-<n>: the pid is the second field from the end.
+        let pid = rest.rsplit('-').nth(1).and_then(|p| p.parse::<u32>().ok());
+        if pid.is_some_and(|pid| pid != std::process::id() && !process_alive(pid)) {
+            let _ = std::fs::remove_dir_all(entry.path());
+        }
+    }
 }
 
 /// The default scenario with `overrides`, written to `dir/scenario.toml`.

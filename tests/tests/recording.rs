@@ -1,0 +1,155 @@
+//! Record and replay across processes: a pipeline run's `run.mcap` holds every message
+//! with a schema, replays bit for bit with the recorded settings, shows what a changed
+//! setting does, and still reads when cut in the middle.
+
+use dimu_integration_tests::*;
+use dimu_runtime::recorder::mcap::{MCAP_FILE, read_recording};
+use serde_json::Value;
+use std::path::Path;
+use std::process::Command;
+use std::time::Duration;
+
+const LIMIT: Duration = Duration::from_secs(120);
+
+/// 5 s of the paper's scenario at 1 kHz in lockstep (no run spoilt by a late command).
+const RUN: [&str; 3] = [
+    "run.duration_s=5",
+    "pipeline.time_scale=2",
+    "pipeline.lockstep=true",
+];
+
+fn replay(recording: &Path, overrides: &[&str]) -> (Value, bool) {
+    let mut command = Command::new(dimu_exe());
+    command.arg("replay").arg(recording).arg("--json");
+    for o in overrides {
+        command.args(["--set", o]);
+    }
+    let output = command.output().expect("running dimu replay");
+    let text = String::from_utf8_lossy(&output.stdout);
+    let json = serde_json::from_str(&text).unwrap_or_else(|e| {
+        panic!(
+            "dimu replay printed no JSON ({e}): {text}\n{}",
+            String::from_utf8_lossy(&output.stderr)
+        )
+    });
+    (json, output.status.success())
+}
+
+#[test]
+fn a_pipeline_recording_replays_bit_for_bit_and_shows_what_a_changed_gate_does() {
+    let dir = fresh_dir("record-replay");
+    let (scenario, _) = write_scenario(&dir, &RUN);
+    let out = dir.join("run");
+    let output = wait_with_limit(start_run(&scenario, &out), LIMIT);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let summary = read_json(&out.join("recorder_summary.json"));
+    let samples = summary["final_sample_index"].as_u64().expect("final index") + 1;
+    assert_eq!(samples, 5001);
+
+    // Every topic's every message, with its schema; the counts are the run's.
+    let mcap = out.join(MCAP_FILE);
+    let bytes = std::fs::read(&mcap).unwrap();
+    let index = mcap::Summary::read(&bytes)
+        .unwrap()
+        .expect("a summary section");
+    let stats = index.stats.expect("statistics");
+    for (id, channel) in &index.channels {
+        assert!(channel.schema.is_some(), "{} has no schema", channel.topic);
+        let count = stats.channel_message_counts.get(id).copied().unwrap_or(0);
+        if channel.topic.starts_with("/raw/") {
+            assert_eq!(count, samples, "{}", channel.topic);
+        } else if channel.topic == "/estimate" {
+            assert_eq!(count, 251, "5 s at 50 Hz and the last sample");
+        }
+    }
+    assert_eq!(
+        index.channels.len(),
+        10,
+        "six raw and four viewable channels"
+    );
+    let recorded = &summary["files"]["mcap"];
+    assert_eq!(recorded["bytes"].as_u64(), Some(bytes.len() as u64));
+
+    // The recorded settings: bit for bit, and the recorder's own fingerprint.
+    let (same, ok) = replay(&out, &[]);
+    assert!(ok, "{same}");
+    assert_eq!(same["identical"], true, "{same}");
+    assert_eq!(same["estimates_identical"].as_u64(), Some(samples));
+    assert_eq!(same["attitudes_identical"].as_u64(), Some(samples));
+    assert_eq!(
+        same["replayed_fingerprint"],
+        summary["estimate_fingerprint_hex"]
+    );
+
+    // A tighter gate: the estimates move, and the table says by how much.
+    let (changed, ok) = replay(&out, &["filter.gate_nis=5"]);
+    assert!(ok, "a changed setting is no failure: {changed}");
+    assert_eq!(changed["identical"], false);
+    assert!(changed["estimates_identical"].as_u64().unwrap() < samples);
+    let gated = changed["replayed_counters"][1].as_u64().unwrap();
+    assert!(gated > changed["recorded_counters"][1].as_u64().unwrap());
+    let moved = changed["final"]["bias_b_z_deg_h"]["max_abs_difference"]
+        .as_f64()
+        .unwrap();
+    assert!(moved > 0.0, "{changed}");
+
+    // Cut in the middle (the machine died): every message before the cut, and replay of
+    // what is there is still bit for bit.
+    let full = read_recording(&mcap).unwrap();
+    let cut = dir.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let part = read_recording(&cut).unwrap();
+    let damage = part.damage.expect("reported as cut");
+    assert_eq!(damage.file_bytes, bytes.len() as u64 / 2);
+    assert!(part.records.len() > full.records.len() / 3);
+    assert_eq!(part.records[..], full.records[..part.records.len()]);
+    let (partial, ok) = replay(&cut, &[]);
+    assert!(ok, "{partial}");
+    assert!(partial["damage"].as_str().unwrap().contains("cut short"));
+    assert!(partial["samples"].as_u64().unwrap() < samples);
+
+    // An independent implementation (the `mcap` Python package), where it is installed
+    // (.ci/run installs it and sets DIMU_REQUIRE_PYTHON_MCAP).
+    independent_reader_agrees(&mcap, samples);
+}
+
+fn independent_reader_agrees(mcap: &Path, samples: u64) {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("mcap_check.py");
+    let output = Command::new("python3").arg(&script).arg(mcap).output();
+    let required = std::env::var_os("DIMU_REQUIRE_PYTHON_MCAP").is_some();
+    match output {
+        Ok(o) if o.status.success() => {
+            let counts: Value = serde_json::from_slice(&o.stdout).expect("the script's JSON");
+            for topic in [
+                "device_frame",
+                "truth",
+                "sensor_sample",
+                "motor_command",
+                "estimate",
+                "attitude",
+            ] {
+                assert_eq!(
+                    counts[format!("/raw/{topic}")].as_u64(),
+                    Some(samples),
+                    "{counts}"
+                );
+            }
+        }
+        Ok(o) if o.status.code() == Some(3) && !required => {
+            eprintln!(
+                "skipped the independent reader: {}",
+                String::from_utf8_lossy(&o.stderr)
+            );
+        }
+        Ok(o) => panic!(
+            "the independent reader failed: {}",
+            String::from_utf8_lossy(&o.stderr)
+        ),
+        Err(e) if !required => eprintln!("skipped the independent reader: no python3 ({e})"),
+        Err(e) => panic!("python3 is required here: {e}"),
+    }
+}
