@@ -4,6 +4,7 @@ mod campaign;
 mod common;
 mod covariance;
 mod estimates_plot;
+mod export;
 mod inject;
 mod jitter;
 mod montecarlo;
@@ -45,6 +46,8 @@ enum Command {
     /// estimates: bit for bit with the recorded settings, a table of differences with
     /// `--set` changes.
     Replay(replay::ReplayArgs),
+    /// An older run's `recorder_log.bin` as MCAP (the channels of a new run's `run.mcap`).
+    Export(export::ExportArgs),
     /// Injects one fault into a live run: `dimu inject RUN_DIR topic=estimate kind=stuck`.
     Inject(inject::InjectArgs),
     /// The platform's own wake-up jitter on one core (like cyclictest): the floor under
@@ -74,6 +77,7 @@ fn main() -> ExitCode {
         Command::Campaign(args) => campaign::run(args),
         Command::Inject(args) => inject::run(args).map(|()| true),
         Command::Replay(args) => replay::run(args),
+        Command::Export(args) => export::run(args).map(|()| true),
         Command::Graph => {
             print!("{}", dimu_runtime::graph::markdown_table());
             Ok(true)

@@ -105,13 +105,10 @@ impl RunRecorder {
             // Recorded in the log only: no CSV of their own.
             _ => None,
         };
-        if let Some(row) = row {
-            if let Some(mcap) = &mut self.mcap {
-                mcap.record_row(&row)?;
-            }
-            if is_recorded(&row, self.options.decimation) {
-                self.estimates.write(|line| estimate_line(line, &row))?;
-            }
+        if let Some(row) = row
+            && is_recorded(&row, self.options.decimation)
+        {
+            self.estimates.write(|line| estimate_line(line, &row))?;
         }
         Ok(())
     }

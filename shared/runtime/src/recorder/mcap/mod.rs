@@ -84,3 +84,26 @@ impl RecordingInfo {
         })
     }
 }
+
+/// Writes the recorder log at `log` (an older run's `recorder_log.bin`, whose settings are
+/// `scenario_toml`) as an MCAP file at `out`. A damaged log gives what it holds up to the
+/// damage, which is returned beside the counts.
+pub fn export_log(
+    log: &std::path::Path,
+    scenario_toml: &str,
+    sample_rate_hz: f64,
+    out: &std::path::Path,
+) -> Result<(McapCounts, Option<super::LogError>), super::RecorderError> {
+    let contents = super::read_log(log);
+    let info = RecordingInfo {
+        source: format!("export of {}", log.display()),
+        sample_rate_hz,
+        scenario_toml: scenario_toml.to_string(),
+        format_version: RECORDING_FORMAT_VERSION,
+    };
+    let mut mcap = McapRecorder::create(out, &info)?;
+    for record in &contents.records {
+        mcap.record(record)?;
+    }
+    Ok((mcap.finish()?, contents.error))
+}

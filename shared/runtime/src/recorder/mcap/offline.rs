@@ -1,6 +1,6 @@
 //! The offline run (`dimu simulate`) into an MCAP file with the pipeline's channels: each
 //! step's sensor sample, truth, estimate and attitude as the pipeline's messages (so that
-//! `dimu replay` reads both alike), joined into the same viewable rows.
+//! `dimu replay` reads both alike), joined into the same viewable rows by the [`McapRecorder`].
 //!
 //! Not recorded offline: device frames and motor commands (the offline run keeps them
 //! inside its acquisition and motor loop), and latency (there is no publishing).
@@ -9,7 +9,6 @@ use super::{McapRecorder, RecordingInfo};
 use crate::messages::{AttitudeMsg, EstimateMsg, flags};
 use crate::pipeline::convert::{aligned_to_message, fill_estimate, truth_to_message};
 use crate::recorder::error::RecorderError;
-use crate::recorder::join::{DEFAULT_WINDOW, SampleJoin};
 use crate::recorder::mcap::McapCounts;
 use crate::recorder::record::Record;
 use dimu_core::offline::StepView;
@@ -23,7 +22,6 @@ fn wxyz(q: &UnitQuaternion<f64>) -> [f64; 4] {
 /// An offline run's MCAP file.
 pub struct OfflineRecorder {
     mcap: McapRecorder,
-    join: SampleJoin,
     estimate: Box<EstimateMsg>,
 }
 
@@ -34,7 +32,6 @@ impl OfflineRecorder {
     ) -> Result<OfflineRecorder, RecorderError> {
         Ok(OfflineRecorder {
             mcap: McapRecorder::create(path, info)?,
-            join: SampleJoin::new(DEFAULT_WINDOW),
             estimate: Box::default(),
         })
     }
@@ -63,13 +60,7 @@ impl OfflineRecorder {
         self.mcap.record(&Record::from(sample))?;
         self.mcap.record(&Record::from(truth))?;
         self.mcap.record(&Record::from(*self.estimate))?;
-        self.mcap.record(&Record::from(attitude))?;
-        self.join.insert_truth(&truth);
-        self.join.insert_estimate(&self.estimate);
-        if let Some(row) = self.join.insert_attitude(&attitude) {
-            self.mcap.record_row(&row)?;
-        }
-        Ok(())
+        self.mcap.record(&Record::from(attitude))
     }
 
     pub fn finish(self) -> Result<McapCounts, RecorderError> {

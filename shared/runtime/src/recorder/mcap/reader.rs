@@ -356,4 +356,24 @@ mod tests {
         assert!(parse_recording(b"not an mcap file").is_none());
         std::fs::remove_dir_all(&dir).unwrap();
     }
+
+    /// An older run's log (no MCAP beside it) exports to the channels a new run has.
+    #[test]
+    fn an_older_runs_log_exports_to_the_same_channels() {
+        let dir = temp_dir("export");
+        let written = record_run(&dir, 300);
+        let log = dir.join(crate::recorder::sink::LOG_FILE);
+        let out = dir.join("exported.mcap");
+        let toml = Scenario::default().to_toml_string();
+        let (counts, damage) =
+            crate::recorder::mcap::export_log(&log, &toml, 1000.0, &out).unwrap();
+        assert!(damage.is_none());
+        assert_eq!(counts.raw_messages, written.len() as u64);
+        let exported = read_recording(&out).unwrap();
+        let recorded = read_recording(dir.join(MCAP_FILE)).unwrap();
+        assert_eq!(exported.records, written);
+        assert_eq!(exported.channels, recorded.channels);
+        assert_eq!(exported.info.unwrap().scenario_toml, toml);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

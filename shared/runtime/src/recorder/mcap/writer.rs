@@ -2,7 +2,7 @@
 //! writer thread (or by the offline `simulate`).
 //!
 //! Every message goes to its topic's raw channel as its exact `#[repr(C)]` bytes (what
-//! replay reads back); joined rows, attitudes, flag episodes and per-second latencies go
+//! replay reads back); truth, estimate and attitude joined by sample, attitudes, flag episodes and per-second latencies go
 //! to the viewable JSON channels of [`super::view`], decimated to [`VIEW_RATE_HZ`].
 
 use super::layout::{LAYOUT_SCHEMA_ENCODING, RAW_MESSAGE_ENCODING, raw_schema_json};
@@ -16,7 +16,7 @@ use crate::messages::flags;
 use crate::recorder::WRITE_CHUNK_BYTES;
 use crate::recorder::csv::decimation;
 use crate::recorder::error::RecorderError;
-use crate::recorder::join::Row;
+use crate::recorder::join::{DEFAULT_WINDOW, SampleJoin};
 use crate::recorder::record::{PerTopic, Record};
 use hdrhistogram::Histogram;
 use std::collections::{BTreeMap, HashMap};
@@ -105,6 +105,8 @@ pub struct McapRecorder {
     episodes: [Episode; 3],
     /// Per second of the run, per topic: microseconds from the sample instant to publish.
     latency: BTreeMap<u64, PerTopic<Option<Histogram<u64>>>>,
+    /// Truth, estimate and attitude of one sample, joined for the estimate view.
+    join: SampleJoin,
     last_time_ns: u64,
     counts: McapCounts,
     scratch: Vec<u8>,
@@ -179,6 +181,7 @@ impl McapRecorder {
             sequences: HashMap::new(),
             episodes: EPISODES,
             latency: BTreeMap::new(),
+            join: SampleJoin::new(DEFAULT_WINDOW),
             last_time_ns: 0,
             counts: McapCounts::default(),
             scratch: Vec::with_capacity(8 * 1024),
@@ -253,6 +256,18 @@ impl McapRecorder {
             }
             _ => {}
         }
+        let row = match record {
+            Record::Truth(m) => self.join.insert_truth(m),
+            Record::Estimate(m) => self.join.insert_estimate(m),
+            Record::Attitude(m) => self.join.insert_attitude(m),
+            _ => None,
+        };
+        if let Some(row) = row
+            && (row.sample_index.is_multiple_of(self.view_every) || row.end_of_run)
+        {
+            let t = self.time_ns(row.sample_index);
+            self.write_view(ESTIMATE_VIEW, t, &view::estimate_view(&row, t))?;
+        }
         self.follow_episodes(kind, index, record.flags(), log_time)?;
         if header.publish_time_ns > 0 && header.sample_time_ns > 0 {
             self.add_latency(
@@ -260,15 +275,6 @@ impl McapRecorder {
                 index,
                 header.publish_time_ns.saturating_sub(header.sample_time_ns),
             )?;
-        }
-        Ok(())
-    }
-
-    /// Records a joined row on the estimate view (every `view_every`-th sample and the last).
-    pub fn record_row(&mut self, row: &Row) -> Result<(), RecorderError> {
-        if row.sample_index.is_multiple_of(self.view_every) || row.end_of_run {
-            let t = self.time_ns(row.sample_index);
-            self.write_view(ESTIMATE_VIEW, t, &view::estimate_view(row, t))?;
         }
         Ok(())
     }
