@@ -153,3 +153,39 @@ fn independent_reader_agrees(mcap: &Path, samples: u64) {
         Err(e) => panic!("python3 is required here: {e}"),
     }
 }
+
+/// iceoryx2's own tools see a live run through the configuration in its folder: every
+/// topic of the graph is listed under the run's prefix.
+#[test]
+fn iceoryx2_tools_see_a_live_run_through_its_folders_config() {
+    let dir = fresh_dir("iox2-config");
+    let (scenario, _) = write_scenario(&dir, &["run.duration_s=6", "pipeline.time_scale=2"]);
+    let out = dir.join("run");
+    let child = start_run(&scenario, &out);
+    let config = out.join(dimu_runtime::ipc::TOOL_CONFIG_FILE);
+    assert!(
+        wait_for_file(&out.join("processes.json"), Duration::from_secs(30)),
+        "the run did not start"
+    );
+    std::thread::sleep(Duration::from_secs(1));
+    let prefix = read_json(&out.join("ipc.json"))["prefix"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let seen = dimu_runtime::ipc::services_seen_through(&config).unwrap();
+    let output = wait_with_limit(child, LIMIT);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    for topic in dimu_runtime::graph::TopicId::ALL {
+        let name = format!("{prefix}/{}", topic.name());
+        assert!(seen.contains(&name), "{name} not among {seen:?}");
+    }
+    // Without the run's configuration, none of them.
+    let default = dir.join("default.toml");
+    std::fs::write(&default, "").unwrap();
+    let unseen = dimu_runtime::ipc::services_seen_through(&default).unwrap();
+    assert!(unseen.iter().all(|s| !s.starts_with(&prefix)), "{unseen:?}");
+}

@@ -11,7 +11,7 @@ mod supervisor;
 use crate::common::{self, ScenarioArgs};
 use anyhow::{Context, Result};
 use dimu_core::scenario::Scenario;
-use dimu_runtime::ipc::{IpcNode, RunFiles, ServiceNames, leftover_run_files};
+use dimu_runtime::ipc::{IpcNode, RunFiles, ServiceNames, leftover_run_files, write_tool_config};
 use dimu_runtime::platform::StealReading;
 use std::path::{Path, PathBuf};
 
@@ -64,6 +64,8 @@ pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> 
         &serde_json::json!({ "prefix": names.prefix(), "launcher_pid": std::process::id() })
             .to_string(),
     )?;
+    // For iceoryx2's own tools: `cd <run> && iox2 service list`.
+    write_tool_config(&names, dir).context("writing the run's iceoryx2 configuration")?;
     // Dropped last: removes whatever the run left in /dev/shm, even after an error.
     let files = RunFiles::new(&names);
     let node =

@@ -193,8 +193,9 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
     }
     println!(
         "Files in {}: summary.json, latency/ (.hgrm, .hlog, .json), latency_percentiles.svg, \
-         estimate_errors.svg, recorder_log.bin, estimates.csv, sensor_samples.csv, \
-         motor_commands.csv, logs/",
+         estimate_errors.svg, run.mcap (Foxglove, `dimu replay`), recorder_log.bin, \
+         estimates.csv, sensor_samples.csv, motor_commands.csv, logs/, config/iceoryx2.toml \
+         (`iox2` from this folder)",
         inputs.dir.display(),
     );
     Ok(success)

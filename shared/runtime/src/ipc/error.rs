@@ -123,6 +123,13 @@ pub enum IpcError {
         #[source]
         source: BoxError,
     },
+
+    /// The run's iceoryx2 configuration file for iceoryx2's tools could not be written or read.
+    #[error("the iceoryx2 configuration file {}: {reason}", path.display())]
+    ToolConfig {
+        path: std::path::PathBuf,
+        reason: String,
+    },
 }
 
 impl IpcError {
@@ -139,7 +146,8 @@ impl IpcError {
             IpcError::InvalidName { .. }
             | IpcError::Node { .. }
             | IpcError::Wait { .. }
-            | IpcError::Cleanup { .. } => None,
+            | IpcError::Cleanup { .. }
+            | IpcError::ToolConfig { .. } => None,
         }
     }
 }

@@ -23,6 +23,7 @@ mod naming;
 mod node;
 mod qos;
 mod termination;
+mod tool_config;
 mod topic;
 mod wait;
 
@@ -35,6 +36,7 @@ pub use message::{Message, registered_type_name};
 pub use naming::ServiceNames;
 pub use node::IpcNode;
 pub use qos::TopicQos;
+pub use tool_config::{TOOL_CONFIG_FILE, services_seen_through, write_tool_config};
 pub use topic::{TopicPublisher, TopicSubscriber};
 pub use wait::{Attached, WaitOutcome, Waiter, WakeMode, WakeSource};
 
