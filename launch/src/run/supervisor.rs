@@ -64,13 +64,49 @@ pub struct Restart {
     pub resumed_from_sample: Option<u64>,
 }
 
-/// Starts one pipeline process: `dimu process <name> --prefix .. --run-dir ..`.
+/// A command (words split at white space) to start every pipeline process through, the
+/// executable and its arguments after it: `qemu-aarch64 -L /usr/aarch64-linux-gnu` lets an
+/// aarch64 launcher under qemu user emulation start its processes on a machine whose
+/// kernel runs no aarch64 executable itself (`launch/cross/aarch64.sh check`). Unset or
+/// empty, the processes are started directly.
+pub const PROCESS_RUNNER_ENV: &str = "DIMU_PROCESS_RUNNER";
+
+/// The words of [`PROCESS_RUNNER_ENV`]'s value.
+fn runner_words(value: Option<std::ffi::OsString>) -> Result<Vec<String>> {
+    let Some(value) = value else {
+        return Ok(Vec::new());
+    };
+    let value = value
+        .into_string()
+        .map_err(|v| anyhow::anyhow!("{PROCESS_RUNNER_ENV} is not UTF-8: {v:?}"))?;
+    Ok(value.split_whitespace().map(String::from).collect())
+}
+
+/// Starts one pipeline process: `dimu process <name> --prefix .. --run-dir ..`, through
+/// the runner if one is set.
 struct Spawner {
     exe: PathBuf,
+    runner: Vec<String>,
     args: ProcessArgs,
 }
 
 impl Spawner {
+    /// The command that starts process `name`, without its `ProcessArgs`.
+    fn command(&self, name: &str) -> Command {
+        match self.runner.split_first() {
+            None => {
+                let mut command = Command::new(&self.exe);
+                command.arg0(format!("dimu-{name}"));
+                command
+            }
+            Some((program, words)) => {
+                let mut command = Command::new(program);
+                command.args(words).arg(&self.exe);
+                command
+            }
+        }
+    }
+
     fn spawn(&self, process: ProcessId, resume: Option<PathBuf>) -> Result<Child> {
         let name = process.name();
         let log_path = self.args.run_dir.join("logs").join(format!("{name}.log"));
@@ -83,7 +119,7 @@ impl Spawner {
             resume,
             ..self.args.clone()
         };
-        let mut command = Command::new(&self.exe);
+        let mut command = self.command(name);
         // SAFETY: prctl only sets a flag of the new process; it is async-signal-safe.
         // If the launcher dies, even by SIGKILL, its processes get SIGTERM: no orphans.
         unsafe {
@@ -93,7 +129,6 @@ impl Spawner {
             });
         }
         command
-            .arg0(format!("dimu-{name}"))
             .arg("process")
             .arg(name)
             .args(args.to_args())
@@ -102,7 +137,17 @@ impl Spawner {
             .stdout(log.try_clone()?)
             .stderr(log)
             .spawn()
-            .with_context(|| format!("starting process {name} ({})", self.exe.display()))
+            .with_context(|| {
+                let runner = if self.runner.is_empty() {
+                    String::new()
+                } else {
+                    format!(
+                        " through {PROCESS_RUNNER_ENV}=\"{}\"",
+                        self.runner.join(" ")
+                    )
+                };
+                format!("starting process {name} ({}{runner})", self.exe.display())
+            })
     }
 }
 
@@ -153,6 +198,7 @@ impl<'n> Supervisor<'n> {
         let spawner = Spawner {
             exe: std::env::current_exe()
                 .context("finding the dimu executable to start the processes")?,
+            runner: runner_words(std::env::var_os(PROCESS_RUNNER_ENV))?,
             args: ProcessArgs {
                 prefix: names.prefix().to_string(),
                 run_dir: dir.to_path_buf(),
@@ -579,5 +625,62 @@ fn signal_name(signal: i32) -> &'static str {
         libc::SIGABRT => "SIGABRT",
         libc::SIGSTOP => "SIGSTOP",
         _ => "signal",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spawner(exe: &str, runner: &[&str], dir: &Path) -> Spawner {
+        std::fs::create_dir_all(dir.join("logs")).unwrap();
+        Spawner {
+            exe: PathBuf::from(exe),
+            runner: runner.iter().map(|w| w.to_string()).collect(),
+            args: ProcessArgs {
+                prefix: "dimu/test".into(),
+                run_dir: dir.to_path_buf(),
+                resume: None,
+            },
+        }
+    }
+
+    /// What the spawned command wrote to its log (the processes' stdout goes there), and
+    /// the process's arguments it should have been given.
+    fn spawned(spawner: &Spawner) -> (String, String) {
+        let status = spawner.spawn(ProcessId::Sim, None).unwrap().wait().unwrap();
+        assert!(status.success());
+        let dir = &spawner.args.run_dir;
+        let log = std::fs::read_to_string(dir.join("logs").join("sim.log")).unwrap();
+        let args = format!("process sim --prefix dimu/test --run-dir {}", dir.display());
+        (log.trim().to_string(), args)
+    }
+
+    #[test]
+    fn the_runner_is_read_as_words() {
+        assert!(runner_words(None).unwrap().is_empty());
+        assert!(runner_words(Some(" ".into())).unwrap().is_empty());
+        assert_eq!(
+            runner_words(Some("qemu-aarch64  -L /usr/aarch64-linux-gnu".into())).unwrap(),
+            ["qemu-aarch64", "-L", "/usr/aarch64-linux-gnu"]
+        );
+    }
+
+    #[test]
+    fn processes_start_directly_or_through_the_runner() {
+        let dir = std::env::temp_dir().join(format!("dimu-spawner-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        // Directly: the executable gets the process's arguments.
+        let (line, args) = spawned(&spawner("/bin/echo", &[], &dir.join("direct")));
+        assert_eq!(line, args);
+        // Through a runner: the runner gets its own words, the executable, then the same.
+        let runner = spawner(
+            "/opt/dimu",
+            &["/bin/echo", "via", "runner"],
+            &dir.join("runner"),
+        );
+        let (line, args) = spawned(&runner);
+        assert_eq!(line, format!("via runner /opt/dimu {args}"));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
