@@ -97,6 +97,31 @@ fn a_pipeline_recording_replays_bit_for_bit_and_shows_what_a_changed_gate_does()
         .unwrap();
     assert!(moved > 0.0, "{changed}");
 
+    // The recording as the real-time pipeline's input: its frames handed over again at the
+    // sample clock make the same estimates.
+    let replayed_run = dir.join("replayed");
+    let output = Command::new(dimu_exe())
+        .arg("replay")
+        .arg(&mcap)
+        .args(["--pipeline", "--json", "--out"])
+        .arg(&replayed_run)
+        .output()
+        .expect("running dimu replay --pipeline");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let replayed = read_json(&replayed_run.join("recorder_summary.json"));
+    assert_eq!(
+        replayed["estimate_fingerprint_hex"],
+        summary["estimate_fingerprint_hex"]
+    );
+    assert_eq!(
+        replayed["final_sample_index"],
+        summary["final_sample_index"]
+    );
+
     // Cut in the middle (the machine died): every message before the cut, and replay of
     // what is there is still bit for bit.
     let full = read_recording(&mcap).unwrap();

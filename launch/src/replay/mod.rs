@@ -30,6 +30,48 @@ pub struct ReplayArgs {
     /// Print one machine-readable JSON object instead of the tables.
     #[arg(long)]
     pub json: bool,
+    /// Instead: run the real-time pipeline on the recording (its device frames handed over
+    /// at the sample clock, at `pipeline.time_scale`), to profile latency on recorded data.
+    #[arg(long)]
+    pub pipeline: bool,
+    /// With `--pipeline`: the run's folder (default `runs/replay-<time>-<pid>`).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+/// `dimu replay RECORDING --pipeline`: the recorded scenario (with the changes asked for)
+/// run by the pipeline, its sim handing over the recording's frames.
+fn run_pipeline(args: &ReplayArgs) -> Result<bool> {
+    let loaded = load(&args.recording)?;
+    let mcap = std::path::absolute(&loaded.path)
+        .with_context(|| format!("the absolute path of {}", loaded.path.display()))?;
+    let mut overrides = args.overrides.clone();
+    let path = mcap.to_str().context("the recording's path is not UTF-8")?;
+    overrides.push(format!("pipeline.replay_from={}", toml_string(path)));
+    let scenario = Scenario::from_toml_str(
+        &loaded.scenario_toml,
+        &format!("the recorded scenario of {}", loaded.path.display()),
+        &overrides,
+    )?;
+    let dir = args.out.clone().unwrap_or_else(|| {
+        let now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_secs());
+        PathBuf::from("runs").join(format!("replay-{now}-{}", std::process::id()))
+    });
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    crate::common::write_file(&dir.join("scenario.toml"), &scenario.to_toml_string())?;
+    let output = if args.json {
+        crate::run::Output::Json
+    } else {
+        crate::run::Output::Text
+    };
+    crate::run::execute(&scenario, &dir, output)
+}
+
+/// `text` as a TOML string literal (for a `--set` value).
+fn toml_string(text: &str) -> String {
+    toml::Value::String(text.to_string()).to_string()
 }
 
 /// How the replayed run compares with the recorded one.
@@ -128,6 +170,9 @@ pub fn compare(loaded: &Loaded, scenario: &Scenario) -> Comparison {
 }
 
 pub fn run(args: &ReplayArgs) -> Result<bool> {
+    if args.pipeline {
+        return run_pipeline(args);
+    }
     let loaded = load(&args.recording)?;
     let scenario = Scenario::from_toml_str(
         &loaded.scenario_toml,

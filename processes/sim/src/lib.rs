@@ -13,9 +13,12 @@ use dimu_core::simulator::{MAX_READINGS_PER_TICK, Simulator, TruthSample};
 use dimu_drivers::feed::{EncoderFeed, GyroFeed};
 use dimu_runtime::faults::Findings;
 use dimu_runtime::graph::{self, ProcessId};
+use dimu_runtime::ipc::BoxError;
 use dimu_runtime::messages::{DeviceFrame, MotorCommandMsg, TruthMsg, flags};
 use dimu_runtime::pipeline::convert::{fill_frame, truth_to_message};
 use dimu_runtime::pipeline::stage::{PacedSource, run_paced_source};
+use dimu_runtime::recorder::mcap::RecordedInput;
+use std::path::Path;
 use std::process::ExitCode;
 
 /// How long the sim waits for a motor command in `pipeline.lockstep` (below the launcher's
@@ -26,8 +29,15 @@ const LOCKSTEP_PATIENCE_NS: u64 = 200_000_000;
 pub fn run() -> ExitCode {
     run_paced_source(|ctx| {
         let sim = Simulator::new(&ctx.scenario);
+        let recorded = match &ctx.scenario.pipeline.replay_from {
+            Some(path) => Some(load_recorded(Path::new(path), sim.tick_count())?),
+            None => None,
+        };
         Ok(Sim {
             last_index: sim.tick_count() - 1,
+            recorded,
+            next_recorded: 0,
+            recorded_truth: None,
             sim,
             readings: Vec::with_capacity(MAX_READINGS_PER_TICK),
             feeds: None,
@@ -45,8 +55,33 @@ pub fn run() -> ExitCode {
     })
 }
 
+/// A recording's frames for a run of `ticks` samples; an error that names the mismatch.
+fn load_recorded(path: &Path, ticks: u64) -> Result<RecordedInput, BoxError> {
+    let input = RecordedInput::load(path)?;
+    if input.len() as u64 != ticks {
+        return Err(format!(
+            "{} holds {} samples, the scenario {ticks} (replay a recording with its own scenario: `dimu replay RECORDING --pipeline`)",
+            path.display(),
+            input.len()
+        )
+        .into());
+    }
+    dimu_runtime::log_line!(
+        "sim: handing over the {} frames recorded in {}",
+        input.len(),
+        path.display()
+    );
+    Ok(input)
+}
+
 pub struct Sim {
     sim: Simulator,
+    /// With `pipeline.replay_from`: the recorded frames handed over instead of simulated
+    /// ones (the platforms' motion is the recording's: commands change nothing).
+    recorded: Option<RecordedInput>,
+    next_recorded: usize,
+    /// The recorded truth of the frame last handed over.
+    recorded_truth: Option<TruthMsg>,
     /// The readings of the tick under way (preallocated).
     readings: Vec<DeviceReading>,
     /// The devices fed instead of the frame, opened at the first tick (once the
@@ -132,7 +167,7 @@ impl PacedSource for Sim {
     /// Commands are kept by the sample they answer: their order does not matter.
     /// Implausible commands are never applied.
     fn take_command(&mut self, c: &MotorCommandMsg, checks: Findings) {
-        if checks.values_usable() {
+        if checks.values_usable() && self.recorded.is_none() {
             self.sim.submit_command(MotorCommand {
                 from_sample: c.from_sample,
                 accel_a_rad_s2: c.accel_a_rad_s2,
@@ -142,7 +177,7 @@ impl PacedSource for Sim {
     }
 
     fn has_due_command(&self) -> bool {
-        self.sim.has_due_command()
+        self.recorded.is_some() || self.sim.has_due_command()
     }
 
     /// The actuator takes the command at the start of the interval; a late command is
@@ -165,6 +200,21 @@ impl PacedSource for Sim {
     }
 
     fn produce(&mut self, deadline_ns: u64, last: bool) -> Option<DeviceFrame> {
+        if let Some(recorded) = &self.recorded {
+            let mut frame = DeviceFrame::default();
+            if !recorded.fill_frame(self.next_recorded, &mut frame) {
+                return None;
+            }
+            let end = if last { flags::END_OF_RUN } else { 0 };
+            let mut truth = recorded.truth(self.next_recorded);
+            truth.header.sample_time_ns = deadline_ns;
+            truth.flags = end;
+            self.recorded_truth = Some(truth);
+            self.next_recorded += 1;
+            frame.flags = end;
+            frame.header.sample_time_ns = deadline_ns;
+            return Some(frame);
+        }
         let truth = self.sim.next_tick(&mut self.readings)?;
         let end = if last { flags::END_OF_RUN } else { 0 };
         let mut frame = DeviceFrame {
@@ -196,6 +246,9 @@ impl PacedSource for Sim {
     }
 
     fn reference(&mut self) -> TruthMsg {
+        if let Some(truth) = self.recorded_truth.take() {
+            return truth;
+        }
         let Some((truth, end, deadline_ns)) = self.truth.take() else {
             return TruthMsg::default();
         };

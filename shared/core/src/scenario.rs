@@ -55,6 +55,11 @@ pub struct PipelineConfig {
     /// scheduled the motor, so a run compares bit for bit with the offline run even on a
     /// noisy machine. Off for real-time runs, where a late command is held and counted.
     pub lockstep: bool,
+    /// A pipeline recording (`run.mcap`) whose device frames and truth the sim hands over
+    /// again instead of simulating (`dimu replay RECORDING --pipeline` sets it, with the
+    /// recorded scenario): latency profiling on recorded data.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub replay_from: Option<String>,
     /// Placements by process name (`filter = { core = 1, fifo_priority = 70 }`), as
     /// written. The processes are the runtime's (its pipeline graph, which also holds each
     /// one's default placement), so it checks the names and fills in the rest.
@@ -146,6 +151,7 @@ impl Default for PipelineConfig {
             time_scale: 1.0,
             lock_memory: true,
             lockstep: false,
+            replay_from: None,
             placements: BTreeMap::new(),
         }
     }

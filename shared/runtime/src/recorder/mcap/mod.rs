@@ -5,6 +5,7 @@
 //!   log, latency);
 //! * [`writer`]: [`McapRecorder`], a run into one file, chunked and zstd-compressed;
 //! * [`offline`]: [`OfflineRecorder`], the offline `simulate` into the same channels;
+//! * [`source`]: [`RecordedInput`], a recording's device frames as the pipeline's input;
 //! * [`reader`]: [`read_recording`], every message back, from a file cut anywhere.
 //!
 //! Channels: `/raw/<topic>` for every topic of the graph (the exact bytes of every
@@ -15,11 +16,13 @@
 pub mod layout;
 pub mod offline;
 pub mod reader;
+pub mod source;
 pub mod view;
 pub mod writer;
 
 pub use offline::OfflineRecorder;
 pub use reader::{Damage, ReadError, Recording, read_recording, scan_recording};
+pub use source::RecordedInput;
 pub use writer::{McapCounts, McapRecorder, raw_topic};
 
 use std::collections::BTreeMap;
