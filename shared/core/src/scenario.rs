@@ -55,6 +55,10 @@ pub struct PipelineConfig {
     /// scheduled the motor, so a run compares bit for bit with the offline run even on a
     /// noisy machine. Off for real-time runs, where a late command is held and counted.
     pub lockstep: bool,
+    /// The launcher holds `/dev/cpu_dma_latency` open at 0 us for the run (as cyclictest
+    /// does), so that idle cores poll instead of entering an idle state whose exit would
+    /// delay the next wake-up; a warning, not a failure, where the file cannot be opened.
+    pub hold_cpu_dma_latency: bool,
     /// Placements by process name (`filter = { core = 1, fifo_priority = 70 }`), as
     /// written. The processes are the runtime's (its pipeline graph, which also holds each
     /// one's default placement), so it checks the names and fills in the rest.
@@ -146,6 +150,7 @@ impl Default for PipelineConfig {
             time_scale: 1.0,
             lock_memory: true,
             lockstep: false,
+            hold_cpu_dma_latency: false,
             placements: BTreeMap::new(),
         }
     }
@@ -598,6 +603,19 @@ mod tests {
     fn wrong_type_is_rejected() {
         let err = Scenario::load(None, &["run.sample_rate_hz=fast".into()]).unwrap_err();
         assert!(err.to_string().contains("sample_rate_hz"), "{err}");
+    }
+
+    #[test]
+    fn idle_state_control_is_off_by_default_and_can_be_set() {
+        assert!(!Scenario::default().pipeline.hold_cpu_dma_latency);
+        let s = Scenario::load(None, &["pipeline.hold_cpu_dma_latency=true".into()]).unwrap();
+        assert!(s.pipeline.hold_cpu_dma_latency);
+        let back = Scenario::from_toml_str(&s.to_toml_string(), "round trip", &[]).unwrap();
+        assert_eq!(s, back);
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/onboard.toml");
+        let onboard = Scenario::load(Some(Path::new(path)), &[]).unwrap();
+        assert!(onboard.pipeline.hold_cpu_dma_latency);
+        assert!(Scenario::load(None, &["pipeline.hold_cpu_dma_latency=3".into()]).is_err());
     }
 
     #[test]

@@ -4,7 +4,8 @@
 //! * [`messages`]: the fixed-size `#[repr(C)]` samples the processes exchange.
 //! * [`ipc`]: iceoryx2 shared memory (nodes, typed publishers and subscribers, waiting).
 //! * [`rt`]: pinning, `SCHED_FIFO`, `mlockall`, absolute-deadline sleeps; [`platform`]: what
-//!   the machine did meanwhile (the hypervisor's steal).
+//!   the machine did meanwhile (the hypervisor's steal); [`idle`]: holding
+//!   `/dev/cpu_dma_latency`; [`sd_notify`]: telling systemd the run is ready and healthy.
 //! * [`latency`]: per-stage HdrHistograms and deadline misses.
 //! * [`graph`]: the pipeline's topics and processes, declared once; [`placement`]: where
 //!   each process runs.
@@ -17,6 +18,7 @@
 pub mod assess;
 pub mod faults;
 pub mod graph;
+pub mod idle;
 pub mod ipc;
 pub mod latency;
 pub mod messages;
@@ -25,3 +27,4 @@ pub mod placement;
 pub mod platform;
 pub mod recorder;
 pub mod rt;
+pub mod sd_notify;

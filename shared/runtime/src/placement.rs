@@ -75,6 +75,35 @@ pub fn check(scenario: &Scenario) -> Result<(), ScenarioError> {
     Ok(())
 }
 
+/// Checks that every pinned process is placed on a core in `allowed` (the launcher's
+/// [`placeable_cores`](crate::rt::placeable_cores)): a core that is not there, or not
+/// allowed, is refused before anything starts, with the process, the core and the allowed
+/// set, rather than run unpinned with a warning in the process's log.
+pub fn check_cores(scenario: &Scenario, allowed: &[usize]) -> Result<(), ScenarioError> {
+    for (process, p) in placements(scenario) {
+        let Some(core) = p.core else {
+            continue;
+        };
+        if !allowed.contains(&core) {
+            return Err(ScenarioError::Invalid {
+                field: "pipeline.<process>.core",
+                reason: format!(
+                    "{} is placed on core {core}, which this machine does not let the launcher \
+                     use (allowed: {}); place it on one of those (pipeline.{}={{ core = N, ... }})",
+                    process.name(),
+                    if allowed.is_empty() {
+                        "none".to_string()
+                    } else {
+                        crate::platform::format_cpu_list(allowed)
+                    },
+                    process.name(),
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
 /// Loads a scenario for a pipeline run: the core's checks, then the placements and the
 /// fault schedule, so that every mistake is reported when the file is read.
 pub fn load_scenario(path: Option<&Path>, overrides: &[String]) -> Result<Scenario, ScenarioError> {
@@ -98,6 +127,18 @@ mod tests {
                 (Some(d.core), d.fifo_priority)
             );
         }
+    }
+
+    #[test]
+    fn a_core_outside_the_allowed_set_is_refused_by_name() {
+        let s = Scenario::load(None, &["pipeline.filter={ core = 7, fifo_priority = 70 }".into()])
+            .unwrap();
+        let e = check_cores(&s, &[0, 1]).unwrap_err().to_string();
+        assert!(e.contains("filter is placed on core 7"), "{e}");
+        assert!(e.contains("allowed: 0-1"), "{e}");
+        assert!(check_cores(&Scenario::default(), &[0, 1]).is_ok());
+        let e = check_cores(&Scenario::default(), &[1]).unwrap_err().to_string();
+        assert!(e.contains("on core 0") && e.contains("allowed: 1"), "{e}");
     }
 
     #[test]

@@ -6,6 +6,61 @@
 //! cores being late over the same stretch of time. Reports use both to say whether a miss
 //! was the code's or the machine's.
 
+/// The CPUs of a kernel CPU list (`/sys/devices/system/cpu/online`, `isolated`, `nohz_full`,
+/// `isolcpus=`): `"0-3,8,10-11"`, ascending and without repeats; an empty text is no CPU.
+/// The error names the part that is not a CPU number or range.
+pub fn parse_cpu_list(text: &str) -> Result<Vec<usize>, String> {
+    let mut cpus = Vec::new();
+    for part in text.trim().split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        // `isolcpus=` may carry flags before the list (`managed_irq,domain,1-3`).
+        if part.bytes().all(|b| b.is_ascii_alphabetic() || b == b'_') {
+            continue;
+        }
+        let number = |t: &str| {
+            t.trim()
+                .parse::<usize>()
+                .map_err(|_| format!("`{part}` is not a CPU number or range in `{}`", text.trim()))
+        };
+        match part.split_once('-') {
+            Some((a, b)) => {
+                let (a, b) = (number(a)?, number(b)?);
+                if a > b || b - a > 65_536 {
+                    return Err(format!("`{part}` is not an ascending CPU range"));
+                }
+                cpus.extend(a..=b);
+            }
+            None => cpus.push(number(part)?),
+        }
+    }
+    cpus.sort_unstable();
+    cpus.dedup();
+    Ok(cpus)
+}
+
+/// Formats CPUs as a kernel CPU list: `[0, 1, 2, 5]` as `"0-2,5"`.
+pub fn format_cpu_list(cpus: &[usize]) -> String {
+    let mut sorted = cpus.to_vec();
+    sorted.sort_unstable();
+    sorted.dedup();
+    let mut parts = Vec::new();
+    let mut i = 0;
+    while i < sorted.len() {
+        let start = sorted[i];
+        let mut end = start;
+        while i + 1 < sorted.len() && sorted[i + 1] == end + 1 {
+            i += 1;
+            end = sorted[i];
+        }
+        parts.push(if start == end {
+            start.to_string()
+        } else {
+            format!("{start}-{end}")
+        });
+        i += 1;
+    }
+    parts.join(",")
+}
+
 /// Cumulative steal time of every core, from one reading of `/proc/stat`.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub struct StealReading {
@@ -194,6 +249,20 @@ mod tests {
             vec![(0, 0.0), (1, 10.0 * tick_ms)]
         );
         assert_eq!(StealReading::parse("intr 1 2\n"), None);
+    }
+
+    #[test]
+    fn cpu_lists_parse_as_the_kernel_writes_them() {
+        assert_eq!(parse_cpu_list("0-3,8,10-11\n"), Ok(vec![0, 1, 2, 3, 8, 10, 11]));
+        assert_eq!(parse_cpu_list(""), Ok(vec![]));
+        assert_eq!(parse_cpu_list("\n"), Ok(vec![]));
+        assert_eq!(parse_cpu_list("1,1,0"), Ok(vec![0, 1]));
+        assert_eq!(parse_cpu_list("managed_irq,domain,2-3"), Ok(vec![2, 3]));
+        assert!(parse_cpu_list("0-x").unwrap_err().contains("0-x"));
+        assert!(parse_cpu_list("3-1").is_err());
+        assert_eq!(format_cpu_list(&[5, 0, 1, 2]), "0-2,5");
+        assert_eq!(format_cpu_list(&[]), "");
+        assert_eq!(format_cpu_list(&[1]), "1");
     }
 
     fn late(core: usize, due_ms: u64, late_ms: u64) -> LateWakeup {

@@ -214,6 +214,25 @@ pub fn current_affinity() -> io::Result<Vec<usize>> {
         .collect())
 }
 
+/// The CPUs the launcher may pin its processes to: its own affinity (`sched_getaffinity`)
+/// and the online cores isolated from the scheduler (`isolcpus=`: the kernel leaves them
+/// out of every process's default affinity, but an explicit pin to one is allowed).
+pub fn placeable_cores() -> io::Result<Vec<usize>> {
+    let read = |name: &str| std::fs::read_to_string(format!("/sys/devices/system/cpu/{name}"));
+    let list = |name: &str| {
+        read(name)
+            .ok()
+            .and_then(|t| crate::platform::parse_cpu_list(&t).ok())
+            .unwrap_or_default()
+    };
+    let online = list("online");
+    let mut cores = current_affinity()?;
+    cores.extend(list("isolated").into_iter().filter(|c| online.contains(c)));
+    cores.sort_unstable();
+    cores.dedup();
+    Ok(cores)
+}
+
 /// The `SCHED_FIFO` priority of the calling thread, or `None` if it runs another policy.
 pub fn current_fifo_priority() -> Option<i32> {
     // SAFETY: plain query of the calling thread.

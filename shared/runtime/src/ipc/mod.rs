@@ -27,12 +27,13 @@ mod topic;
 mod wait;
 
 pub use cleanup::{
-    CleanupReport, RunFiles, cleanup_dead_nodes, leftover_run_files, remove_run_files,
+    CleanupReport, RunFiles, StaleSweep, cleanup_dead_nodes, leftover_run_files, pid_running,
+    remove_run_files, remove_stale_runs, restrict_run_files, sweep_stale_runs,
 };
 pub use error::{BoxError, IpcError};
 pub use header::{Header, monotonic_now_ns};
 pub use message::{Message, registered_type_name};
-pub use naming::ServiceNames;
+pub use naming::{ServiceNames, owner_of_file};
 pub use node::IpcNode;
 pub use qos::TopicQos;
 pub use topic::{TopicPublisher, TopicSubscriber};

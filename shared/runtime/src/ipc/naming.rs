@@ -29,13 +29,31 @@ impl ServiceNames {
         })
     }
 
-    /// A prefix no other run or test on this machine uses: `"{base}/{pid}-{ns}-{n}"`, from the
-    /// process id, the monotonic clock and a per-process counter.
+    /// A prefix no other run or test on this machine uses: `"{base}/{ns}-{n}/pid{pid}"`, from
+    /// the monotonic clock, a per-process counter and the process id; owned by this process
+    /// (see [`Self::owned_by_this_process`]).
     pub fn unique(base: &str) -> Result<Self, IpcError> {
         static COUNTER: AtomicU64 = AtomicU64::new(0);
         let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let prefix = format!("{base}/{}-{}-{n}", std::process::id(), monotonic_now_ns());
-        Self::new(&prefix)
+        Self::owned_by_this_process(&format!("{base}/{}-{n}", monotonic_now_ns()))
+    }
+
+    /// The names of a run that this process owns (the launcher): `"{run}/pid{pid}"`. The
+    /// owner's pid is then part of every file name of the run ([`Self::file_prefix`]), so
+    /// that a later start can tell a dead run's leftovers from a live run's and remove them
+    /// ([`remove_stale_runs`](super::remove_stale_runs)).
+    pub fn owned_by_this_process(run: &str) -> Result<Self, IpcError> {
+        Self::new(&format!("{run}/pid{}", std::process::id()))
+    }
+
+    /// The pid of the process that owns the run: the last segment `pid<N>` of the prefix.
+    pub fn owner_pid(&self) -> Option<u32> {
+        let last = self.prefix.rsplit('/').next()?;
+        let digits = last.strip_prefix("pid")?;
+        if digits.is_empty() || !digits.bytes().all(|b| b.is_ascii_digit()) {
+            return None;
+        }
+        digits.parse().ok()
     }
 
     /// The prefix.
@@ -49,15 +67,20 @@ impl ServiceNames {
     }
 
     /// The file-name prefix of everything iceoryx2 creates for this run in `/dev/shm` and
-    /// under its root folder: `dimu<hash of the prefix>_`. A run with its own prefix owns its
-    /// files, so the launcher can remove them all after the run, including the node counter
-    /// that iceoryx2 itself never deletes.
+    /// under its root folder: `dimu<hash of the prefix>_`, or `dimu<hash>p<owner pid>_` for a
+    /// run with an owner ([`Self::owner_pid`]). A run with its own prefix owns its files, so
+    /// the launcher can remove them all after the run, including the node counter that
+    /// iceoryx2 itself never deletes; and a start after a killed launcher finds the dead
+    /// run's files by the pid in their names ([`owner_of_file`]).
     pub fn file_prefix(&self) -> String {
         // FNV-1a: stable across processes and builds, unlike std's hasher.
         let hash = self.prefix.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
             (h ^ b as u64).wrapping_mul(0x100_0000_01b3)
         });
-        format!("dimu{:012x}_", hash & 0xffff_ffff_ffff)
+        match self.owner_pid() {
+            Some(pid) => format!("dimu{:012x}p{pid}_", hash & 0xffff_ffff_ffff),
+            None => format!("dimu{:012x}_", hash & 0xffff_ffff_ffff),
+        }
     }
 
     /// The iceoryx2 configuration of this run: the default one with [`Self::file_prefix`].
@@ -80,6 +103,24 @@ impl ServiceNames {
             reason: e.to_string(),
         })
     }
+}
+
+/// The run file prefix (`dimu<12 hex>p<pid>_`) and owner pid of a file iceoryx2 made for an
+/// owned run ([`ServiceNames::file_prefix`]); `None` for any other name.
+pub fn owner_of_file(file_name: &str) -> Option<(String, u32)> {
+    let rest = file_name.strip_prefix("dimu")?;
+    let hex = rest.get(..12)?;
+    if !hex.bytes().all(|b| b.is_ascii_hexdigit()) {
+        return None;
+    }
+    let rest = rest[12..].strip_prefix('p')?;
+    let end = rest.find('_')?;
+    let digits = &rest[..end];
+    if digits.is_empty() || !digits.bytes().all(|b| b.is_ascii_digit()) {
+        return None;
+    }
+    let pid = digits.parse().ok()?;
+    Some((format!("dimu{hex}p{digits}_"), pid))
 }
 
 /// Accepts `seg(/seg)*` where every segment is non-empty printable ASCII without spaces.
@@ -129,13 +170,29 @@ mod tests {
     }
 
     #[test]
-    fn unique_prefixes_differ() {
+    fn unique_prefixes_differ_and_are_owned() {
         let a = ServiceNames::unique("t").unwrap();
         let b = ServiceNames::unique("t").unwrap();
         assert_ne!(a, b);
-        assert!(
-            a.prefix()
-                .starts_with(&format!("t/{}-", std::process::id()))
-        );
+        assert!(a.prefix().starts_with("t/"));
+        assert_eq!(a.owner_pid(), Some(std::process::id()));
+    }
+
+    #[test]
+    fn an_owned_run_carries_its_pid_into_its_file_names() {
+        let names = ServiceNames::new("dimu/1734-7-0/pid4242").unwrap();
+        assert_eq!(names.owner_pid(), Some(4242));
+        let prefix = names.file_prefix();
+        assert!(prefix.starts_with("dimu") && prefix.ends_with("p4242_"), "{prefix}");
+        let file = format!("{prefix}9204dd18_node.0_10_0.global_mgmt");
+        assert_eq!(owner_of_file(&file), Some((prefix, 4242)));
+        // A run without an owner, and names that are not a run's.
+        let plain = ServiceNames::new("dimu/run-1").unwrap();
+        assert_eq!(plain.owner_pid(), None);
+        assert_eq!(owner_of_file(&format!("{}x", plain.file_prefix())), None);
+        for other in ["", "dimu", "dimu0123456789abp_x", "dimu0123456789zzp1_x", "sem.x"] {
+            assert_eq!(owner_of_file(other), None, "{other}");
+        }
+        assert_eq!(ServiceNames::new("a/pidx").unwrap().owner_pid(), None);
     }
 }

@@ -3,6 +3,7 @@
 
 use super::ProcessArgs;
 use super::fault_hub::{FaultHub, FaultyPublisher};
+use super::setup::SetupReport;
 use crate::faults::{FaultPayload, Findings, InputMonitor};
 use crate::graph::{ProcessId, Topic, TopicId, control_topic};
 use crate::ipc::{
@@ -124,22 +125,32 @@ impl ProcessContext {
         let scenario = Scenario::load(Some(&args.run_dir.join("scenario.toml")), &[])?;
         let placement = crate::placement::placement(&scenario, process);
         let timing = scenario.timing();
-        let rt = apply(&RtRequest {
+        let request = RtRequest {
             core: placement.core,
             fifo_priority: (placement.fifo_priority > 0).then_some(placement.fifo_priority),
             lock_memory: scenario.pipeline.lock_memory && placement.fifo_priority > 0,
-        });
-        for warning in &rt.warnings {
-            crate::log_line!("{name}: warning: {warning}");
-        }
+        };
+        let rt = apply(&request);
+        let mut throttling = Vec::new();
         if placement.busy_poll
             && placement.fifo_priority > 0
             && let Some(ms) = crate::rt::rt_throttling_ms_per_s()
         {
+            throttling.push(format!(
+                "busy-polling at SCHED_FIFO: the kernel's RT throttling stops this process for \
+                 {ms:.0} ms every second (set /proc/sys/kernel/sched_rt_runtime_us to -1, or give \
+                 it fifo_priority = 0)"
+            ));
+        }
+        let setup = SetupReport::new(name, &request, &rt, throttling);
+        for warning in &setup.warnings {
+            crate::log_line!("{name}: warning: {warning}");
+        }
+        // For the launcher's report and summary.json (the log has the same lines).
+        if let Err(e) = setup.append(&args.run_dir) {
             crate::log_line!(
-                "{name}: warning: busy-polling at SCHED_FIFO: the kernel's RT throttling stops this \
-                 process for {ms:.0} ms every second (set /proc/sys/kernel/sched_rt_runtime_us to -1, \
-                 or give it fifo_priority = 0)"
+                "{name}: warning: setup report not written to {}: {e}",
+                super::setup::setup_dir(&args.run_dir).display()
             );
         }
         let node = Rc::new(IpcNode::new(name, ServiceNames::new(&args.prefix)?)?);

@@ -8,8 +8,10 @@ pub mod attitude_task;
 pub mod context;
 pub mod convert;
 pub mod fault_hub;
+pub mod footprint;
 pub mod log;
 pub mod resume;
+pub mod setup;
 pub mod stage;
 
 pub use args::ProcessArgs;
