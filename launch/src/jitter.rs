@@ -6,6 +6,7 @@
 use crate::common::table;
 use anyhow::{Result, bail};
 use clap::Args;
+use dimu_runtime::idle::CpuDmaLatencyHold;
 use dimu_runtime::ipc::monotonic_now_ns;
 use dimu_runtime::latency::{StageLatency, StageTimes};
 use dimu_runtime::platform::{LateWakeup, StallSummary, StealReading, summarize_stalls};
@@ -33,15 +34,19 @@ pub struct JitterArgs {
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
+    /// Hold `/dev/cpu_dma_latency` at 0 us while measuring (idle cores poll instead of
+    /// sleeping), as `[pipeline] hold_cpu_dma_latency` makes a run do.
+    #[arg(long)]
+    pub hold_cpu_dma_latency: bool,
 }
 
 /// What one core's thread measured.
-struct CoreResult {
-    core: usize,
-    latency: StageLatency,
+pub struct CoreResult {
+    pub core: usize,
+    pub latency: StageLatency,
     late: Vec<LateWakeup>,
-    warnings: Vec<String>,
-    steal_ms: Option<f64>,
+    pub warnings: Vec<String>,
+    pub steal_ms: Option<f64>,
 }
 
 pub fn run(args: &JitterArgs) -> Result<()> {
@@ -53,15 +58,50 @@ pub fn run(args: &JitterArgs) -> Result<()> {
     } else {
         args.cores.clone()
     };
+    // Held (or not) for the whole measurement; dropped at the end of this function.
+    let hold = args
+        .hold_cpu_dma_latency
+        .then(|| CpuDmaLatencyHold::system(0));
+    let held = match &hold {
+        Some(Ok(_)) => Some(true),
+        Some(Err(e)) => {
+            eprintln!("warning: {e}: measuring without it");
+            Some(false)
+        }
+        None => None,
+    };
     let period_ns = args.period_us * 1000;
     let count = (args.seconds * 1e9 / period_ns as f64) as u64;
+    let results = measure(&cores, args.fifo_priority, period_ns, count)?;
+    let late: Vec<LateWakeup> = results
+        .iter()
+        .flat_map(|r| r.late.iter().copied())
+        .collect();
+    let stalls = summarize_stalls(&cores, &late);
+    if args.json {
+        print_json(args, held, &results, &stalls)
+    } else {
+        print_text(args, held, &results, &stalls);
+        Ok(())
+    }
+}
+
+/// Wakes one thread per core in `cores` (pinned, at `fifo_priority` where permitted; 0 for
+/// the normal scheduler) `count` times every `period_ns`, all at the same absolute
+/// deadlines, and returns what each measured, with the hypervisor's steal meanwhile.
+pub fn measure(
+    cores: &[usize],
+    fifo_priority: i32,
+    period_ns: u64,
+    count: u64,
+) -> Result<Vec<CoreResult>> {
     // Every thread wakes at the same deadlines, starting once all are set up.
     let start_ns = monotonic_now_ns() + 100_000_000;
     let steal_before = StealReading::now();
     let threads: Vec<_> = cores
         .iter()
         .map(|&core| {
-            let fifo_priority = (args.fifo_priority > 0).then_some(args.fifo_priority);
+            let fifo_priority = (fifo_priority > 0).then_some(fifo_priority);
             // A thread of its own, so that the RT setting does not stay on the main thread.
             std::thread::spawn(move || {
                 measure_core(core, fifo_priority, start_ns, period_ns, count)
@@ -81,17 +121,7 @@ pub fn run(args: &JitterArgs) -> Result<()> {
             r.steal_ms = after.core_ms_since(&before, r.core);
         }
     }
-    let late: Vec<LateWakeup> = results
-        .iter()
-        .flat_map(|r| r.late.iter().copied())
-        .collect();
-    let stalls = summarize_stalls(&cores, &late);
-    if args.json {
-        print_json(args, &results, &stalls)
-    } else {
-        print_text(args, &results, &stalls);
-        Ok(())
-    }
+    Ok(results)
 }
 
 fn measure_core(
@@ -137,7 +167,7 @@ fn measure_core(
     }
 }
 
-fn us(ns: u64) -> f64 {
+pub fn us(ns: u64) -> f64 {
     ns as f64 / 1e3
 }
 
@@ -149,7 +179,12 @@ fn spacing(stalls: &StallSummary, core: usize) -> Option<f64> {
         .and_then(|(_, s)| *s)
 }
 
-fn print_json(args: &JitterArgs, results: &[CoreResult], stalls: &StallSummary) -> Result<()> {
+fn print_json(
+    args: &JitterArgs,
+    held: Option<bool>,
+    results: &[CoreResult],
+    stalls: &StallSummary,
+) -> Result<()> {
     let per_core: Vec<_> = results
         .iter()
         .map(|r| {
@@ -165,20 +200,30 @@ fn print_json(args: &JitterArgs, results: &[CoreResult], stalls: &StallSummary) 
         .collect();
     let out = json!({
         "command": "jitter", "fifo_priority": args.fifo_priority, "period_us": args.period_us,
-        "seconds": args.seconds, "cores": per_core,
+        "seconds": args.seconds, "cpu_dma_latency_held": held, "cores": per_core,
         "stalls_on_every_core": stalls.on_every_core, "stalls_on_some_cores": stalls.on_some_cores,
     });
     println!("{}", serde_json::to_string_pretty(&out)?);
     Ok(())
 }
 
-fn print_text(args: &JitterArgs, results: &[CoreResult], stalls: &StallSummary) {
+fn print_text(
+    args: &JitterArgs,
+    held: Option<bool>,
+    results: &[CoreResult],
+    stalls: &StallSummary,
+) {
     for w in results.iter().flat_map(|r| &r.warnings) {
         eprintln!("warning: {w}");
     }
     let count = results.first().map_or(0, |r| r.latency.samples());
+    let idle = match held {
+        Some(true) => ", /dev/cpu_dma_latency held at 0 us",
+        Some(false) => ", /dev/cpu_dma_latency NOT held (see the warning)",
+        None => "",
+    };
     println!(
-        "Wake-up lateness (SCHED_FIFO {}), {count} wake-ups every {} us on each core:",
+        "Wake-up lateness (SCHED_FIFO {}{idle}), {count} wake-ups every {} us on each core:",
         args.fifo_priority, args.period_us
     );
     let header = [

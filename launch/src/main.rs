@@ -3,6 +3,8 @@
 mod campaign;
 mod common;
 mod covariance;
+mod deploy;
+mod doctor;
 mod estimates_plot;
 mod inject;
 mod jitter;
@@ -45,6 +47,11 @@ enum Command {
     /// The platform's own wake-up jitter on one core (like cyclictest): the floor under
     /// every deadline.
     Jitter(jitter::JitterArgs),
+    /// Preflight: whether this machine can run the scenario within its deadline, each
+    /// check with pass / warn / fail, the value seen and the fix (exit status 1 on a fail).
+    Doctor(doctor::DoctorArgs),
+    /// Writes what deploys the pipeline as a service: `dimu deploy systemd SCENARIO --out DIR`.
+    Deploy(deploy::DeployArgs),
     /// The pipeline's graph: every process with its inputs, outputs, deadline, restart,
     /// heartbeat patience and default placement, and every topic with its message and
     /// publisher (Markdown, as in the README).
@@ -68,6 +75,8 @@ fn main() -> ExitCode {
         Command::Jitter(args) => jitter::run(args).map(|()| true),
         Command::Campaign(args) => campaign::run(args),
         Command::Inject(args) => inject::run(args).map(|()| true),
+        Command::Doctor(args) => doctor::run(args),
+        Command::Deploy(args) => deploy::run(args).map(|()| true),
         Command::Graph => {
             print!("{}", dimu_runtime::graph::markdown_table());
             Ok(true)

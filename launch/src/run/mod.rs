@@ -11,8 +11,14 @@ mod supervisor;
 use crate::common::{self, ScenarioArgs};
 use anyhow::{Context, Result};
 use dimu_core::scenario::Scenario;
-use dimu_runtime::ipc::{IpcNode, RunFiles, ServiceNames, leftover_run_files};
+use dimu_runtime::idle::CpuDmaLatencyHold;
+use dimu_runtime::ipc::{
+    IpcNode, RunFiles, ServiceNames, leftover_run_files, remove_stale_runs, restrict_run_files,
+};
+use dimu_runtime::pipeline::setup::read_setup_reports;
+use dimu_runtime::placement::check_cores as check_placement_cores;
 use dimu_runtime::platform::StealReading;
+use dimu_runtime::rt::placeable_cores;
 use std::path::{Path, PathBuf};
 
 pub use processes::run_process_by_name;
@@ -44,7 +50,10 @@ pub enum Output {
 }
 
 pub fn run(args: &ScenarioArgs) -> Result<bool> {
+    private_umask();
     let scenario = args.load()?;
+    // Before anything is created: a core the launcher may not use is refused.
+    check_cores(&scenario)?;
     let default_out = PathBuf::from("runs").join(format!("run-{}", run_id()));
     let dir = args.output_dir_at(args.out.clone().unwrap_or(default_out), &scenario)?;
     let output = if args.json {
@@ -58,7 +67,13 @@ pub fn run(args: &ScenarioArgs) -> Result<bool> {
 /// Runs the pipeline on `scenario` with its files in `dir` (which holds `scenario.toml`);
 /// returns whether it succeeded.
 pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> {
-    let names = ServiceNames::new(&format!("dimu/{}", run_id()))?;
+    private_umask();
+    check_cores(scenario)?;
+    let mut warnings = Vec::new();
+    sweep_stale_runs(&mut warnings);
+    // Owned by this launcher: its pid is in every file name of the run, so that a start
+    // after this one was killed can tell them from a live run's.
+    let names = ServiceNames::owned_by_this_process(&format!("dimu/{}", run_id()))?;
     common::write_file(
         &dir.join("ipc.json"),
         &serde_json::json!({ "prefix": names.prefix(), "launcher_pid": std::process::id() })
@@ -68,6 +83,31 @@ pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> 
     let files = RunFiles::new(&names);
     let node =
         IpcNode::new("launcher", names.clone()).context("creating the launcher's IPC node")?;
+    // iceoryx2 creates the run's node counter with mode 0666 whatever the umask: owner only.
+    if let Err(e) = restrict_run_files(&names) {
+        warnings.push(format!(
+            "could not restrict the run's files in /dev/shm to their owner: {e}"
+        ));
+    }
+    // Idle-state control: held for the whole run, released when dropped at its end.
+    let _cpu_dma_latency = scenario
+        .pipeline
+        .hold_cpu_dma_latency
+        .then(|| CpuDmaLatencyHold::system(0))
+        .and_then(|hold| match hold {
+            Ok(hold) => Some(hold),
+            Err(e) => {
+                warnings.push(format!(
+                    "pipeline.hold_cpu_dma_latency: {e}: idle states stay as they are"
+                ));
+                None
+            }
+        });
+    for w in &warnings {
+        dimu_runtime::log_line!("launcher: warning: {w}");
+    }
+    // This machine's preflight as the doctor sees it, without its measurements.
+    let doctor = crate::doctor::record_for_run(scenario);
     let quiet = output != Output::Text;
     let mut supervisor = supervisor::Supervisor::new(&node, scenario, dir, &names, quiet)?;
     let steal_before = StealReading::now();
@@ -85,6 +125,12 @@ pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> 
     drop(node);
     drop(files);
     let leftovers = leftover_run_files(&names);
+    let (setup, problems) = read_setup_reports(dir);
+    warnings.extend(
+        problems
+            .into_iter()
+            .map(|p| format!("setup report unreadable: {p}")),
+    );
     report::report(&report::Inputs {
         scenario,
         dir,
@@ -93,8 +139,44 @@ pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> 
         restarts: &restarts,
         leftovers: &leftovers,
         steal_ms_per_core: &steal_ms_per_core,
+        setup: &setup,
+        launcher_warnings: &warnings,
+        doctor: &doctor,
         output,
     })
+}
+
+/// Files and folders of the run are not writable by group or others, whatever the umask
+/// the launcher was started with (0022 at least).
+fn private_umask() {
+    // SAFETY: umask(2) only swaps the process's file mode mask.
+    unsafe {
+        let old = libc::umask(0o022);
+        libc::umask(old | 0o022);
+    }
+}
+
+/// Refuses a placement on a core that is not there or that the launcher may not use.
+fn check_cores(scenario: &Scenario) -> Result<()> {
+    let allowed = placeable_cores().context("reading the launcher's CPU affinity")?;
+    check_placement_cores(scenario, &allowed)?;
+    Ok(())
+}
+
+/// Removes what the runs of killed launchers left in /dev/shm and /tmp/iceoryx2.
+fn sweep_stale_runs(warnings: &mut Vec<String>) {
+    let sweep = remove_stale_runs();
+    for (prefix, pid) in &sweep.removed_runs {
+        dimu_runtime::log_line!(
+            "launcher: removed the leftovers of a run whose launcher (pid {pid}) is gone ({prefix}*)"
+        );
+    }
+    for (prefix, pid) in &sweep.still_in_use {
+        warnings.push(format!(
+            "a run whose launcher (pid {pid}) is gone still has a live process; its files ({prefix}*) are kept"
+        ));
+    }
+    warnings.extend(sweep.problems);
 }
 
 /// Puts the scenario's PWM motor drives at rest and disables them (the motor process does

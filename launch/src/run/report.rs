@@ -12,6 +12,7 @@ use dimu_core::offline::OfflineRun;
 use dimu_core::scenario::Scenario;
 use dimu_runtime::graph::ProcessId;
 use dimu_runtime::latency::{StageSummary, read_summary};
+use dimu_runtime::pipeline::setup::SetupReport;
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 
@@ -24,7 +25,49 @@ pub struct Inputs<'a> {
     pub leftovers: &'a [PathBuf],
     /// The hypervisor's steal per core while the run ran, ms (empty where unreadable).
     pub steal_ms_per_core: &'a [(usize, f64)],
+    /// Every process start's real-time setup (`setup/<process>.jsonl`).
+    pub setup: &'a [SetupReport],
+    /// The launcher's own warnings (idle-state control, leftovers).
+    pub launcher_warnings: &'a [String],
+    /// This machine's preflight (`dimu doctor` without its measurements).
+    pub doctor: &'a Value,
     pub output: super::Output,
+}
+
+/// Every warning of the run, `<who>: <what>`: the launcher's, then each process start's
+/// (not pinned, no FIFO, no mlock, throttling), once each.
+fn warnings(inputs: &Inputs) -> Vec<String> {
+    let mut all: Vec<String> = inputs
+        .launcher_warnings
+        .iter()
+        .map(|w| format!("launcher: {w}"))
+        .collect();
+    for r in inputs.setup {
+        for w in &r.warnings {
+            let line = format!("{}: {w}", r.process);
+            if !all.contains(&line) {
+                all.push(line);
+            }
+        }
+    }
+    all
+}
+
+/// The doctor's checks that did not pass, as `name (status)`.
+fn doctor_findings(doctor: &Value) -> Vec<String> {
+    doctor["checks"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter(|c| c["status"] != "pass")
+        .map(|c| {
+            format!(
+                "{} ({})",
+                c["name"].as_str().unwrap_or("?"),
+                c["status"].as_str().unwrap_or("?")
+            )
+        })
+        .collect()
 }
 
 /// Prints the report and writes `summary.json`; returns whether the run succeeded.
@@ -87,6 +130,7 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
     let injected = !faults.is_empty();
     let dropped = flight_lost > 0 || estimates_lost || !inputs.restarts.is_empty() || injected;
     let identical = recorder_fingerprint == Some(offline.0) && estimates_recorded == offline.1;
+    let warnings = warnings(inputs);
     let summary = json!({
         "command": "run",
         "faults": faults,
@@ -107,6 +151,9 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         "process_exits": inputs.exits.iter().map(|p| (p.name.to_string(), Value::from(p.exit.clone()))).collect::<serde_json::Map<_, _>>(),
         "leftover_shared_memory": inputs.leftovers,
         "steal_ms_per_core": inputs.steal_ms_per_core.iter().map(|(c, ms)| (c.to_string(), Value::from(*ms))).collect::<serde_json::Map<_, _>>(),
+        "warnings": warnings,
+        "process_setup": inputs.setup,
+        "doctor": inputs.doctor,
         "files": {"dir": inputs.dir, "latency_svg": latency_svg, "estimates_svg": estimates_svg},
     });
     write_file(
@@ -184,6 +231,19 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
              published; recovery: from the fault's end to 100 samples in a row estimated \
              inside 3 sigma):\n{}",
             super::fault_report::render(&faults)
+        );
+    }
+    if !warnings.is_empty() {
+        println!("\nWarnings (also in summary.json):");
+        for w in &warnings {
+            println!("  {w}");
+        }
+    }
+    let findings = doctor_findings(inputs.doctor);
+    if !findings.is_empty() {
+        println!(
+            "This machine, as `dimu doctor` sees it (without its measurements): {}.",
+            findings.join(", ")
         );
     }
     if inputs.leftovers.is_empty() {

@@ -13,6 +13,7 @@ use dimu_runtime::pipeline::resume::ResumePoint;
 use dimu_runtime::pipeline::status_topic;
 use dimu_runtime::pipeline::{ProcessArgs, pipeline_qos};
 use dimu_runtime::placement::placement;
+use dimu_runtime::sd_notify::{self, WatchdogPing};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
@@ -137,6 +138,16 @@ pub struct Supervisor<'n> {
     bar: ProgressBar,
     faults: FaultDesk,
     scheduled_faults: Vec<FaultSpec>,
+    /// systemd's watchdog (`WatchdogSec=` of a `Type=notify` unit); none elsewhere.
+    watchdog: Option<WatchdogPing>,
+}
+
+/// Tells systemd `state` when it started this launcher (`$NOTIFY_SOCKET`); a failure is
+/// logged, never fatal.
+fn tell_systemd(state: &str) {
+    if let Err(e) = sd_notify::notify(state) {
+        dimu_runtime::log_line!("launcher: warning: sd_notify {state:?} failed: {e}");
+    }
 }
 
 impl<'n> Supervisor<'n> {
@@ -211,7 +222,36 @@ impl<'n> Supervisor<'n> {
             bar,
             faults,
             scheduled_faults: scheduled(scenario)?,
+            watchdog: sd_notify::watchdog_interval_from_env()
+                .map(|interval| WatchdogPing::new(interval, Instant::now(), 0)),
         })
+    }
+
+    /// Deadline misses so far of the processes that have a deadline.
+    fn deadline_misses(&self) -> u64 {
+        self.processes
+            .iter()
+            .filter(|p| p.id.spec().has_deadline)
+            .map(|p| p.last.deadline_misses)
+            .sum()
+    }
+
+    /// Pings systemd's watchdog when due: while starting up unconditionally, once running
+    /// only if no deadline was missed since the last ping and every process is heard.
+    fn feed_watchdog(&mut self, running: bool) {
+        let misses = self.deadline_misses();
+        let all_heard = self
+            .processes
+            .iter()
+            .all(|p| p.exit.is_none() && !p.heartbeat_lost);
+        let Some(watchdog) = &mut self.watchdog else {
+            return;
+        };
+        let healthy = if running { all_heard } else { true };
+        let misses = if running { misses } else { 0 };
+        if watchdog.due(Instant::now(), misses, healthy) {
+            tell_systemd("WATCHDOG=1");
+        }
     }
 
     /// Waits for every process to be ready, starts the run and watches it to its end.
@@ -225,6 +265,7 @@ impl<'n> Supervisor<'n> {
             if let Some(ending) = self.poll() {
                 return ending;
             }
+            self.feed_watchdog(false);
             if started.elapsed() > READY_TIMEOUT {
                 let waiting: Vec<&str> = self
                     .processes
@@ -253,6 +294,17 @@ impl<'n> Supervisor<'n> {
         }
         self.bar
             .set_message(format!("running at {}x", self.time_scale));
+        // Every process is up: the service is ready (a Type=notify unit's start ends here).
+        tell_systemd(&format!(
+            "READY=1\nSTATUS=running {} processes, {} samples at {} Hz",
+            self.processes.len(),
+            self.bar.length().unwrap_or(0),
+            self.sample_rate_hz
+        ));
+        let misses = self.deadline_misses();
+        if let Some(watchdog) = &mut self.watchdog {
+            *watchdog = WatchdogPing::new(watchdog.interval(), Instant::now(), misses);
+        }
         let run_started = Instant::now();
         self.run_started = Some(run_started);
         loop {
@@ -280,14 +332,10 @@ impl<'n> Supervisor<'n> {
                 self.bar.finish_and_clear();
                 return Ending::Completed;
             }
+            self.feed_watchdog(true);
             self.bar.set_position(self.last_sample_index);
             let t = self.last_sample_index as f64 / self.sample_rate_hz;
-            let misses: u64 = self
-                .processes
-                .iter()
-                .filter(|p| p.id.spec().has_deadline)
-                .map(|p| p.last.deadline_misses)
-                .sum();
+            let misses = self.deadline_misses();
             self.bar
                 .set_message(format!("t = {t:6.1} s, deadline misses {misses}"));
             std::thread::sleep(Duration::from_millis(20));
@@ -505,6 +553,9 @@ impl<'n> Supervisor<'n> {
     /// Sends SHUTDOWN, waits for every process to leave, and escalates to SIGTERM and
     /// SIGKILL for those that do not. Returns each process's exit and last status.
     pub fn shut_down(&mut self) -> Vec<ProcessEnd> {
+        if self.watchdog.is_some() || std::env::var_os(sd_notify::NOTIFY_SOCKET_ENV).is_some() {
+            tell_systemd("STOPPING=1");
+        }
         let _ = self.control.publish(ControlMsg {
             command: control::SHUTDOWN,
             ..Default::default()

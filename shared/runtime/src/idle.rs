@@ -35,10 +35,7 @@ impl CpuDmaLatencyHold {
                 io::ErrorKind::NotFound => "; the kernel has no PM QoS interface here",
                 _ => "",
             };
-            io::Error::new(
-                e.kind(),
-                format!("{what} {}: {e}{hint}", path.display()),
-            )
+            io::Error::new(e.kind(), format!("{what} {}: {e}{hint}", path.display()))
         };
         let mut file = OpenOptions::new()
             .write(true)

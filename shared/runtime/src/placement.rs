@@ -131,13 +131,18 @@ mod tests {
 
     #[test]
     fn a_core_outside_the_allowed_set_is_refused_by_name() {
-        let s = Scenario::load(None, &["pipeline.filter={ core = 7, fifo_priority = 70 }".into()])
-            .unwrap();
+        let s = Scenario::load(
+            None,
+            &["pipeline.filter={ core = 7, fifo_priority = 70 }".into()],
+        )
+        .unwrap();
         let e = check_cores(&s, &[0, 1]).unwrap_err().to_string();
         assert!(e.contains("filter is placed on core 7"), "{e}");
         assert!(e.contains("allowed: 0-1"), "{e}");
         assert!(check_cores(&Scenario::default(), &[0, 1]).is_ok());
-        let e = check_cores(&Scenario::default(), &[1]).unwrap_err().to_string();
+        let e = check_cores(&Scenario::default(), &[1])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("on core 0") && e.contains("allowed: 1"), "{e}");
     }
 

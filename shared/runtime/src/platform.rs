@@ -11,7 +11,12 @@
 /// The error names the part that is not a CPU number or range.
 pub fn parse_cpu_list(text: &str) -> Result<Vec<usize>, String> {
     let mut cpus = Vec::new();
-    for part in text.trim().split(',').map(str::trim).filter(|p| !p.is_empty()) {
+    for part in text
+        .trim()
+        .split(',')
+        .map(str::trim)
+        .filter(|p| !p.is_empty())
+    {
         // `isolcpus=` may carry flags before the list (`managed_irq,domain,1-3`).
         if part.bytes().all(|b| b.is_ascii_alphabetic() || b == b'_') {
             continue;
@@ -253,7 +258,10 @@ mod tests {
 
     #[test]
     fn cpu_lists_parse_as_the_kernel_writes_them() {
-        assert_eq!(parse_cpu_list("0-3,8,10-11\n"), Ok(vec![0, 1, 2, 3, 8, 10, 11]));
+        assert_eq!(
+            parse_cpu_list("0-3,8,10-11\n"),
+            Ok(vec![0, 1, 2, 3, 8, 10, 11])
+        );
         assert_eq!(parse_cpu_list(""), Ok(vec![]));
         assert_eq!(parse_cpu_list("\n"), Ok(vec![]));
         assert_eq!(parse_cpu_list("1,1,0"), Ok(vec![0, 1]));

@@ -104,6 +104,11 @@ impl WatchdogPing {
         }
     }
 
+    /// The interval between pings.
+    pub fn interval(&self) -> Duration {
+        self.interval
+    }
+
     /// Whether a ping is due at `now`, given the deadline misses so far and whether every
     /// process is heard; a due ping of an unhealthy pipeline is withheld (and the interval
     /// starts again, so one bad interval is forgiven as soon as the next is clean).

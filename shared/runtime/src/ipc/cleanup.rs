@@ -138,10 +138,9 @@ pub fn sweep_stale_runs(
         for dir in dirs {
             match remove_prefixed(dir, &prefix) {
                 Ok(n) => removed += n,
-                Err(e) => sweep.problems.push(format!(
-                    "removing {prefix}* in {}: {e}",
-                    dir.display()
-                )),
+                Err(e) => sweep
+                    .problems
+                    .push(format!("removing {prefix}* in {}: {e}", dir.display())),
             }
         }
         sweep.removed_files += removed;
@@ -168,11 +167,9 @@ pub fn pid_running(pid: u32) -> bool {
 /// cleaned up by iceoryx2 on the way.
 fn live_nodes_of(prefix: &str) -> Result<bool, IpcError> {
     let mut config = iceoryx2::prelude::Config::default();
-    config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| {
-        IpcError::InvalidName {
-            name: prefix.to_owned(),
-            reason: format!("{e:?}"),
-        }
+    config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| IpcError::InvalidName {
+        name: prefix.to_owned(),
+        reason: format!("{e:?}"),
     })?;
     let mut alive = false;
     Node::<Svc>::list(&config, |state| {
@@ -224,13 +221,13 @@ pub fn leftover_run_files(names: &ServiceNames) -> Vec<std::path::PathBuf> {
         .map(|c| std::path::PathBuf::from(c.global.root_path().to_string()))
         .unwrap_or_else(|_| "/tmp/iceoryx2".into());
     run_file_dirs(&root)
-    .iter()
-    .filter_map(|dir| std::fs::read_dir(dir).ok())
-    .flatten()
-    .flatten()
-    .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
-    .map(|e| e.path())
-    .collect()
+        .iter()
+        .filter_map(|dir| std::fs::read_dir(dir).ok())
+        .flatten()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+        .map(|e| e.path())
+        .collect()
 }
 
 fn remove_prefixed(dir: &std::path::Path, prefix: &str) -> std::io::Result<usize> {
@@ -310,7 +307,10 @@ mod tests {
         });
         assert_eq!(sweep.removed_runs, vec![(dead.to_string(), 4_000_000_001)]);
         assert_eq!(sweep.removed_files, 3);
-        assert_eq!(sweep.still_in_use, vec![(orphan.to_string(), 4_000_000_003)]);
+        assert_eq!(
+            sweep.still_in_use,
+            vec![(orphan.to_string(), 4_000_000_003)]
+        );
         assert!(sweep.problems.is_empty(), "{:?}", sweep.problems);
         let mut left: Vec<String> = std::fs::read_dir(&dir)
             .unwrap()

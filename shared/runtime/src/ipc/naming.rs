@@ -183,14 +183,23 @@ mod tests {
         let names = ServiceNames::new("dimu/1734-7-0/pid4242").unwrap();
         assert_eq!(names.owner_pid(), Some(4242));
         let prefix = names.file_prefix();
-        assert!(prefix.starts_with("dimu") && prefix.ends_with("p4242_"), "{prefix}");
+        assert!(
+            prefix.starts_with("dimu") && prefix.ends_with("p4242_"),
+            "{prefix}"
+        );
         let file = format!("{prefix}9204dd18_node.0_10_0.global_mgmt");
         assert_eq!(owner_of_file(&file), Some((prefix, 4242)));
         // A run without an owner, and names that are not a run's.
         let plain = ServiceNames::new("dimu/run-1").unwrap();
         assert_eq!(plain.owner_pid(), None);
         assert_eq!(owner_of_file(&format!("{}x", plain.file_prefix())), None);
-        for other in ["", "dimu", "dimu0123456789abp_x", "dimu0123456789zzp1_x", "sem.x"] {
+        for other in [
+            "",
+            "dimu",
+            "dimu0123456789abp_x",
+            "dimu0123456789zzp1_x",
+            "sem.x",
+        ] {
             assert_eq!(owner_of_file(other), None, "{other}");
         }
         assert_eq!(ServiceNames::new("a/pidx").unwrap().owner_pid(), None);

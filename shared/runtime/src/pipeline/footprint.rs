@@ -99,7 +99,11 @@ pub fn run_publishers() -> Vec<PublisherFootprint> {
 /// management files. A restarted process's new publisher adds its segment again while its
 /// dead predecessor's is cleaned up.
 pub fn run_shm_estimate_bytes() -> u64 {
-    run_publishers().iter().map(|p| p.segment_bytes).sum::<u64>() + MANAGEMENT_BYTES
+    run_publishers()
+        .iter()
+        .map(|p| p.segment_bytes)
+        .sum::<u64>()
+        + MANAGEMENT_BYTES
 }
 
 #[cfg(test)]
@@ -135,6 +139,9 @@ mod tests {
             .max()
             .expect("the publisher's data segment in /dev/shm");
         let model = data_segment_bytes(&pipeline_qos(), std::mem::size_of::<EstimateMsg>());
-        assert_eq!(largest, model, "the data segment in /dev/shm against the model");
+        assert_eq!(
+            largest, model,
+            "the data segment in /dev/shm against the model"
+        );
     }
 }

@@ -42,7 +42,12 @@ impl SetupReport {
             pinned_core: outcome.pinned_core,
             fifo_priority: outcome.fifo_priority,
             memory_locked: outcome.memory_locked,
-            warnings: outcome.warnings.iter().cloned().chain(extra_warnings).collect(),
+            warnings: outcome
+                .warnings
+                .iter()
+                .cloned()
+                .chain(extra_warnings)
+                .collect(),
         }
     }
 
@@ -86,7 +91,11 @@ pub fn read_setup_reports(run_dir: &Path) -> (Vec<SetupReport>, Vec<String>) {
                 continue;
             }
         };
-        for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        for (i, line) in text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty())
+        {
             match serde_json::from_str(line) {
                 Ok(report) => reports.push(report),
                 Err(e) => problems.push(format!("{} line {}: {e}", path.display(), i + 1)),
