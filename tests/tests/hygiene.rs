@@ -1,0 +1,144 @@
+//! The launcher's hygiene, through the real `dimu run`: a placement on a core that is not
+//! there is refused before anything starts; after the launcher is killed with SIGKILL its
+//! processes go, what it left in /dev/shm is not writable by others and is removed by the
+//! next start; and a run's summary carries every process's setup and the doctor's checks.
+
+use dimu_integration_tests::*;
+use dimu_runtime::ipc::ServiceNames;
+use std::os::unix::fs::PermissionsExt;
+use std::time::{Duration, Instant};
+
+const LIMIT: Duration = Duration::from_secs(120);
+
+#[test]
+fn a_core_that_is_not_there_is_refused_before_anything_starts() {
+    let dir = fresh_dir("core-1000");
+    let (scenario, _) = write_scenario(
+        &dir,
+        &[
+            "run.duration_s=1",
+            "pipeline.filter={ core = 1000, fifo_priority = 70 }",
+        ],
+    );
+    let out = dir.join("run");
+    let output = wait_with_limit(start_run(&scenario, &out), LIMIT);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success(), "the run started: {stderr}");
+    assert!(
+        stderr.contains("filter is placed on core 1000") && stderr.contains("allowed: "),
+        "{stderr}"
+    );
+    assert!(!out.exists(), "the run's folder was created");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The files in /dev/shm of the run owned by launcher `pid` (its file prefix ends in
+/// `p<pid>_`), with their modes.
+fn shm_files_of(prefix: &str) -> Vec<(String, u32)> {
+    std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with(prefix))
+        .map(|e| {
+            let mode = e.metadata().map(|m| m.permissions().mode()).unwrap_or(0);
+            (e.file_name().to_string_lossy().into_owned(), mode)
+        })
+        .collect()
+}
+
+#[test]
+fn a_killed_launchers_leftovers_go_at_the_next_start() {
+    let dir = fresh_dir("sigkill-launcher");
+    let (scenario, _) = write_scenario(&dir, &["run.duration_s=50", "pipeline.time_scale=5"]);
+    let out = dir.join("run");
+    let mut child = start_run(&scenario, &out);
+    assert!(
+        wait_for_file(&out.join("processes.json"), Duration::from_secs(30)),
+        "the run did not start"
+    );
+    std::thread::sleep(Duration::from_secs(2));
+    let ipc = read_json(&out.join("ipc.json"));
+    let names = ServiceNames::new(ipc["prefix"].as_str().expect("prefix")).unwrap();
+    assert_eq!(names.owner_pid(), Some(child.id()), "{ipc}");
+    let prefix = names.file_prefix();
+    // While it runs, nothing of it is writable by group or others.
+    let running = shm_files_of(&prefix);
+    assert!(!running.is_empty(), "no files of the run in /dev/shm");
+    let open: Vec<_> = running
+        .iter()
+        .filter(|(_, mode)| mode & 0o077 != 0)
+        .collect();
+    assert!(open.is_empty(), "readable or writable by others: {open:?}");
+
+    let pids = process_pids(&out);
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let started = Instant::now();
+    while pids.iter().any(|(_, pid)| process_alive(*pid)) {
+        assert!(
+            started.elapsed() < Duration::from_secs(20),
+            "processes outlived their killed launcher: {pids:?}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let left = shm_files_of(&prefix);
+    assert!(
+        !left.is_empty(),
+        "nothing left to sweep: iceoryx2 now removes its node counter itself?"
+    );
+
+    // The next start removes them.
+    let next_dir = fresh_dir("sigkill-next");
+    let (next, _) = write_scenario(
+        &next_dir,
+        &[
+            "run.duration_s=2",
+            "pipeline.time_scale=2",
+            "pipeline.lockstep=true",
+        ],
+    );
+    let next_out = next_dir.join("run");
+    let output = wait_with_limit(start_run(&next, &next_out), LIMIT);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        stderr.contains(&format!("(pid {}) is gone", child.id())),
+        "{stderr}"
+    );
+    assert_eq!(
+        shm_files_of(&prefix),
+        vec![],
+        "the dead run's files are still there"
+    );
+
+    // Its summary has every process's setup and this machine's checks.
+    let summary = read_json(&next_out.join("summary.json"));
+    let setup = summary["process_setup"].as_array().expect("process_setup");
+    let mut processes: Vec<&str> = setup
+        .iter()
+        .map(|s| s["process"].as_str().unwrap())
+        .collect();
+    processes.sort_unstable();
+    assert_eq!(
+        processes,
+        [
+            "acquisition",
+            "attitude",
+            "filter",
+            "motor",
+            "recorder",
+            "sim"
+        ]
+    );
+    assert!(summary["warnings"].is_array(), "{summary}");
+    let checks = summary["doctor"]["checks"]
+        .as_array()
+        .expect("doctor checks");
+    assert!(
+        checks.iter().any(|c| c["name"] == "preemption"),
+        "{:?}",
+        summary["doctor"]
+    );
+    assert_eq!(summary["doctor"]["measured"], false);
+    std::fs::remove_dir_all(&dir).unwrap();
+    std::fs::remove_dir_all(&next_dir).unwrap();
+}
