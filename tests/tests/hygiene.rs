@@ -142,3 +142,79 @@ fn a_killed_launchers_leftovers_go_at_the_next_start() {
     std::fs::remove_dir_all(&dir).unwrap();
     std::fs::remove_dir_all(&next_dir).unwrap();
 }
+
+/// Under systemd (`Type=notify`, `WatchdogSec=`): the launcher says READY=1 once every
+/// process is up, feeds the watchdog, and says STOPPING=1 at the end, each a datagram to
+/// the socket in `$NOTIFY_SOCKET` (here one the test binds).
+#[test]
+fn the_launcher_notifies_systemd() {
+    use std::os::unix::net::UnixDatagram;
+    let dir = fresh_dir("sd-notify");
+    let socket_path = dir.join("notify.sock");
+    let socket = UnixDatagram::bind(&socket_path).unwrap();
+    socket
+        .set_read_timeout(Some(Duration::from_millis(200)))
+        .unwrap();
+    let (scenario, _) = write_scenario(
+        &dir,
+        &[
+            "run.duration_s=2",
+            "pipeline.time_scale=2",
+            "pipeline.lockstep=true",
+        ],
+    );
+    let out = dir.join("run");
+    let child = std::process::Command::new(dimu_exe())
+        .arg("run")
+        .arg(&scenario)
+        .arg("--out")
+        .arg(&out)
+        .arg("--json")
+        .env("NOTIFY_SOCKET", &socket_path)
+        // A ping due every 10 ms.
+        .env("WATCHDOG_USEC", "20000")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let reader = std::thread::spawn(move || {
+        let mut messages = Vec::new();
+        let started = Instant::now();
+        let mut buf = [0u8; 512];
+        while started.elapsed() < LIMIT {
+            if let Ok(n) = socket.recv(&mut buf) {
+                let message = String::from_utf8_lossy(&buf[..n]).into_owned();
+                let stopping = message == "STOPPING=1";
+                messages.push(message);
+                if stopping {
+                    break;
+                }
+            }
+        }
+        messages
+    });
+    let output = wait_with_limit(child, LIMIT);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let messages = reader.join().unwrap();
+    let ready: Vec<usize> = (0..messages.len())
+        .filter(|&i| messages[i].starts_with("READY=1\n"))
+        .collect();
+    assert_eq!(ready.len(), 1, "{messages:?}");
+    assert_eq!(messages.last().map(String::as_str), Some("STOPPING=1"));
+    // Withheld only for a 10 ms interval with a deadline miss (unit-tested in sd_notify).
+    assert!(
+        messages[ready[0]..].iter().any(|m| m == "WATCHDOG=1"),
+        "no watchdog ping while running: {messages:?}"
+    );
+    for m in &messages {
+        assert!(
+            m == "WATCHDOG=1" || m == "STOPPING=1" || m.starts_with("READY=1\nSTATUS=running"),
+            "unexpected notification {m:?}"
+        );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
