@@ -75,11 +75,18 @@ pub fn run(args: &DoctorArgs) -> Result<bool> {
             "real_time_cores": needs.rt_cores,
             "checks": checks,
         });
-        println!("{}", serde_json::to_string_pretty(&out)?);
+        print_out(&format!("{}\n", serde_json::to_string_pretty(&out)?));
     } else {
-        print!("{}", render(&name, &args.root, &needs, &checks));
+        print_out(&render(&name, &args.root, &needs, &checks));
     }
     Ok(ready)
+}
+
+/// Writes to stdout; a reader that went away (`dimu doctor | head`) is not an error of the
+/// doctor's, and the exit status still says whether the machine is ready.
+fn print_out(text: &str) {
+    use std::io::Write;
+    let _ = std::io::stdout().lock().write_all(text.as_bytes());
 }
 
 /// The files under `root` and this process's limits, for the scenario's cores.
