@@ -3,6 +3,8 @@
 //! * [`layout`]: the raw channels' schemas, each message's `#[repr(C)]` layout;
 //! * [`view`]: the viewable JSON channels (estimates with 3-sigma bounds and truth, frames,
 //!   log, latency);
+//! * [`stream`]: [`ViewStream`], records and rows into those channels' messages, decimated
+//!   (what `run.mcap` and the live view show);
 //! * [`writer`]: [`McapRecorder`], a run into one file, chunked and zstd-compressed;
 //! * [`offline`]: [`OfflineRecorder`], the offline `simulate` into the same channels;
 //! * [`reader`]: [`read_recording`], every message back, from a file cut anywhere.
@@ -15,11 +17,13 @@
 pub mod layout;
 pub mod offline;
 pub mod reader;
+pub mod stream;
 pub mod view;
 pub mod writer;
 
 pub use offline::OfflineRecorder;
 pub use reader::{Damage, ReadError, Recording, read_recording, scan_recording};
+pub use stream::{ViewMessage, ViewStream};
 pub use writer::{McapCounts, McapRecorder, raw_topic};
 
 use std::collections::BTreeMap;

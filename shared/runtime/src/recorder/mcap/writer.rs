@@ -3,22 +3,19 @@
 //!
 //! Every message goes to its topic's raw channel as its exact `#[repr(C)]` bytes (what
 //! replay reads back); joined rows, attitudes, flag episodes and per-second latencies go
-//! to the viewable JSON channels of [`super::view`], decimated to [`VIEW_RATE_HZ`].
+//! to the viewable JSON channels of [`super::view`], decimated to [`VIEW_RATE_HZ`], as the
+//! [`ViewStream`] makes them (the live view sends the same stream to Foxglove).
 
 use super::layout::{LAYOUT_SCHEMA_ENCODING, RAW_MESSAGE_ENCODING, raw_schema_json};
-use super::view::{
-    self, ESTIMATE_VIEW, FRAMES_VIEW, JSON_ENCODING, JSON_SCHEMA_ENCODING, LATENCY_VIEW, LOG_VIEW,
-    LatencySummary, VIEW_RATE_HZ, ViewChannel, level,
-};
+use super::stream::{ViewMessage, ViewStream};
+use super::view::{self, JSON_ENCODING, JSON_SCHEMA_ENCODING, VIEW_RATE_HZ};
 use super::{RUN_METADATA, RecordingInfo};
 use crate::graph::TopicId;
-use crate::messages::flags;
 use crate::recorder::WRITE_CHUNK_BYTES;
 use crate::recorder::csv::decimation;
 use crate::recorder::error::RecorderError;
 use crate::recorder::join::Row;
 use crate::recorder::record::{PerTopic, Record};
-use hdrhistogram::Histogram;
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::{BufWriter, Seek, SeekFrom, Write};
@@ -58,54 +55,16 @@ impl Seek for SlicedFile {
     }
 }
 
-/// A stretch of samples carrying one flag, reported once as it begins and once as it ends.
-#[derive(Debug, Clone, Copy)]
-struct Episode {
-    topic: TopicId,
-    flag: u32,
-    /// Who speaks in the log, and what the flag means.
-    name: &'static str,
-    what: &'static str,
-    since: Option<u64>,
-}
-
-const EPISODES: [Episode; 3] = [
-    Episode {
-        topic: TopicId::SensorSample,
-        flag: flags::SUSPECT,
-        name: "acquisition",
-        what: "flagged suspect",
-        since: None,
-    },
-    Episode {
-        topic: TopicId::Estimate,
-        flag: flags::REFUSED,
-        name: "filter",
-        what: "refused",
-        since: None,
-    },
-    Episode {
-        topic: TopicId::Attitude,
-        flag: flags::DEGRADED,
-        name: "attitude",
-        what: "integrated degraded",
-        since: None,
-    },
-];
-
 /// One run's MCAP file.
 pub struct McapRecorder {
     writer: mcap::Writer<SlicedFile>,
     path: PathBuf,
-    period_ns: f64,
-    view_every: u64,
     raw_channels: PerTopic<u16>,
     view_channels: HashMap<&'static str, u16>,
     sequences: HashMap<u16, u32>,
-    episodes: [Episode; 3],
-    /// Per second of the run, per topic: microseconds from the sample instant to publish.
-    latency: BTreeMap<u64, PerTopic<Option<Histogram<u64>>>>,
-    last_time_ns: u64,
+    views: ViewStream,
+    /// The view messages of the record in hand (kept for its capacity).
+    pending: Vec<ViewMessage>,
     counts: McapCounts,
     scratch: Vec<u8>,
 }
@@ -172,22 +131,17 @@ impl McapRecorder {
         Ok(McapRecorder {
             writer,
             path,
-            period_ns: 1e9 / info.sample_rate_hz,
-            view_every: decimation(info.sample_rate_hz, VIEW_RATE_HZ),
             raw_channels: PerTopic(raw),
             view_channels,
             sequences: HashMap::new(),
-            episodes: EPISODES,
-            latency: BTreeMap::new(),
-            last_time_ns: 0,
+            views: ViewStream::new(
+                info.sample_rate_hz,
+                decimation(info.sample_rate_hz, VIEW_RATE_HZ),
+            ),
+            pending: Vec::new(),
             counts: McapCounts::default(),
             scratch: Vec::with_capacity(8 * 1024),
         })
-    }
-
-    /// The sample's time on the run's clock, ns: the log time of its messages.
-    fn time_ns(&self, sample_index: u64) -> u64 {
-        (sample_index as f64 * self.period_ns).round() as u64
     }
 
     fn write(
@@ -205,30 +159,33 @@ impl McapRecorder {
             log_time,
             publish_time,
         };
-        self.last_time_ns = self.last_time_ns.max(log_time);
         self.writer
             .write_to_known_channel(&header, data)
             .map_err(|e| mcap_error(&self.path, e))
     }
 
-    fn write_view(
-        &mut self,
-        channel: ViewChannel,
-        log_time: u64,
-        value: &serde_json::Value,
-    ) -> Result<(), RecorderError> {
-        let id = self.view_channels[channel.topic];
-        let bytes = serde_json::to_vec(value).expect("a JSON value serialises");
-        self.write(id, log_time, log_time, &bytes)?;
-        self.counts.view_messages += 1;
-        Ok(())
+    /// Writes the view messages in `pending` (and empties it).
+    fn write_pending(&mut self) -> Result<(), RecorderError> {
+        let mut pending = std::mem::take(&mut self.pending);
+        let mut written = Ok(());
+        for m in pending.drain(..) {
+            let id = self.view_channels[m.channel.topic];
+            let bytes = serde_json::to_vec(&m.value).expect("a JSON value serialises");
+            written = self.write(id, m.log_time_ns, m.log_time_ns, &bytes);
+            if written.is_err() {
+                break;
+            }
+            self.counts.view_messages += 1;
+        }
+        pending.clear();
+        self.pending = pending;
+        written
     }
 
     /// Records `record`'s bytes on its raw channel, and what it shows on the viewable ones.
     pub fn record(&mut self, record: &Record) -> Result<(), RecorderError> {
         let kind = record.kind();
-        let index = record.sample_index();
-        let log_time = self.time_ns(index);
+        let log_time = self.views.time_ns(record.sample_index());
         let header = *record.header();
         let publish_time = if header.publish_time_ns > 0 {
             header.publish_time_ns
@@ -242,35 +199,14 @@ impl McapRecorder {
         self.scratch = bytes;
         written?;
         self.counts.raw_messages += 1;
-
-        let on_view = index.is_multiple_of(self.view_every) || record.is_end_of_run();
-        match record {
-            Record::Attitude(m) if on_view => {
-                self.write_view(FRAMES_VIEW, log_time, &view::attitude_frames(m, log_time))?
-            }
-            Record::Truth(m) if on_view => {
-                self.write_view(FRAMES_VIEW, log_time, &view::truth_frames(m, log_time))?
-            }
-            _ => {}
-        }
-        self.follow_episodes(kind, index, record.flags(), log_time)?;
-        if header.publish_time_ns > 0 && header.sample_time_ns > 0 {
-            self.add_latency(
-                kind,
-                index,
-                header.publish_time_ns.saturating_sub(header.sample_time_ns),
-            )?;
-        }
-        Ok(())
+        self.views.record(record, &mut self.pending);
+        self.write_pending()
     }
 
     /// Records a joined row on the estimate view (every `view_every`-th sample and the last).
     pub fn record_row(&mut self, row: &Row) -> Result<(), RecorderError> {
-        if row.sample_index.is_multiple_of(self.view_every) || row.end_of_run {
-            let t = self.time_ns(row.sample_index);
-            self.write_view(ESTIMATE_VIEW, t, &view::estimate_view(row, t))?;
-        }
-        Ok(())
+        self.views.row(row, &mut self.pending);
+        self.write_pending()
     }
 
     /// A line on the log view.
@@ -281,91 +217,9 @@ impl McapRecorder {
         name: &str,
         message: &str,
     ) -> Result<(), RecorderError> {
-        let t = self.time_ns(sample_index);
-        self.write_view(LOG_VIEW, t, &view::log(t, level, name, message))
-    }
-
-    fn follow_episodes(
-        &mut self,
-        kind: TopicId,
-        index: u64,
-        bits: u32,
-        t: u64,
-    ) -> Result<(), RecorderError> {
-        for i in 0..self.episodes.len() {
-            let e = self.episodes[i];
-            if e.topic != kind {
-                continue;
-            }
-            match (e.since, bits & e.flag != 0) {
-                (None, true) => {
-                    self.episodes[i].since = Some(index);
-                    let text = format!(
-                        "sample {index} {} (and those after it, until a line says otherwise)",
-                        e.what
-                    );
-                    self.write_view(LOG_VIEW, t, &view::log(t, level::WARNING, e.name, &text))?;
-                }
-                (Some(since), false) => {
-                    self.episodes[i].since = None;
-                    let text = format!(
-                        "samples {since} to {} {} ({} samples); sample {index} is not",
-                        index.saturating_sub(1),
-                        e.what,
-                        index - since
-                    );
-                    self.write_view(LOG_VIEW, t, &view::log(t, level::INFO, e.name, &text))?;
-                }
-                _ => {}
-            }
-        }
-        Ok(())
-    }
-
-    fn add_latency(
-        &mut self,
-        kind: TopicId,
-        index: u64,
-        latency_ns: u64,
-    ) -> Result<(), RecorderError> {
-        let second = self.time_ns(index) / 1_000_000_000;
-        let per_topic = self.latency.entry(second).or_default();
-        let histogram = per_topic[kind]
-            .get_or_insert_with(|| Histogram::new(3).expect("3 significant figures"));
-        histogram.saturating_record(latency_ns.div_ceil(1_000).max(1));
-        // A second is complete once a sample two seconds later arrived (topics interleave
-        // within milliseconds).
-        while let Some((&first, _)) = self.latency.first_key_value() {
-            if first + 2 > second {
-                break;
-            }
-            self.flush_latency_second()?;
-        }
-        Ok(())
-    }
-
-    fn flush_latency_second(&mut self) -> Result<(), RecorderError> {
-        let Some((second, per_topic)) = self.latency.pop_first() else {
-            return Ok(());
-        };
-        let summaries: Vec<(&str, LatencySummary)> = TopicId::ALL
-            .iter()
-            .filter_map(|&t| {
-                per_topic[t].as_ref().map(|h| {
-                    (
-                        t.name(),
-                        LatencySummary {
-                            count: h.len(),
-                            p50_us: h.value_at_quantile(0.5) as f64,
-                            p99_us: h.value_at_quantile(0.99) as f64,
-                            max_us: h.max() as f64,
-                        },
-                    )
-                })
-            })
-            .collect();
-        let t = (second + 1) * 1_000_000_000;
-        self.write_view(LATENCY_VIEW, t, &view::latency_view(second, t, &summaries))
+        self.views
+            .log(sample_index, level, name, message, &mut self.pending);
+        self.write_pending()
     }
 
     /// What went in so far (bytes: as far as the file was written).
@@ -376,20 +230,8 @@ impl McapRecorder {
     /// Closes open flag episodes and latency seconds, writes the summary section and
     /// flushes the file to the disk.
     pub fn finish(mut self) -> Result<McapCounts, RecorderError> {
-        for i in 0..self.episodes.len() {
-            if let Some(since) = self.episodes[i].since.take() {
-                let e = self.episodes[i];
-                let text = format!(
-                    "samples from {since} {} until the end of the recording",
-                    e.what
-                );
-                let t = self.last_time_ns;
-                self.write_view(LOG_VIEW, t, &view::log(t, level::WARNING, e.name, &text))?;
-            }
-        }
-        while !self.latency.is_empty() {
-            self.flush_latency_second()?;
-        }
+        self.views.finish(&mut self.pending);
+        self.write_pending()?;
         self.writer
             .finish()
             .map_err(|e| mcap_error(&self.path, e))?;

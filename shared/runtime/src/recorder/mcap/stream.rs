@@ -1,0 +1,388 @@
+//! [`ViewStream`]: records and joined rows in, the viewable channels' messages out
+//! ([`super::view`]), decimated; no file and no socket. The MCAP recorder writes what it gives
+//! into `run.mcap`, the live view (`dimu-live-view`) sends it to Foxglove: both show the
+//! same messages, built by the same code.
+
+use super::view::{
+    self, ESTIMATE_VIEW, FRAMES_VIEW, LATENCY_VIEW, LOG_VIEW, LatencySummary, ViewChannel, level,
+};
+use crate::graph::TopicId;
+use crate::messages::flags;
+use crate::recorder::join::Row;
+use crate::recorder::record::{PerTopic, Record};
+use hdrhistogram::Histogram;
+use serde_json::Value;
+use std::collections::BTreeMap;
+
+/// One message of a viewable channel, stamped on the run's clock.
+#[derive(Debug, Clone)]
+pub struct ViewMessage {
+    pub channel: ViewChannel,
+    /// The sample's time on the run's clock (`sample_index * period`), ns.
+    pub log_time_ns: u64,
+    pub value: Value,
+}
+
+/// A stretch of samples carrying one flag, reported once as it begins and once as it ends.
+#[derive(Debug, Clone, Copy)]
+struct Episode {
+    topic: TopicId,
+    flag: u32,
+    /// Who speaks in the log, and what the flag means.
+    name: &'static str,
+    what: &'static str,
+    since: Option<u64>,
+}
+
+const EPISODES: [Episode; 3] = [
+    Episode {
+        topic: TopicId::SensorSample,
+        flag: flags::SUSPECT,
+        name: "acquisition",
+        what: "flagged suspect",
+        since: None,
+    },
+    Episode {
+        topic: TopicId::Estimate,
+        flag: flags::REFUSED,
+        name: "filter",
+        what: "refused",
+        since: None,
+    },
+    Episode {
+        topic: TopicId::Attitude,
+        flag: flags::DEGRADED,
+        name: "attitude",
+        what: "integrated degraded",
+        since: None,
+    },
+];
+
+/// What the viewable channels show of one run: frames and estimates of every
+/// `view_every`-th sample (and the last), flag episodes as log lines, per-second latency
+/// percentiles.
+pub struct ViewStream {
+    period_ns: f64,
+    view_every: u64,
+    episodes: [Episode; 3],
+    /// Per second of the run, per topic: microseconds from the sample instant to publish.
+    latency: BTreeMap<u64, PerTopic<Option<Histogram<u64>>>>,
+    last_time_ns: u64,
+}
+
+impl ViewStream {
+    /// A run of `sample_rate_hz` whose frames and estimates are shown every `view_every`-th
+    /// sample (at least 1): `decimation(sample_rate_hz, VIEW_RATE_HZ)` for 50 messages a
+    /// second of the run.
+    pub fn new(sample_rate_hz: f64, view_every: u64) -> ViewStream {
+        ViewStream {
+            period_ns: 1e9 / sample_rate_hz,
+            view_every: view_every.max(1),
+            episodes: EPISODES,
+            latency: BTreeMap::new(),
+            last_time_ns: 0,
+        }
+    }
+
+    /// The sample's time on the run's clock, ns: the log time of its messages.
+    pub fn time_ns(&self, sample_index: u64) -> u64 {
+        (sample_index as f64 * self.period_ns).round() as u64
+    }
+
+    /// Whether the sample is shown on the frames and estimate channels.
+    pub fn shows(&self, sample_index: u64, end_of_run: bool) -> bool {
+        sample_index.is_multiple_of(self.view_every) || end_of_run
+    }
+
+    fn emit(&mut self, out: &mut Vec<ViewMessage>, channel: ViewChannel, t: u64, value: Value) {
+        self.last_time_ns = self.last_time_ns.max(t);
+        out.push(ViewMessage {
+            channel,
+            log_time_ns: t,
+            value,
+        });
+    }
+
+    /// What `record` shows, appended to `out`: its frames (a shown sample's attitude or
+    /// truth), the flag episodes it opens or closes, and the latency seconds it completes.
+    pub fn record(&mut self, record: &Record, out: &mut Vec<ViewMessage>) {
+        let kind = record.kind();
+        let index = record.sample_index();
+        let t = self.time_ns(index);
+        self.last_time_ns = self.last_time_ns.max(t);
+        let shown = self.shows(index, record.is_end_of_run());
+        match record {
+            Record::Attitude(m) if shown => {
+                self.emit(out, FRAMES_VIEW, t, view::attitude_frames(m, t))
+            }
+            Record::Truth(m) if shown => self.emit(out, FRAMES_VIEW, t, view::truth_frames(m, t)),
+            _ => {}
+        }
+        self.follow_episodes(kind, index, record.flags(), t, out);
+        let header = *record.header();
+        if header.publish_time_ns > 0 && header.sample_time_ns > 0 {
+            self.add_latency(
+                kind,
+                index,
+                header.publish_time_ns.saturating_sub(header.sample_time_ns),
+                out,
+            );
+        }
+    }
+
+    /// A joined row on the estimate channel, if its sample is shown.
+    pub fn row(&mut self, row: &Row, out: &mut Vec<ViewMessage>) {
+        if self.shows(row.sample_index, row.end_of_run) {
+            let t = self.time_ns(row.sample_index);
+            self.emit(out, ESTIMATE_VIEW, t, view::estimate_view(row, t));
+        }
+    }
+
+    /// A line on the log channel, at the time of `sample_index`.
+    pub fn log(
+        &mut self,
+        sample_index: u64,
+        level: u8,
+        name: &str,
+        message: &str,
+        out: &mut Vec<ViewMessage>,
+    ) {
+        let t = self.time_ns(sample_index);
+        self.emit(out, LOG_VIEW, t, view::log(t, level, name, message));
+    }
+
+    fn follow_episodes(
+        &mut self,
+        kind: TopicId,
+        index: u64,
+        bits: u32,
+        t: u64,
+        out: &mut Vec<ViewMessage>,
+    ) {
+        for i in 0..self.episodes.len() {
+            let e = self.episodes[i];
+            if e.topic != kind {
+                continue;
+            }
+            match (e.since, bits & e.flag != 0) {
+                (None, true) => {
+                    self.episodes[i].since = Some(index);
+                    let text = format!(
+                        "sample {index} {} (and those after it, until a line says otherwise)",
+                        e.what
+                    );
+                    let line = view::log(t, level::WARNING, e.name, &text);
+                    self.emit(out, LOG_VIEW, t, line);
+                }
+                (Some(since), false) => {
+                    self.episodes[i].since = None;
+                    let text = format!(
+                        "samples {since} to {} {} ({} samples); sample {index} is not",
+                        index.saturating_sub(1),
+                        e.what,
+                        index.saturating_sub(since)
+                    );
+                    let line = view::log(t, level::INFO, e.name, &text);
+                    self.emit(out, LOG_VIEW, t, line);
+                }
+                _ => {}
+            }
+        }
+    }
+
+    fn add_latency(
+        &mut self,
+        kind: TopicId,
+        index: u64,
+        latency_ns: u64,
+        out: &mut Vec<ViewMessage>,
+    ) {
+        let second = self.time_ns(index) / 1_000_000_000;
+        let per_topic = self.latency.entry(second).or_default();
+        if per_topic[kind].is_none() {
+            // 3 significant figures is a valid precision: this cannot fail.
+            per_topic[kind] = Histogram::new(3).ok();
+        }
+        if let Some(histogram) = per_topic[kind].as_mut() {
+            histogram.saturating_record(latency_ns.div_ceil(1_000).max(1));
+        }
+        // A second is complete once a sample two seconds later arrived (topics interleave
+        // within milliseconds).
+        while let Some((&first, _)) = self.latency.first_key_value() {
+            if first + 2 > second {
+                break;
+            }
+            self.flush_latency_second(out);
+        }
+    }
+
+    fn flush_latency_second(&mut self, out: &mut Vec<ViewMessage>) {
+        let Some((second, per_topic)) = self.latency.pop_first() else {
+            return;
+        };
+        let summaries: Vec<(&str, LatencySummary)> = TopicId::ALL
+            .iter()
+            .filter_map(|&t| {
+                per_topic[t].as_ref().map(|h| {
+                    (
+                        t.name(),
+                        LatencySummary {
+                            count: h.len(),
+                            p50_us: h.value_at_quantile(0.5) as f64,
+                            p99_us: h.value_at_quantile(0.99) as f64,
+                            max_us: h.max() as f64,
+                        },
+                    )
+                })
+            })
+            .collect();
+        let t = (second + 1) * 1_000_000_000;
+        let value = view::latency_view(second, t, &summaries);
+        self.emit(out, LATENCY_VIEW, t, value);
+    }
+
+    /// The end of the run: closes open flag episodes (at the latest time seen) and the
+    /// latency seconds still open.
+    pub fn finish(&mut self, out: &mut Vec<ViewMessage>) {
+        for i in 0..self.episodes.len() {
+            if let Some(since) = self.episodes[i].since.take() {
+                let e = self.episodes[i];
+                let text = format!(
+                    "samples from {since} {} until the end of the recording",
+                    e.what
+                );
+                let t = self.last_time_ns;
+                self.emit(
+                    out,
+                    LOG_VIEW,
+                    t,
+                    view::log(t, level::WARNING, e.name, &text),
+                );
+            }
+        }
+        while !self.latency.is_empty() {
+            self.flush_latency_second(out);
+        }
+    }
+}
+
+impl std::fmt::Debug for ViewStream {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ViewStream")
+            .field("view_every", &self.view_every)
+            .field("open_latency_seconds", &self.latency.len())
+            .finish_non_exhaustive()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ipc::Header;
+    use crate::messages::{AttitudeMsg, SensorSampleMsg, TruthMsg};
+
+    fn topics(out: &[ViewMessage]) -> Vec<&'static str> {
+        out.iter().map(|m| m.channel.topic).collect()
+    }
+
+    #[test]
+    fn frames_and_estimates_come_every_view_every_samples_and_at_the_end() {
+        let mut stream = ViewStream::new(1000.0, 20);
+        let mut out = Vec::new();
+        for i in 0..45 {
+            let flags = if i == 44 { flags::END_OF_RUN } else { 0 };
+            stream.record(
+                &Record::from(AttitudeMsg {
+                    sample_index: i,
+                    compensated_wxyz: [1.0, 0.0, 0.0, 0.0],
+                    raw_wxyz: [1.0, 0.0, 0.0, 0.0],
+                    flags,
+                    ..Default::default()
+                }),
+                &mut out,
+            );
+        }
+        let times: Vec<u64> = out.iter().map(|m| m.log_time_ns).collect();
+        assert_eq!(times, [0, 20_000_000, 40_000_000, 44_000_000]);
+        assert!(topics(&out).iter().all(|t| *t == FRAMES_VIEW.topic));
+        assert_eq!(
+            out[1].value["transforms"][0]["timestamp"]["nsec"],
+            20_000_000
+        );
+        out.clear();
+        stream.record(
+            &Record::from(TruthMsg {
+                sample_index: 3,
+                ..Default::default()
+            }),
+            &mut out,
+        );
+        assert!(out.is_empty(), "sample 3 is not shown");
+    }
+
+    #[test]
+    fn a_flag_episode_is_told_as_it_begins_and_ends_and_closed_at_the_finish() {
+        let mut stream = ViewStream::new(1000.0, 1_000_000);
+        let mut out = Vec::new();
+        let sample = |i: u64, f: u32| {
+            Record::from(SensorSampleMsg {
+                sample_index: i,
+                flags: f,
+                ..Default::default()
+            })
+        };
+        stream.record(&sample(10, flags::SUSPECT), &mut out);
+        stream.record(&sample(11, flags::SUSPECT), &mut out);
+        stream.record(&sample(12, 0), &mut out);
+        stream.record(&sample(20, flags::SUSPECT), &mut out);
+        assert_eq!(topics(&out), [LOG_VIEW.topic; 3]);
+        assert_eq!(out[0].value["level"], level::WARNING);
+        assert_eq!(
+            out[1].value["message"],
+            "samples 10 to 11 flagged suspect (2 samples); sample 12 is not"
+        );
+        out.clear();
+        stream.finish(&mut out);
+        assert_eq!(out.len(), 1);
+        assert_eq!(out[0].log_time_ns, 20_000_000);
+        assert!(
+            out[0].value["message"]
+                .as_str()
+                .unwrap()
+                .contains("from 20")
+        );
+    }
+
+    #[test]
+    fn a_latency_second_is_summarised_once_two_seconds_later_arrived() {
+        let mut stream = ViewStream::new(1000.0, 1_000_000);
+        let mut out = Vec::new();
+        let sample = |i: u64, latency_us: u64| {
+            Record::from(SensorSampleMsg {
+                header: Header {
+                    sample_time_ns: 1_000,
+                    publish_time_ns: 1_000 + latency_us * 1_000,
+                    ..Default::default()
+                },
+                sample_index: i,
+                ..Default::default()
+            })
+        };
+        for i in 0..100 {
+            stream.record(&sample(i, 10 + i % 2), &mut out);
+        }
+        stream.record(&sample(1500, 50), &mut out);
+        assert!(out.is_empty(), "second 0 still open");
+        stream.record(&sample(2000, 50), &mut out);
+        assert_eq!(topics(&out), [LATENCY_VIEW.topic]);
+        let s = &out[0].value["from_sample_instant"]["sensor_sample"];
+        assert_eq!(
+            (s["count"].as_u64(), s["max_us"].as_f64()),
+            (Some(100), Some(11.0))
+        );
+        assert_eq!(out[0].log_time_ns, 1_000_000_000);
+        out.clear();
+        stream.finish(&mut out);
+        assert_eq!(out.len(), 2, "seconds 1 and 2 at the finish");
+    }
+}
