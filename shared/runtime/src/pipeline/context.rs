@@ -49,6 +49,15 @@ pub fn lagging_qos() -> TopicQos {
 /// real-time processes on its core before it loses anything.
 pub const RECORDER_BUFFER: usize = 1024;
 
+/// Subscribers of a data topic that are no process of the graph: the launcher (it keeps the
+/// last estimate, for a restarted filter to resume from) and the live view
+/// (`dimu-live-view`, every topic, with [`lagging_qos`]).
+pub fn extra_subscribers(topic: TopicId) -> usize {
+    let launcher = usize::from(topic == TopicId::Estimate);
+    let live_view = 1;
+    launcher + live_view
+}
+
 /// What a process's counters report in its heartbeats.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Progress {
@@ -426,3 +435,36 @@ pub fn serve(
 /// How long a process waits for input before it reads control commands and checks its
 /// inputs for silence.
 const IDLE_TIMEOUT: Duration = Duration::from_millis(20);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::graph::PROCESSES;
+
+    /// Every topic's subscribers (its readers in the graph, the launcher, the live view),
+    /// plus one restarted reader whose dead predecessor is not cleaned up yet, fit within the
+    /// QoS every participant shares.
+    #[test]
+    fn every_topic_has_room_for_its_subscribers_and_the_live_view() {
+        let max = pipeline_qos().max_subscribers;
+        for topic in TopicId::ALL {
+            let readers = PROCESSES
+                .iter()
+                .filter(|p| p.inputs.contains(&topic))
+                .count();
+            let wanted = readers + extra_subscribers(topic) + 1;
+            assert!(
+                wanted <= max,
+                "{}: {readers} readers in the graph, {} more and one restart need {wanted} \
+                 subscribers, the QoS allows {max}",
+                topic.name(),
+                extra_subscribers(topic)
+            );
+        }
+        assert_eq!(
+            lagging_qos().max_subscribers,
+            max,
+            "one limit for every participant"
+        );
+    }
+}
