@@ -55,6 +55,10 @@ pub struct PipelineConfig {
     /// scheduled the motor, so a run compares bit for bit with the offline run even on a
     /// noisy machine. Off for real-time runs, where a late command is held and counted.
     pub lockstep: bool,
+    /// The TCP port on which `dimu run` serves the viewable channels live to Foxglove
+    /// (`dimu-live-view`, an extra subscriber at normal priority in a process of its own, on
+    /// 127.0.0.1); 0: no live view.
+    pub live_view_port: u16,
     /// Placements by process name (`filter = { core = 1, fifo_priority = 70 }`), as
     /// written. The processes are the runtime's (its pipeline graph, which also holds each
     /// one's default placement), so it checks the names and fills in the rest.
@@ -146,6 +150,7 @@ impl Default for PipelineConfig {
             time_scale: 1.0,
             lock_memory: true,
             lockstep: false,
+            live_view_port: 0,
             placements: BTreeMap::new(),
         }
     }
