@@ -1,0 +1,128 @@
+//! The functional core of the live view: the pipeline's records in, the viewable channels'
+//! messages out, with the recorder's join and view stream (so the live view shows what
+//! `run.mcap` holds, decimated for the wire).
+
+use dimu_runtime::recorder::Record;
+use dimu_runtime::recorder::csv::decimation;
+use dimu_runtime::recorder::join::{DEFAULT_WINDOW, SampleJoin};
+use dimu_runtime::recorder::mcap::view::VIEW_RATE_HZ;
+use dimu_runtime::recorder::mcap::{ViewMessage, ViewStream};
+
+/// Frames and estimates are shown every this many samples: [`VIEW_RATE_HZ`] of wall-clock
+/// time, whatever the run's speed (a run at 5x sends 50 estimates a second, each 100
+/// samples apart at 1 kHz, not 250), so the client's load does not grow with the speed.
+pub fn view_every(sample_rate_hz: f64, time_scale: f64) -> u64 {
+    decimation(sample_rate_hz * time_scale, VIEW_RATE_HZ)
+}
+
+/// The records of one run, joined and turned into view messages.
+#[derive(Debug)]
+pub struct LiveFeed {
+    join: SampleJoin,
+    stream: ViewStream,
+    out: Vec<ViewMessage>,
+}
+
+impl LiveFeed {
+    pub fn new(sample_rate_hz: f64, view_every: u64) -> LiveFeed {
+        LiveFeed {
+            join: SampleJoin::new(DEFAULT_WINDOW),
+            stream: ViewStream::new(sample_rate_hz, view_every),
+            out: Vec::new(),
+        }
+    }
+
+    /// One record of any topic: what it shows on its own (frames, flag episodes, latency
+    /// seconds), then the estimate row it completes, if any.
+    pub fn take(&mut self, record: &Record) {
+        self.stream.record(record, &mut self.out);
+        let row = match record {
+            Record::Truth(m) => self.join.insert_truth(m),
+            Record::Estimate(m) => self.join.insert_estimate(m),
+            Record::Attitude(m) => self.join.insert_attitude(m),
+            _ => None,
+        };
+        if let Some(row) = row {
+            self.stream.row(&row, &mut self.out);
+        }
+    }
+
+    /// The end: open flag episodes and latency seconds are closed.
+    pub fn finish(&mut self) {
+        self.stream.finish(&mut self.out);
+    }
+
+    /// A line on the log channel at the latest sample seen.
+    pub fn note(&mut self, sample_index: u64, level: u8, message: &str) {
+        self.stream
+            .log(sample_index, level, "live_view", message, &mut self.out);
+    }
+
+    /// The messages made since the last call, oldest first.
+    pub fn drain(&mut self) -> std::vec::Drain<'_, ViewMessage> {
+        self.out.drain(..)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use dimu_runtime::messages::{AttitudeMsg, EstimateMsg, TruthMsg, flags};
+    use dimu_runtime::recorder::mcap::view::{ESTIMATE_VIEW, FRAMES_VIEW};
+
+    fn sample(feed: &mut LiveFeed, i: u64, end: bool) {
+        let flags = if end { flags::END_OF_RUN } else { 0 };
+        let q = [1.0, 0.0, 0.0, 0.0];
+        feed.take(&Record::from(TruthMsg {
+            sample_index: i,
+            attitude_wxyz: q,
+            flags,
+            ..Default::default()
+        }));
+        feed.take(&Record::from(AttitudeMsg {
+            sample_index: i,
+            compensated_wxyz: q,
+            raw_wxyz: q,
+            flags,
+            ..Default::default()
+        }));
+        feed.take(&Record::from(EstimateMsg {
+            sample_index: i,
+            time_s: i as f64 * 1e-3,
+            flags,
+            ..Default::default()
+        }));
+    }
+
+    #[test]
+    fn the_wire_gets_the_view_rate_of_wall_clock_time_at_any_speed() {
+        assert_eq!(view_every(1000.0, 1.0), 20);
+        assert_eq!(view_every(1000.0, 5.0), 100);
+        assert_eq!(view_every(10.0, 1.0), 1);
+    }
+
+    #[test]
+    fn a_shown_sample_gives_its_frames_and_its_joined_estimate() {
+        let mut feed = LiveFeed::new(1000.0, 100);
+        for i in 0..=250 {
+            sample(&mut feed, i, i == 250);
+        }
+        let out: Vec<ViewMessage> = feed.drain().collect();
+        let estimates: Vec<u64> = out
+            .iter()
+            .filter(|m| m.channel.topic == ESTIMATE_VIEW.topic)
+            .map(|m| m.value["sample_index"].as_u64().unwrap())
+            .collect();
+        assert_eq!(estimates, [0, 100, 200, 250], "every 100th and the last");
+        let frames = out
+            .iter()
+            .filter(|m| m.channel.topic == FRAMES_VIEW.topic)
+            .count();
+        assert_eq!(frames, 8, "truth and attitude of each shown sample");
+        assert_eq!(feed.drain().count(), 0, "drained");
+        feed.note(250, 2, "stopped");
+        let note: Vec<ViewMessage> = feed.drain().collect();
+        assert_eq!(note[0].value["name"], "live_view");
+        assert_eq!(note[0].log_time_ns, 250_000_000);
+    }
+}

@@ -1,0 +1,172 @@
+//! `dimu-live-view`: the viewable channels of a running `dimu run` (`/estimate`, `/tf`,
+//! `/log`, `/latency`: the JSON channels of `run.mcap`) served live to Foxglove over its
+//! WebSocket protocol.
+//!
+//! It attaches to the run as one more subscriber of every topic (the prefix from
+//! `<run dir>/ipc.json`, the recorder's long queues, [`lagging_qos`]), off the real-time
+//! path: at the normal priority, pinned to a core the scenario leaves free or else to the
+//! recorder's ([`args::choose_core`]). It never waits on the topics' wake-up events: it reads
+//! its queues [`VIEW_RATE_HZ`] times a second, so a publisher never wakes it (its notify stays
+//! a flag in shared memory) and a slow or stopped live view only loses the oldest messages of
+//! its own queues. It is its own binary, the only one linking a web server; the launcher
+//! starts it when the scenario sets `pipeline.live_view_port`.
+//!
+//! * [`args`]: the command line, `ipc.json`, the core;
+//! * [`feed`]: records into view messages (the recorder's join and view stream);
+//! * [`server`]: the Foxglove WebSocket server, a bounded queue per client that drops the
+//!   oldest.
+
+pub mod args;
+pub mod feed;
+pub mod server;
+
+use args::{CoreChoice, IPC_FILE, LiveViewArgs, RunIpc, choose_core, parse_ipc};
+use dimu_core::scenario::Scenario;
+use dimu_runtime::ipc::{IpcNode, ServiceNames};
+use dimu_runtime::pipeline::lagging_qos;
+use dimu_runtime::recorder::mcap::view::{VIEW_RATE_HZ, level};
+use dimu_runtime::recorder::subscribe_all;
+use dimu_runtime::rt::{RtRequest, apply, current_affinity, leave_real_time};
+use feed::{LiveFeed, view_every};
+use server::LiveServer;
+use std::path::Path;
+use std::process::ExitCode;
+use std::time::Duration;
+
+/// Written into the run folder once the server listens: its address and port (for
+/// `--port 0`, the one it was given).
+pub const LIVE_VIEW_FILE: &str = "live_view.json";
+
+/// `main` of `dimu-live-view`.
+pub fn main() -> ExitCode {
+    let args = match LiveViewArgs::parse(std::env::args().skip(1)) {
+        Ok(args) => args,
+        Err(e) => {
+            dimu_runtime::log_line!("live_view: error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    match run(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            dimu_runtime::log_line!("live_view: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn read_run(dir: &Path) -> Result<(RunIpc, Scenario), String> {
+    let path = dir.join(IPC_FILE);
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        format!(
+            "reading {}: {e} (the run folder of a running `dimu run`)",
+            path.display()
+        )
+    })?;
+    let ipc = parse_ipc(&path, &text)?;
+    let scenario_path = dir.join("scenario.toml");
+    let scenario = Scenario::load(Some(&scenario_path), &[])
+        .map_err(|e| format!("reading {}: {e}", scenario_path.display()))?;
+    Ok((ipc, scenario))
+}
+
+/// Off the real-time path: the normal scheduler (a launcher at a real-time priority would
+/// hand its own down), pinned as [`choose_core`] says, before any thread is started (the
+/// server's threads inherit it).
+fn leave_the_real_time_path(scenario: &Scenario) -> Option<CoreChoice> {
+    if let Err(e) = leave_real_time() {
+        dimu_runtime::log_line!("live_view: warning: could not take the normal scheduler: {e}");
+    }
+    let available = current_affinity().unwrap_or_default();
+    let choice = choose_core(scenario, &available)?;
+    let outcome = apply(&RtRequest {
+        core: Some(choice.core),
+        ..RtRequest::default()
+    });
+    for warning in &outcome.warnings {
+        dimu_runtime::log_line!("live_view: warning: {warning}");
+    }
+    Some(choice)
+}
+
+/// Whether the process `pid` is still there (a run whose launcher is gone has ended).
+fn alive(pid: u32) -> bool {
+    Path::new(&format!("/proc/{pid}")).exists()
+}
+
+/// Serves the run in `args.run_dir` until SIGINT or SIGTERM, or until its launcher is gone.
+pub fn run(args: &LiveViewArgs) -> Result<(), String> {
+    let (ipc, scenario) = read_run(&args.run_dir)?;
+    match leave_the_real_time_path(&scenario) {
+        Some(c) => {
+            dimu_runtime::log_line!("live_view: normal priority on core {} ({})", c.core, c.why)
+        }
+        None => dimu_runtime::log_line!("live_view: normal priority, not pinned"),
+    }
+    let names = ServiceNames::new(&ipc.prefix).map_err(|e| format!("{IPC_FILE}: {e}"))?;
+    let node = IpcNode::new("live_view", names).map_err(|e| e.to_string())?;
+    let sources = subscribe_all(&node, &lagging_qos())
+        .map_err(|e| format!("subscribing to the run's topics: {e}"))?;
+    let mut server = LiveServer::start(&args.bind, args.port)?;
+    let port = server.port();
+    let url = format!("ws://{}:{port}", args.bind);
+    let info = serde_json::json!({ "url": url, "bind": args.bind, "port": port, "pid": std::process::id() });
+    write_atomically(&args.run_dir.join(LIVE_VIEW_FILE), &info.to_string())?;
+    dimu_runtime::log_line!(
+        "live_view: serving {url} (Foxglove: Open connection, Foxglove WebSocket); channels /estimate, /tf, /log, /latency"
+    );
+
+    let sample_rate_hz = scenario.run.sample_rate_hz;
+    let mut feed = LiveFeed::new(
+        sample_rate_hz,
+        view_every(sample_rate_hz, scenario.pipeline.time_scale),
+    );
+    let period = Duration::from_secs_f64(1.0 / VIEW_RATE_HZ);
+    let mut last_index = 0;
+    let mut received = 0u64;
+    let stop = loop {
+        if node.termination_requested() {
+            break "SIGINT or SIGTERM";
+        }
+        if ipc.launcher_pid.is_some_and(|pid| !alive(pid)) {
+            break "the run's launcher is gone";
+        }
+        for source in &sources {
+            received += source
+                .take_all(&mut |record| {
+                    last_index = last_index.max(record.sample_index());
+                    feed.take(&record);
+                })
+                .map_err(|e| format!("reading {}: {e}", source.topic().name()))?;
+        }
+        for m in feed.drain() {
+            server.send(&m);
+        }
+        std::thread::sleep(period);
+    };
+    feed.note(
+        last_index,
+        level::INFO,
+        &format!("live view stopped: {stop}"),
+    );
+    feed.finish();
+    for m in feed.drain() {
+        server.send(&m);
+    }
+    let lost: u64 = sources.iter().map(|s| s.lost_samples()).sum();
+    dimu_runtime::log_line!(
+        "live_view: stopped ({stop}): {received} messages read, {lost} lost in its queues, {} view messages sent, {} with no subscriber, {} clients connected at the end",
+        server.sent,
+        server.unsubscribed,
+        server.client_count()
+    );
+    server.stop();
+    Ok(())
+}
+
+fn write_atomically(path: &Path, text: &str) -> Result<(), String> {
+    let tmp = path.with_extension("json.tmp");
+    std::fs::write(&tmp, text)
+        .and_then(|()| std::fs::rename(&tmp, path))
+        .map_err(|e| format!("writing {}: {e}", path.display()))
+}
