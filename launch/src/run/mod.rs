@@ -4,6 +4,7 @@
 
 mod fault_desk;
 pub mod fault_report;
+mod live_view;
 mod processes;
 mod report;
 mod supervisor;
@@ -70,6 +71,7 @@ pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> 
         IpcNode::new("launcher", names.clone()).context("creating the launcher's IPC node")?;
     let quiet = output != Output::Text;
     let mut supervisor = supervisor::Supervisor::new(&node, scenario, dir, &names, quiet)?;
+    let live_view = live_view::LiveView::start(scenario.pipeline.live_view_port, dir);
     let steal_before = StealReading::now();
     let ending = supervisor.run();
     let steal_ms_per_core = StealReading::now()
@@ -81,6 +83,13 @@ pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> 
     // Whatever became of the motor process, its drives end at rest.
     safe_motor_drives(scenario);
     let restarts = supervisor.restarts().to_vec();
+    // Before the run's files are removed: it is one of their users.
+    let live_view = live_view.map(live_view::LiveView::stop);
+    if let Some(w) = live_view.as_ref().and_then(|v| v.warning.as_ref())
+        && output != Output::Text
+    {
+        dimu_runtime::log_line!("launcher: warning: live view: {w}");
+    }
     drop(supervisor);
     drop(node);
     drop(files);
@@ -93,6 +102,7 @@ pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> 
         restarts: &restarts,
         leftovers: &leftovers,
         steal_ms_per_core: &steal_ms_per_core,
+        live_view: live_view.as_ref(),
         output,
     })
 }

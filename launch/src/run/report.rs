@@ -24,6 +24,8 @@ pub struct Inputs<'a> {
     pub leftovers: &'a [PathBuf],
     /// The hypervisor's steal per core while the run ran, ms (empty where unreadable).
     pub steal_ms_per_core: &'a [(usize, f64)],
+    /// The live view, when the scenario asked for one.
+    pub live_view: Option<&'a super::live_view::LiveViewOutcome>,
     pub output: super::Output,
 }
 
@@ -106,6 +108,7 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         "identical_to_offline": identical,
         "process_exits": inputs.exits.iter().map(|p| (p.name.to_string(), Value::from(p.exit.clone()))).collect::<serde_json::Map<_, _>>(),
         "leftover_shared_memory": inputs.leftovers,
+        "live_view": inputs.live_view,
         "steal_ms_per_core": inputs.steal_ms_per_core.iter().map(|(c, ms)| (c.to_string(), Value::from(*ms))).collect::<serde_json::Map<_, _>>(),
         "files": {"dir": inputs.dir, "latency_svg": latency_svg, "estimates_svg": estimates_svg},
     });
@@ -160,6 +163,13 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
             "Hypervisor steal during the run: {} (time the machine took from this VM; `dimu jitter` measures the stalls it does not count).",
             per_core.join(", ")
         );
+    }
+    match inputs.live_view {
+        Some(super::live_view::LiveViewOutcome {
+            warning: Some(w), ..
+        }) => println!("WARNING: live view: {w}."),
+        Some(v) => println!("The live view served {} (Foxglove WebSocket).", v.url),
+        None => {}
     }
     if let Some(losses) = recorder.as_ref().map(recorder_losses).filter(|n| *n > 0) {
         println!("The recorder lost {losses} messages of its own (off the hot path).");

@@ -560,7 +560,7 @@ fn current_index(last_estimate: Option<&EstimateMsg>, sim_index: u64) -> u64 {
     last_estimate.map_or(0, |e| e.sample_index).max(sim_index)
 }
 
-fn describe(exit: std::process::ExitStatus) -> String {
+pub(super) fn describe(exit: std::process::ExitStatus) -> String {
     use std::os::unix::process::ExitStatusExt;
     match (exit.code(), exit.signal()) {
         (Some(0), _) => "exited normally".into(),
