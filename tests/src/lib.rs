@@ -10,7 +10,8 @@ use std::time::{Duration, Instant};
 
 /// The `dimu` executable of this build profile, brought up to date once per test binary
 /// (cargo does not rebuild another package's binary for these tests: a stale `dimu` from an
-/// earlier build would otherwise be run).
+/// earlier build would otherwise be run), with `dimu-live-view` beside it (the launcher
+/// starts it from there when a scenario asks for a live view).
 pub fn dimu_exe() -> PathBuf {
     static BUILT: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
     BUILT
@@ -23,15 +24,37 @@ pub fn dimu_exe() -> PathBuf {
                 .expect("target/<profile>");
             let release = profile_dir.file_name().is_some_and(|n| n == "release");
             let mut build = Command::new(env!("CARGO"));
-            build.args(["build", "-p", "dimu-launch", "--bin", "dimu"]);
+            build.args([
+                "build",
+                "-p",
+                "dimu-launch",
+                "--bin",
+                "dimu",
+                "-p",
+                "dimu-live-view",
+                "--bin",
+                "dimu-live-view",
+            ]);
             if release {
                 build.arg("--release");
             }
             let status = build.status().expect("running cargo build for dimu");
-            assert!(status.success(), "cargo build of dimu failed");
+            assert!(
+                status.success(),
+                "cargo build of dimu and dimu-live-view failed"
+            );
             profile_dir.join("dimu")
         })
         .clone()
+}
+
+/// A TCP port of the loopback that is free now (the kernel's pick for port 0; another
+/// program could take it before it is used, which the kernel's round-robin makes unlikely).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind(("127.0.0.1", 0))
+        .and_then(|l| l.local_addr())
+        .expect("a free port of the loopback")
+        .port()
 }
 
 /// A fresh folder for one test's run.
