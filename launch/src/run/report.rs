@@ -31,6 +31,8 @@ pub struct Inputs<'a> {
     pub launcher_warnings: &'a [String],
     /// This machine's preflight (`dimu doctor` without its measurements).
     pub doctor: &'a Value,
+    /// The live view, when the scenario asked for one.
+    pub live_view: Option<&'a super::live_view::LiveViewOutcome>,
     pub output: super::Output,
 }
 
@@ -150,6 +152,7 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         "identical_to_offline": identical,
         "process_exits": inputs.exits.iter().map(|p| (p.name.to_string(), Value::from(p.exit.clone()))).collect::<serde_json::Map<_, _>>(),
         "leftover_shared_memory": inputs.leftovers,
+        "live_view": inputs.live_view,
         "steal_ms_per_core": inputs.steal_ms_per_core.iter().map(|(c, ms)| (c.to_string(), Value::from(*ms))).collect::<serde_json::Map<_, _>>(),
         "warnings": warnings,
         "process_setup": inputs.setup,
@@ -207,6 +210,13 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
             "Hypervisor steal during the run: {} (time the machine took from this VM; `dimu jitter` measures the stalls it does not count).",
             per_core.join(", ")
         );
+    }
+    match inputs.live_view {
+        Some(super::live_view::LiveViewOutcome {
+            warning: Some(w), ..
+        }) => println!("WARNING: live view: {w}."),
+        Some(v) => println!("The live view served {} (Foxglove WebSocket).", v.url),
+        None => {}
     }
     if let Some(losses) = recorder.as_ref().map(recorder_losses).filter(|n| *n > 0) {
         println!("The recorder lost {losses} messages of its own (off the hot path).");

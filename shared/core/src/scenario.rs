@@ -64,6 +64,10 @@ pub struct PipelineConfig {
     /// recorded scenario): latency profiling on recorded data.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub replay_from: Option<String>,
+    /// The TCP port on which `dimu run` serves the viewable channels live to Foxglove
+    /// (`dimu-live-view`, an extra subscriber at normal priority in a process of its own, on
+    /// 127.0.0.1); 0: no live view.
+    pub live_view_port: u16,
     /// Placements by process name (`filter = { core = 1, fifo_priority = 70 }`), as
     /// written. The processes are the runtime's (its pipeline graph, which also holds each
     /// one's default placement), so it checks the names and fills in the rest.
@@ -157,6 +161,7 @@ impl Default for PipelineConfig {
             lockstep: false,
             hold_cpu_dma_latency: false,
             replay_from: None,
+            live_view_port: 0,
             placements: BTreeMap::new(),
         }
     }
