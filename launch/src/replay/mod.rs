@@ -85,7 +85,10 @@ pub struct Comparison {
     pub attitudes_compared: u64,
     pub attitudes_identical: u64,
     pub first_attitude_difference: Option<u64>,
+    /// Over the replayed estimates of the samples with a recorded one.
     pub replayed_fingerprint: u64,
+    /// Over the recorded estimates of the samples replayed (the recorder's own fingerprint
+    /// when the recording is complete).
     pub recorded_fingerprint: u64,
     /// Per state, display units: the largest |replayed - recorded| over the run.
     pub max_difference: [f64; STATE_COUNT],
@@ -121,10 +124,7 @@ pub fn compare(loaded: &Loaded, scenario: &Scenario) -> Comparison {
     let mut replay = Replay::new(scenario);
     let mut c = Comparison {
         replayed_fingerprint: FINGERPRINT_SEED,
-        recorded_fingerprint: loaded
-            .estimates
-            .values()
-            .fold(FINGERPRINT_SEED, |f, e| chain_fingerprint(f, &e.state)),
+        recorded_fingerprint: FINGERPRINT_SEED,
         ..Default::default()
     };
     let mut attitudes = Vec::new();
@@ -132,8 +132,11 @@ pub fn compare(loaded: &Loaded, scenario: &Scenario) -> Comparison {
     for sample in &loaded.samples {
         let estimate = RecordedEstimate::of(replay.step(sample, &mut attitudes));
         c.samples += 1;
-        c.replayed_fingerprint = chain_fingerprint(c.replayed_fingerprint, &estimate.state);
         if let Some(recorded) = loaded.estimates.get(&sample.sample_index) {
+            // Over the samples replayed only: a file cut short may hold the estimate of a
+            // sample whose own record was lost (topics reach the recorder interleaved).
+            c.recorded_fingerprint = chain_fingerprint(c.recorded_fingerprint, &recorded.state);
+            c.replayed_fingerprint = chain_fingerprint(c.replayed_fingerprint, &estimate.state);
             c.estimates_compared += 1;
             if recorded.same_as(&estimate) {
                 c.estimates_identical += 1;
