@@ -1,10 +1,9 @@
 //! The functional core of the live view: the pipeline's records in, the viewable channels'
-//! messages out, with the recorder's join and view stream (so the live view shows what
+//! messages out, with the recorder's view stream (which joins the samples) (so the live view shows what
 //! `run.mcap` holds, decimated for the wire).
 
 use dimu_runtime::recorder::Record;
 use dimu_runtime::recorder::csv::decimation;
-use dimu_runtime::recorder::join::{DEFAULT_WINDOW, SampleJoin};
 use dimu_runtime::recorder::mcap::view::VIEW_RATE_HZ;
 use dimu_runtime::recorder::mcap::{ViewMessage, ViewStream};
 
@@ -18,7 +17,6 @@ pub fn view_every(sample_rate_hz: f64, time_scale: f64) -> u64 {
 /// The records of one run, joined and turned into view messages.
 #[derive(Debug)]
 pub struct LiveFeed {
-    join: SampleJoin,
     stream: ViewStream,
     out: Vec<ViewMessage>,
 }
@@ -26,7 +24,6 @@ pub struct LiveFeed {
 impl LiveFeed {
     pub fn new(sample_rate_hz: f64, view_every: u64) -> LiveFeed {
         LiveFeed {
-            join: SampleJoin::new(DEFAULT_WINDOW),
             stream: ViewStream::new(sample_rate_hz, view_every),
             out: Vec::new(),
         }
@@ -36,15 +33,6 @@ impl LiveFeed {
     /// seconds), then the estimate row it completes, if any.
     pub fn take(&mut self, record: &Record) {
         self.stream.record(record, &mut self.out);
-        let row = match record {
-            Record::Truth(m) => self.join.insert_truth(m),
-            Record::Estimate(m) => self.join.insert_estimate(m),
-            Record::Attitude(m) => self.join.insert_attitude(m),
-            _ => None,
-        };
-        if let Some(row) = row {
-            self.stream.row(&row, &mut self.out);
-        }
     }
 
     /// The end: open flag episodes and latency seconds are closed.

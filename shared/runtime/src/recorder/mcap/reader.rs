@@ -63,13 +63,6 @@ pub struct Recording {
     pub damage: Option<Damage>,
 }
 
-impl Recording {
-    /// The records of one topic, in file order.
-    pub fn of(&self, topic: TopicId) -> impl Iterator<Item = &Record> {
-        self.records.iter().filter(move |r| r.kind() == topic)
-    }
-}
-
 /// Reads the recording at `path`, every record into [`Recording::records`].
 pub fn read_recording(path: impl AsRef<Path>) -> Result<Recording, ReadError> {
     let mut records = Vec::new();

@@ -8,7 +8,7 @@ use super::view::{
 };
 use crate::graph::TopicId;
 use crate::messages::flags;
-use crate::recorder::join::Row;
+use crate::recorder::join::{DEFAULT_WINDOW, Row, SampleJoin};
 use crate::recorder::record::{PerTopic, Record};
 use hdrhistogram::Histogram;
 use serde_json::Value;
@@ -67,6 +67,8 @@ pub struct ViewStream {
     episodes: [Episode; 3],
     /// Per second of the run, per topic: microseconds from the sample instant to publish.
     latency: BTreeMap<u64, PerTopic<Option<Histogram<u64>>>>,
+    /// Truth, estimate and attitude of one sample, joined for the estimate channel.
+    join: SampleJoin,
     last_time_ns: u64,
 }
 
@@ -80,6 +82,7 @@ impl ViewStream {
             view_every: view_every.max(1),
             episodes: EPISODES,
             latency: BTreeMap::new(),
+            join: SampleJoin::new(DEFAULT_WINDOW),
             last_time_ns: 0,
         }
     }
@@ -104,7 +107,8 @@ impl ViewStream {
     }
 
     /// What `record` shows, appended to `out`: its frames (a shown sample's attitude or
-    /// truth), the flag episodes it opens or closes, and the latency seconds it completes.
+    /// truth), the estimate row it completes, the flag episodes it opens or closes, and
+    /// the latency seconds it completes.
     pub fn record(&mut self, record: &Record, out: &mut Vec<ViewMessage>) {
         let kind = record.kind();
         let index = record.sample_index();
@@ -117,6 +121,15 @@ impl ViewStream {
             }
             Record::Truth(m) if shown => self.emit(out, FRAMES_VIEW, t, view::truth_frames(m, t)),
             _ => {}
+        }
+        let row = match record {
+            Record::Truth(m) => self.join.insert_truth(m),
+            Record::Estimate(m) => self.join.insert_estimate(m),
+            Record::Attitude(m) => self.join.insert_attitude(m),
+            _ => None,
+        };
+        if let Some(row) = row {
+            self.row(&row, out);
         }
         self.follow_episodes(kind, index, record.flags(), t, out);
         let header = *record.header();
@@ -131,7 +144,7 @@ impl ViewStream {
     }
 
     /// A joined row on the estimate channel, if its sample is shown.
-    pub fn row(&mut self, row: &Row, out: &mut Vec<ViewMessage>) {
+    fn row(&mut self, row: &Row, out: &mut Vec<ViewMessage>) {
         if self.shows(row.sample_index, row.end_of_run) {
             let t = self.time_ns(row.sample_index);
             self.emit(out, ESTIMATE_VIEW, t, view::estimate_view(row, t));

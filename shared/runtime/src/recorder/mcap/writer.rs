@@ -14,7 +14,6 @@ use crate::graph::TopicId;
 use crate::recorder::WRITE_CHUNK_BYTES;
 use crate::recorder::csv::decimation;
 use crate::recorder::error::RecorderError;
-use crate::recorder::join::{DEFAULT_WINDOW, SampleJoin};
 use crate::recorder::record::{PerTopic, Record};
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -63,8 +62,6 @@ pub struct McapRecorder {
     view_channels: HashMap<&'static str, u16>,
     sequences: HashMap<u16, u32>,
     views: ViewStream,
-    /// Truth, estimate and attitude of one sample, joined for the estimate view.
-    join: SampleJoin,
     /// The view messages of the record in hand (kept for its capacity).
     pending: Vec<ViewMessage>,
     counts: McapCounts,
@@ -140,7 +137,6 @@ impl McapRecorder {
                 info.sample_rate_hz,
                 decimation(info.sample_rate_hz, VIEW_RATE_HZ),
             ),
-            join: SampleJoin::new(DEFAULT_WINDOW),
             pending: Vec::new(),
             counts: McapCounts::default(),
             scratch: Vec::with_capacity(8 * 1024),
@@ -203,28 +199,6 @@ impl McapRecorder {
         written?;
         self.counts.raw_messages += 1;
         self.views.record(record, &mut self.pending);
-        let row = match record {
-            Record::Truth(m) => self.join.insert_truth(m),
-            Record::Estimate(m) => self.join.insert_estimate(m),
-            Record::Attitude(m) => self.join.insert_attitude(m),
-            _ => None,
-        };
-        if let Some(row) = row {
-            self.views.row(&row, &mut self.pending);
-        }
-        self.write_pending()
-    }
-
-    /// A line on the log view.
-    pub fn log(
-        &mut self,
-        sample_index: u64,
-        level: u8,
-        name: &str,
-        message: &str,
-    ) -> Result<(), RecorderError> {
-        self.views
-            .log(sample_index, level, name, message, &mut self.pending);
         self.write_pending()
     }
 
