@@ -35,7 +35,8 @@ pub struct Scenario {
     pub hardware: HardwareConfig,
     #[serde(default)]
     pub pipeline: PipelineConfig,
-    /// Faults to inject during a pipeline run: the `[[fault]]` tables as written. They name
+    /// Faults, the `[[fault]]` tables as written. Those with a `device` key strike one part
+    /// of the hardware, and the simulator applies them (`devices::faults`); the others name
     /// the pipeline's topics and processes, which the core does not know: the runtime's
     /// fault schedule (`dimu_runtime::faults::schedule`) reads and checks them.
     #[serde(default, rename = "fault", skip_serializing_if = "Vec::is_empty")]
@@ -476,6 +477,7 @@ impl Scenario {
         for (name, p) in &s.pipeline.placements {
             p.validate(name)?;
         }
+        crate::devices::faults::device_faults(s)?;
         Ok(())
     }
 }

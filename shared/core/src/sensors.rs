@@ -16,6 +16,8 @@ pub enum Stream {
     GyroErrors = 1,
     GyroNoise = 2,
     EncoderNoise = 3,
+    /// Device faults' own randomness (noise bursts, spike signs), apart from the rest.
+    DeviceFaults = 4,
 }
 
 pub fn rng(seed: u64, stream: Stream) -> ChaCha8Rng {

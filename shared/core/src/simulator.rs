@@ -11,6 +11,7 @@
 
 use crate::devices::clock::DeviceClock;
 use crate::devices::config::ImuOutput;
+use crate::devices::faults::{DeviceFaults, Drive};
 use crate::devices::transport::{DeviceLink, InFlight, seconds_to_ns};
 use crate::devices::{Device, DeviceReading, Quantity};
 use crate::frames::{Mat3, Vec3, body_to_platform_a, mounting_delta, rotation_x};
@@ -159,6 +160,8 @@ pub struct Simulator {
     in_force: MotorCommand,
     late_commands: u64,
     consecutive_late: u64,
+    /// One part of the hardware failing at a time (`[[fault]] device = ...`).
+    faults: DeviceFaults,
 }
 
 impl Simulator {
@@ -212,6 +215,7 @@ impl Simulator {
             in_force: MotorCommand::default(),
             late_commands: 0,
             consecutive_late: 0,
+            faults: DeviceFaults::from_scenario(s),
         }
     }
 
@@ -267,6 +271,24 @@ impl Simulator {
             }
         }
         self.in_force
+    }
+
+    /// A motor fault over the tick from `t0_s`: a stalled platform stops dead and stays; a
+    /// sluggish one gets a fraction of the commanded acceleration.
+    fn apply_drive_faults(&mut self, t0_s: f64, command: &mut MotorCommand) {
+        for (a, platform, accel) in [
+            (true, &mut self.platform_a, &mut command.accel_a_rad_s2),
+            (false, &mut self.platform_b, &mut command.accel_b_rad_s2),
+        ] {
+            match self.faults.drive(a, t0_s) {
+                Drive::Healthy => {}
+                Drive::Stalled => {
+                    platform.rate_rad_s = 0.0;
+                    *accel = 0.0;
+                }
+                Drive::Weak(fraction) => *accel *= fraction,
+            }
+        }
     }
 
     /// The constant errors this run drew.
@@ -396,11 +418,15 @@ impl Simulator {
         let sigma = s.sigma_rad_s;
         let output = s.output;
         let noise = Vec3::from_fn(|_, _| sigma * normal(&mut self.gyro_noise));
-        let rate = if event.device == Device::ImuA {
+        let mut rate = if event.device == Device::ImuA {
             self.transfer_a * mean + self.errors.a.bias_rad_s + self.drift_a + noise
         } else {
             self.transfer_b * mean + self.errors.b.bias_rad_s + self.drift_b + noise
         };
+        if !self.faults.is_empty() {
+            self.faults
+                .apply_to_gyro(event.device, event.instant_s, &mean, &mut rate);
+        }
         let (quantity, raw) = match output {
             ImuOutput::Rate => (Quantity::Rate, rate),
             ImuOutput::DeltaAngle => (Quantity::DeltaAngle, rate * len_s),
@@ -428,7 +454,11 @@ impl Simulator {
         } else {
             platform.at(accel, event.tau_s).angle_rad
         };
-        let (count, scale) = model.counts(phi, normal(&mut self.encoder_noise));
+        let (mut count, scale) = model.counts(phi, normal(&mut self.encoder_noise));
+        if !self.faults.is_empty() {
+            self.faults
+                .apply_to_encoder(event.device, event.instant_s, &mut count, scale);
+        }
         DeviceReading {
             device: event.device,
             seq: event.seq,
@@ -456,11 +486,14 @@ impl Simulator {
         } else {
             self.master.instant_s(index - 1)
         };
-        let command = if first_tick {
+        let mut command = if first_tick {
             self.in_force
         } else {
             self.command_for(index)
         };
+        if !first_tick && !self.faults.is_empty() {
+            self.apply_drive_faults(t0, &mut command);
+        }
         if !first_tick && let Some(drift) = self.drift {
             drift.step(&mut self.drift_a, &mut self.gyro_noise);
             drift.step(&mut self.drift_b, &mut self.gyro_noise);
@@ -503,6 +536,7 @@ impl Simulator {
         let mut errors = self.errors;
         errors.a.bias_rad_s += self.drift_a;
         errors.b.bias_rad_s += self.drift_b;
+        self.faults.errors_at(t1, &mut errors);
         Some(TruthSample {
             index,
             time_s: t1,

@@ -8,6 +8,7 @@
 pub mod align;
 pub mod clock;
 pub mod config;
+pub mod faults;
 pub mod hardware;
 pub mod interpolate;
 pub mod transport;

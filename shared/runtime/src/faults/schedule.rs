@@ -3,6 +3,7 @@
 //! and the error names the table and the field.
 
 use super::FaultSpec;
+use dimu_core::devices::faults::is_device_fault;
 use dimu_core::scenario::{Scenario, ScenarioError};
 use serde::Deserialize;
 
@@ -13,6 +14,8 @@ pub fn scheduled(scenario: &Scenario) -> Result<Vec<FaultSpec>, ScenarioError> {
         .faults
         .iter()
         .enumerate()
+        // A `device` fault is the simulator's (`dimu_core::devices::faults`).
+        .filter(|(_, table)| !is_device_fault(table))
         .map(|(i, table)| {
             let invalid = |reason: String| ScenarioError::Invalid {
                 field: "fault",
