@@ -2,7 +2,7 @@
 //! each interval's rotation in the body frame, and integrate a quaternion with the exact
 //! rotation-vector step plus a two-sample coning correction.
 
-use crate::frames::{Vec3, mounting_delta, rotation_x};
+use crate::frames::{Vec3, body_to_platform_a, mounting_delta, rotation_x};
 use crate::state::GyroErrors;
 use nalgebra::UnitQuaternion;
 
@@ -23,6 +23,24 @@ pub fn body_increment_from_b(
     let mut increment = rotation_x(mid).transpose() * platform_rate * dt_s;
     increment.x -= encoder_b_end_rad - encoder_b_start_rad;
     Some(mounting_delta(errors.delta_rad).transpose() * increment)
+}
+
+/// The body's rotation over one sample interval from IMU A, the spare: its compensated
+/// platform rate `C_b^pA(phi_A) (w + phid_A e_y)` (model.md, equation 1) turned back to the
+/// body with the interval's mid angle, less platform A's own turn about body y. IMU A's
+/// axis is the body's y axis, so no mounting angle enters. None if the model is singular.
+pub fn body_increment_from_a(
+    gyro_a_rad_s: &Vec3,
+    encoder_a_start_rad: f64,
+    encoder_a_end_rad: f64,
+    dt_s: f64,
+    errors: &GyroErrors,
+) -> Option<Vec3> {
+    let platform_rate = errors.a.compensate(gyro_a_rad_s)?;
+    let mid = 0.5 * (encoder_a_start_rad + encoder_a_end_rad);
+    let mut increment = body_to_platform_a(mid).transpose() * platform_rate * dt_s;
+    increment.y -= encoder_a_end_rad - encoder_a_start_rad;
+    Some(increment)
 }
 
 /// Increments kept for the body rate held over unusable intervals.
@@ -129,6 +147,22 @@ mod tests {
         }
         let expected = UnitQuaternion::from_euler_angles(0.0, 0.0, 1.0);
         assert!(attitude_error_rad(&integrator.attitude(), &expected) < 1e-12);
+    }
+
+    /// Both triads read the same body motion: an error-free A and B give the same body
+    /// increment, their platforms turning about different axes.
+    #[test]
+    fn the_spare_sees_the_same_body_rotation() {
+        let w = Vec3::new(0.1, -0.2, 0.3);
+        let (phi_a, phid_a, phi_b, phid_b, dt) = (0.3, 0.5, -0.4, 0.2, 1e-3);
+        let (a0, a1) = (phi_a - phid_a * dt / 2.0, phi_a + phid_a * dt / 2.0);
+        let (b0, b1) = (phi_b - phid_b * dt / 2.0, phi_b + phid_b * dt / 2.0);
+        let reading_a = body_to_platform_a(phi_a) * (w + Vec3::new(0.0, phid_a, 0.0));
+        let reading_b = rotation_x(phi_b) * (w + Vec3::new(phid_b, 0.0, 0.0));
+        let from_a = body_increment_from_a(&reading_a, a0, a1, dt, &GyroErrors::ZERO).unwrap();
+        let from_b = body_increment_from_b(&reading_b, b0, b1, dt, &GyroErrors::ZERO).unwrap();
+        assert!((from_a - w * dt).norm() < 1e-15, "{from_a}");
+        assert!((from_b - w * dt).norm() < 1e-15, "{from_b}");
     }
 
     #[test]

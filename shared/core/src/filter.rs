@@ -364,6 +364,42 @@ impl ModulationFilter {
         &self.sequencer.settings
     }
 
+    /// Puts the error states `states` (indices into the 27-state vector) back to an
+    /// earlier estimate `x` (the 25 error states) with its covariance `p` (25 x 25): a
+    /// healthy unit whose estimate followed a fault of the other unit before the fault was
+    /// isolated. Their correlations with the other states are dropped.
+    pub fn restore(&mut self, states: &[usize], x: &ErrorVector, p: &SMatrix<f64, 25, 25>) {
+        let (state, cov) = (&mut self.algebra.x, &mut self.algebra.p);
+        for &i in states {
+            state[i] = x[i - 2];
+            for j in 0..STATE_COUNT {
+                cov[(i, j)] = 0.0;
+                cov[(j, i)] = 0.0;
+            }
+        }
+        for &i in states {
+            for &j in states {
+                cov[(i, j)] = p[(i - 2, j - 2)];
+            }
+        }
+    }
+
+    /// Re-opens the covariance of the error states `start..start + len` (a unit whose
+    /// errors stepped): they forget what they learnt, take their prior variance again and
+    /// lose their correlations, so the filter re-estimates them from the data that follow
+    /// instead of carrying a wrong estimate with a small sigma.
+    pub fn reopen(&mut self, start: usize, len: usize) {
+        let p = &mut self.algebra.p;
+        for i in start..start + len {
+            for j in 0..STATE_COUNT {
+                p[(i, j)] = 0.0;
+                p[(j, i)] = 0.0;
+            }
+            let sigma = self.sequencer.settings.prior_sigma[i - 2];
+            p[(i, i)] = sigma * sigma;
+        }
+    }
+
     /// State estimate at the time of the last accepted sample.
     pub fn state(&self) -> &StateVector {
         &self.algebra.x

@@ -20,6 +20,7 @@ pub mod filter;
 pub mod fingerprint;
 pub mod frames;
 pub mod guard;
+pub mod health;
 pub mod motion;
 pub mod motor;
 pub mod offline;

@@ -1,11 +1,16 @@
 //! One run of a scenario in one process: simulator, acquisition, motor, filter and attitude
 //! in lockstep. The same library code runs across processes in the real-time pipeline.
 
-use crate::attitude::{AttitudeIntegrator, attitude_error_rad, body_increment_from_b};
+use crate::attitude::{
+    AttitudeIntegrator, attitude_error_rad, body_increment_from_a, body_increment_from_b,
+};
+use crate::devices::Device;
 use crate::devices::DeviceReading;
 use crate::devices::align::{Aligned, Aligner};
 use crate::devices::transport::seconds_to_ns;
 use crate::filter::{FilterSettings, ModulationFilter, Refusal, StepReport};
+use crate::health::Unit;
+use crate::health::spare::{AttitudeSource, Decision, Spare, UnitState};
 use crate::motor::{MotorCommand, MotorController};
 use crate::sample::SensorSample;
 use crate::scenario::Scenario;
@@ -127,18 +132,22 @@ impl AttitudeTracks {
         }
     }
 
-    /// Integrates one interval, ending at `sample`, that started at `previous` (over the
-    /// interval between their times, which the acquisition measured).
-    pub fn step(&mut self, previous: &SensorSample, sample: &SensorSample, estimate: &GyroErrors) {
-        // The acquisition's interval, unless a time fault moved a sample's time: then the
-        // nominal one for the samples between.
+    /// The acquisition's interval, unless a time fault moved a sample's time: then the
+    /// nominal one for the samples between.
+    fn interval_s(&self, previous: &SensorSample, sample: &SensorSample) -> f64 {
         let nominal_s = self.nominal_period_s * sample.index.saturating_sub(previous.index) as f64;
         let measured_s = sample.time_s - previous.time_s;
-        let dt_s = if (measured_s - nominal_s).abs() <= 0.5 * self.nominal_period_s {
+        if (measured_s - nominal_s).abs() <= 0.5 * self.nominal_period_s {
             measured_s
         } else {
             nominal_s
-        };
+        }
+    }
+
+    /// Integrates one interval, ending at `sample`, that started at `previous` (over the
+    /// interval between their times, which the acquisition measured).
+    pub fn step(&mut self, previous: &SensorSample, sample: &SensorSample, estimate: &GyroErrors) {
+        let dt_s = self.interval_s(previous, sample);
         let (start, end) = (previous.encoder_b_rad, sample.encoder_b_rad);
         match body_increment_from_b(&sample.gyro_b_rad_s, start, end, dt_s, estimate) {
             Some(inc) if inc.iter().all(|v| v.is_finite()) => self.compensated.step(&inc),
@@ -148,6 +157,23 @@ impl AttitudeTracks {
             Some(inc) if inc.iter().all(|v| v.is_finite()) => self.raw.step(&inc),
             _ => self.raw.break_sequence(),
         }
+    }
+
+    /// Integrates one interval with IMU A, the spare, on the compensated track (IMU B is
+    /// out); the raw track holds the body rate, having no raw B reading to integrate.
+    pub fn step_from_a(
+        &mut self,
+        previous: &SensorSample,
+        sample: &SensorSample,
+        estimate: &GyroErrors,
+    ) {
+        let dt_s = self.interval_s(previous, sample);
+        let (start, end) = (previous.encoder_a_rad, sample.encoder_a_rad);
+        match body_increment_from_a(&sample.gyro_a_rad_s, start, end, dt_s, estimate) {
+            Some(inc) if inc.iter().all(|v| v.is_finite()) => self.compensated.step(&inc),
+            _ => self.compensated.break_sequence(),
+        }
+        self.raw.hold_body_rate();
     }
 
     /// Holds the body rate on both tracks over an interval whose readings cannot be used
@@ -175,23 +201,38 @@ pub struct OfflineRun {
     /// Whether `previous` holds the last usable values rather than its own.
     previous_held: bool,
     last_usable: Option<SensorSample>,
+    /// The last sample, if IMU A and its encoder were in it.
+    previous_a: Option<SensorSample>,
     current: Option<(Aligned, TruthSample, Result<StepReport, Refusal>)>,
     attitude: Option<AttitudeTracks>,
+    /// The second unit as a spare (`filter.redundancy`).
+    spare: Option<Spare>,
 }
 
 impl OfflineRun {
     pub fn new(scenario: &Scenario) -> OfflineRun {
+        let filter = ModulationFilter::new(FilterSettings::from_scenario(scenario));
         OfflineRun {
             source: SimulatedAcquisition::new(scenario),
             motor: MotorController::from_scenario(scenario),
-            filter: ModulationFilter::new(FilterSettings::from_scenario(scenario)),
+            spare: scenario
+                .filter
+                .redundancy
+                .then(|| Spare::new(scenario, &filter)),
+            filter,
             nominal_period_s: scenario.sample_period_s(),
             previous: None,
             previous_held: false,
             last_usable: None,
+            previous_a: None,
             current: None,
             attitude: None,
         }
+    }
+
+    /// What the spare logic found and did, if it runs.
+    pub fn spare(&self) -> Option<&Spare> {
+        self.spare.as_ref()
     }
 
     /// The constant errors the simulator drew.
@@ -219,11 +260,35 @@ impl OfflineRun {
         let period_s = self.nominal_period_s;
         let sample = aligned.sample;
         // What the pipeline's motor, filter and attitude do with the acquisition's sample.
+        let decision = match (&mut self.spare, aligned.usable()) {
+            (Some(spare), true) => spare.before_filter(&sample),
+            (Some(spare), false) => {
+                spare.gap();
+                Decision {
+                    filter_sample: false,
+                    attitude_from: AttitudeSource::Hold,
+                }
+            }
+            _ => Decision {
+                filter_sample: true,
+                attitude_from: AttitudeSource::ImuB,
+            },
+        };
         let (command, report) = if aligned.usable() {
             let command =
                 self.motor
                     .command(sample.index, sample.encoder_a_rad, sample.encoder_b_rad);
-            (command, self.filter.process(&sample))
+            let report = if decision.filter_sample {
+                self.filter.process(&sample)
+            } else {
+                Err(self
+                    .filter
+                    .refuse_unusable(sample.index, "a unit is out (device check)"))
+            };
+            if let Some(spare) = &mut self.spare {
+                spare.after_filter(&sample, &mut self.filter, report.is_ok());
+            }
+            (command, report)
         } else {
             let refusal = self
                 .filter
@@ -234,27 +299,45 @@ impl OfflineRun {
         let tracks = self
             .attitude
             .get_or_insert_with(|| AttitudeTracks::new(truth.attitude, period_s));
-        let integrated = if aligned.usable_for_attitude() {
-            match &self.previous {
-                // After held values the previous encoder angle is stale: hold the body
-                // rate over this interval too (as the pipeline's attitude does).
-                Some(_) if self.previous_held => tracks.hold_last_increment(),
-                Some(previous) => tracks.step(previous, &sample, &self.filter.estimated_errors()),
-                None => {}
-            }
+        let estimate = self.filter.estimated_errors();
+        // IMU A and its encoder in this sample and the one before: with the spare on, the
+        // attitude goes on with A where B's parts are missing or were (a held interval).
+        let a_present =
+            !aligned.missing.contains(Device::ImuA) && !aligned.missing.contains(Device::EncoderA);
+        let spare_a_in = self
+            .spare
+            .as_ref()
+            .is_some_and(|s| s.state(Unit::ImuA) == UnitState::In);
+        let previous_a = self
+            .previous_a
+            .filter(|p| spare_a_in && a_present && p.index + 1 == sample.index);
+        let b_usable = aligned.usable_for_attitude();
+        match &self.previous {
+            None => {}
+            Some(previous) if b_usable && !self.previous_held => match decision.attitude_from {
+                AttitudeSource::ImuB => tracks.step(previous, &sample, &estimate),
+                AttitudeSource::ImuA => tracks.step_from_a(previous, &sample, &estimate),
+                AttitudeSource::Hold => tracks.hold_last_increment(),
+            },
+            // IMU B's parts missing, or back after held values whose encoder angle is
+            // stale: IMU A if it can, else the body rate held (as the pipeline's attitude
+            // does).
+            Some(_) => match previous_a {
+                Some(previous_a) => tracks.step_from_a(&previous_a, &sample, &estimate),
+                None => tracks.hold_last_increment(),
+            },
+        }
+        let integrated = if b_usable {
             self.last_usable = Some(sample);
             sample
         } else {
-            // The last usable sample's values held over this interval (as the pipeline's
-            // attitude does).
+            // The last usable sample's values held over this interval.
             let mut held = self.last_usable.unwrap_or_default();
             held.index = sample.index;
             held.time_s = sample.time_s;
-            if self.previous.is_some() {
-                tracks.hold_last_increment();
-            }
             held
         };
+        self.previous_a = a_present.then_some(sample);
         tracks.measure_against(&truth);
         self.previous_held = !aligned.usable_for_attitude();
         self.previous = Some(integrated);

@@ -205,6 +205,14 @@ pub struct GyroConfig {
     pub bias_correlation_time_s: f64,
 }
 
+fn default_redundancy() -> bool {
+    true
+}
+
+fn is_true(value: &bool) -> bool {
+    *value
+}
+
 fn default_bias_correlation_time_s() -> f64 {
     100.0
 }
@@ -245,6 +253,11 @@ pub struct FilterConfig {
     /// NIS above which an innovation is refused; 0 disables the gate.
     pub gate_nis: f64,
     pub regressor_window: usize,
+    /// The second triad as a spare: per-device checks and the A/B parity test isolate a
+    /// failed unit, the filter re-opens a stepped unit's errors, and the attitude goes on
+    /// with the healthy unit (`health`). Off, every sample goes to the filter as it is.
+    #[serde(default = "default_redundancy", skip_serializing_if = "is_true")]
+    pub redundancy: bool,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gyro_arw_deg_sqrt_h: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]

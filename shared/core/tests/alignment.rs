@@ -210,10 +210,23 @@ fn aligned_times_track_the_master_clock() {
 /// recent body rate for 2 s can (the integral of how far the true rate moves from it, with
 /// 5 % for the held rate's noise and the rotations' order), far below the platform's own
 /// turn over those 2 s, which a held encoder angle would leave in.
+///
+/// With the spare on, the attitude goes on with IMU A instead, and the 2 s cost it what
+/// integrating A does: a few mrad at most.
 #[test]
 fn two_seconds_without_imu_b_cost_no_more_than_holding_the_body_rate() {
+    let with_spare_rad = cost_of_two_seconds_without_imu_b(true);
+    assert!(
+        with_spare_rad < 5e-3,
+        "{with_spare_rad} rad with IMU A carrying the attitude"
+    );
+    cost_of_two_seconds_without_imu_b(false);
+}
+
+fn cost_of_two_seconds_without_imu_b(spare: bool) -> f64 {
     use dimu_core::motion::{BodyMotion, ModulationProfile};
-    let s = Scenario::load(None, &["run.duration_s=30".into()]).unwrap();
+    let mut s = Scenario::load(None, &["run.duration_s=30".into()]).unwrap();
+    s.filter.redundancy = spare;
     let (from_ns, to_ns) = (20_000_000_000i64, 22_000_000_000i64);
     let mut run = OfflineRun::new(&s);
     let (mut before_rad, mut after_rad, mut held) = (0.0, 0.0_f64, 0);
@@ -245,8 +258,8 @@ fn two_seconds_without_imu_b_cost_no_more_than_holding_the_body_rate() {
     let platform_turn_rad = (profile.at(22.0).angle_rad - profile.at(20.0).angle_rad).abs();
     let cost_rad = after_rad - before_rad;
     println!(
-        "2 s without IMU B: attitude cost {:.1} mrad; holding the body rate can cost {:.1} mrad; \
-         the platform turned {:.0} mrad",
+        "2 s without IMU B (spare {spare}): attitude cost {:.1} mrad; holding the body rate can \
+         cost {:.1} mrad; the platform turned {:.0} mrad",
         cost_rad * 1e3,
         bound_rad * 1e3,
         platform_turn_rad * 1e3
@@ -256,4 +269,5 @@ fn two_seconds_without_imu_b_cost_no_more_than_holding_the_body_rate() {
         "{cost_rad} rad > bound {bound_rad} rad"
     );
     assert!(bound_rad < platform_turn_rad / 2.0);
+    cost_rad
 }

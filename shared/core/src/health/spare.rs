@@ -1,0 +1,315 @@
+//! The second unit as a spare: what the device checks and the parity test decide, sample by
+//! sample, for the filter and the attitude.
+//!
+//! * A unit whose gyro or encoder a check flags is **out**: the filter takes no sample
+//!   while it is (the difference measurement needs both triads), and the attitude goes on
+//!   with the other unit (IMU A compensated and turned to the body through its platform
+//!   angle when IMU B is out). It is back in after [`RETURN_AFTER_SAMPLES`] clean samples.
+//! * A unit the parity test isolates (a plausible bias or scale-factor step) is
+//!   **re-converging**: the filter re-opens the covariance of its twelve error states
+//!   ([`ModulationFilter::reopen`]) and re-estimates them, and puts the healthy unit's
+//!   (which followed the fault until it was isolated) back to the estimate from before the
+//!   fault's onset ([`ModulationFilter::restore`]); the attitude uses the other
+//!   unit meanwhile, and the unit is back in once its bias sigmas are within
+//!   [`RECONVERGED_SIGMA_RATIO`] of the other unit's.
+//! * A disagreement the test cannot pin on either unit is reported as such; nothing is
+//!   re-opened on a guess.
+//! * A platform off its profile (a stalled or weak motor) keeps its unit in, but its
+//!   modulation is gone: the report says which errors are no longer observable.
+
+use super::Unit;
+use super::checks::{DeviceChecks, Findings, SampleFindings};
+use super::parity::{ParityMonitor, ParitySettings, ParityVerdict};
+use crate::filter::ModulationFilter;
+use crate::sample::SensorSample;
+use crate::scenario::Scenario;
+use crate::state::{C_A, C_B, DELTA, EPS_A, EPS_B};
+
+/// Clean samples before an out unit is taken back.
+pub const RETURN_AFTER_SAMPLES: u32 = 200;
+/// A re-converging unit is back in once each of its bias sigmas is at most this many times
+/// the other unit's on the same axis.
+pub const RECONVERGED_SIGMA_RATIO: f64 = 2.0;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum UnitState {
+    In,
+    /// A device check flagged it.
+    Out,
+    /// Isolated by the parity test; its errors are being re-estimated.
+    Reconverging,
+}
+
+/// Which unit integrates the attitude over a sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AttitudeSource {
+    ImuB,
+    /// IMU A, the spare.
+    ImuA,
+    /// Neither: the body rate is held.
+    Hold,
+}
+
+/// What the spare logic decides for one sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Decision {
+    /// Whether the filter may take the sample.
+    pub filter_sample: bool,
+    pub attitude_from: AttitudeSource,
+}
+
+/// Something the health logic found or did, for the run's report.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HealthEvent {
+    pub time_s: f64,
+    pub unit: Unit,
+    pub what: HealthChange,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum HealthChange {
+    /// A device check took the unit out.
+    Out {
+        part: &'static str,
+        findings: String,
+    },
+    Back,
+    Isolated {
+        confidence: f64,
+        fit_a: f64,
+        fit_b: f64,
+    },
+    Reconverged,
+    /// The units disagree and the test cannot tell which (reported on IMU B by
+    /// convention; `unit` means nothing here).
+    NotIsolated {
+        fit_a: f64,
+        fit_b: f64,
+    },
+    /// The unit's platform is off its profile: its modulation is lost.
+    ModulationLost,
+    ModulationBack,
+}
+
+impl HealthEvent {
+    pub fn describe(&self) -> String {
+        let unit = self.unit.name();
+        match &self.what {
+            HealthChange::Out { part, findings } => format!("{unit} out: {part} {findings}"),
+            HealthChange::Back => format!("{unit} back in"),
+            HealthChange::Isolated { confidence, .. } => format!(
+                "{unit} isolated by the parity test ({:.1} % against the other unit); its errors re-opened",
+                100.0 * confidence
+            ),
+            HealthChange::Reconverged => format!("{unit} re-estimated, back in"),
+            HealthChange::NotIsolated { fit_a, fit_b } => format!(
+                "the units disagree, not isolated (fit residuals: A {fit_a:.1}, B {fit_b:.1})"
+            ),
+            HealthChange::ModulationLost => {
+                let axes = match self.unit {
+                    Unit::ImuA => {
+                        "A's errors along its rotation axis (body y) and those its turning separated"
+                    }
+                    Unit::ImuB => {
+                        "B's errors along its rotation axis (body x) and those its turning separated"
+                    }
+                };
+                format!(
+                    "{unit}'s platform off its profile: modulation lost, {axes} no longer observable"
+                )
+            }
+            HealthChange::ModulationBack => format!("{unit}'s platform back on its profile"),
+        }
+    }
+}
+
+/// The spare logic's state over a run.
+#[derive(Debug, Clone)]
+pub struct Spare {
+    checks: DeviceChecks,
+    parity: ParityMonitor,
+    state: [UnitState; 2],
+    clean_streak: [u32; 2],
+    modulation_lost: [bool; 2],
+    events: Vec<HealthEvent>,
+}
+
+fn index(unit: Unit) -> usize {
+    unit as usize
+}
+
+/// The unit a sample's findings take out, with the part and what was found.
+fn flagged(f: &SampleFindings, unit: Unit) -> Option<(&'static str, Findings)> {
+    let (gyro, encoder) = match unit {
+        Unit::ImuA => ((f.imu_a, "imu_a"), (f.encoder_a, "encoder_a")),
+        Unit::ImuB => ((f.imu_b, "imu_b"), (f.encoder_b, "encoder_b")),
+    };
+    [gyro, encoder]
+        .into_iter()
+        .find(|(findings, _)| !findings.is_empty())
+        .map(|(findings, part)| (part, findings))
+}
+
+impl Spare {
+    pub fn new(scenario: &Scenario, filter: &ModulationFilter) -> Spare {
+        Spare {
+            checks: DeviceChecks::new(scenario),
+            parity: ParityMonitor::new(filter.settings(), ParitySettings::default()),
+            state: [UnitState::In; 2],
+            clean_streak: [0; 2],
+            modulation_lost: [false; 2],
+            events: Vec::new(),
+        }
+    }
+
+    pub fn events(&self) -> &[HealthEvent] {
+        &self.events
+    }
+
+    pub fn state(&self, unit: Unit) -> UnitState {
+        self.state[index(unit)]
+    }
+
+    fn event(&mut self, time_s: f64, unit: Unit, what: HealthChange) {
+        self.events.push(HealthEvent { time_s, unit, what });
+    }
+
+    /// A sample the acquisition could not complete: the checks and the parity test start
+    /// afresh after it (a reading two seconds after the last is no jump).
+    pub fn gap(&mut self) {
+        self.checks.gap();
+        self.parity.gap();
+    }
+
+    /// Checks a sample the acquisition found complete and decides its use.
+    pub fn before_filter(&mut self, sample: &SensorSample) -> Decision {
+        let findings = self.checks.check(sample);
+        let t = sample.time_s;
+        for unit in [Unit::ImuA, Unit::ImuB] {
+            let i = index(unit);
+            match flagged(&findings, unit) {
+                Some((part, found)) => {
+                    self.clean_streak[i] = 0;
+                    if self.state[i] != UnitState::Out {
+                        self.state[i] = UnitState::Out;
+                        let findings = found.describe();
+                        self.event(t, unit, HealthChange::Out { part, findings });
+                    }
+                }
+                None if self.state[i] == UnitState::Out => {
+                    self.clean_streak[i] += 1;
+                    if self.clean_streak[i] >= RETURN_AFTER_SAMPLES {
+                        self.state[i] = UnitState::In;
+                        self.event(t, unit, HealthChange::Back);
+                    }
+                }
+                None => {}
+            }
+            let motor = if unit == Unit::ImuA {
+                findings.motor_a
+            } else {
+                findings.motor_b
+            };
+            let lost = motor.contains(Findings::TRACKING);
+            if lost != self.modulation_lost[i] {
+                self.modulation_lost[i] = lost;
+                let what = if lost {
+                    HealthChange::ModulationLost
+                } else {
+                    HealthChange::ModulationBack
+                };
+                self.event(t, unit, what);
+            }
+        }
+        let out = |u: Unit| self.state[index(u)] == UnitState::Out;
+        let filter_sample = !out(Unit::ImuA) && !out(Unit::ImuB);
+        if !filter_sample {
+            self.parity.gap();
+        }
+        let attitude_from = match (self.state[0], self.state[1]) {
+            (_, UnitState::In) => AttitudeSource::ImuB,
+            (UnitState::In, _) => AttitudeSource::ImuA,
+            // B out, A re-converging: B's reading is unusable, A's the better of the two.
+            (UnitState::Reconverging, UnitState::Out) => AttitudeSource::ImuA,
+            _ => AttitudeSource::Hold,
+        };
+        Decision {
+            filter_sample,
+            attitude_from,
+        }
+    }
+
+    /// After the filter's step: the parity test on a sample the filter took (`accepted`),
+    /// and what its verdict makes the filter do.
+    pub fn after_filter(
+        &mut self,
+        sample: &SensorSample,
+        filter: &mut ModulationFilter,
+        accepted: bool,
+    ) {
+        if !accepted {
+            self.parity.gap();
+            return;
+        }
+        let t = sample.time_s;
+        if let Some(unit) = [Unit::ImuA, Unit::ImuB]
+            .into_iter()
+            .find(|u| self.state[index(*u)] == UnitState::Reconverging)
+        {
+            if reconverged(filter, unit) {
+                self.state[index(unit)] = UnitState::In;
+                self.event(t, unit, HealthChange::Reconverged);
+                self.parity.restart();
+            }
+            // The test waits: the re-opened estimate is no reference yet.
+            return;
+        }
+        let verdict = self
+            .parity
+            .push(sample, &filter.estimated_errors(), filter.covariance());
+        match verdict {
+            Some(ParityVerdict::Isolated {
+                unit,
+                confidence,
+                fit_a,
+                fit_b,
+                ..
+            }) => {
+                // The healthy unit's estimate followed the fault until it was isolated:
+                // back to the test's reference from before the onset, with delta.
+                if let Some((x, p)) = self.parity.reference() {
+                    let healthy = if unit == Unit::ImuA { C_B } else { C_A };
+                    let states: Vec<usize> = (healthy..healthy + 12).chain([DELTA]).collect();
+                    filter.restore(&states, &x.to_error_vector(), &p);
+                }
+                let start = if unit == Unit::ImuA { C_A } else { C_B };
+                filter.reopen(start, 12);
+                self.state[index(unit)] = UnitState::Reconverging;
+                let what = HealthChange::Isolated {
+                    confidence,
+                    fit_a,
+                    fit_b,
+                };
+                self.event(t, unit, what);
+                self.parity.restart();
+            }
+            Some(ParityVerdict::NotIsolated { fit_a, fit_b, .. }) => {
+                self.event(t, Unit::ImuB, HealthChange::NotIsolated { fit_a, fit_b });
+                self.parity.restart();
+            }
+            _ => {}
+        }
+    }
+}
+
+/// Whether a re-opened unit's bias sigmas are back near the other unit's.
+fn reconverged(filter: &ModulationFilter, unit: Unit) -> bool {
+    let p = filter.covariance();
+    let (mine, other) = match unit {
+        Unit::ImuA => (EPS_A, EPS_B),
+        Unit::ImuB => (EPS_B, EPS_A),
+    };
+    (0..3).all(|i| {
+        p[(mine + i, mine + i)].sqrt() <= RECONVERGED_SIGMA_RATIO * p[(other + i, other + i)].sqrt()
+    })
+}

@@ -1,0 +1,140 @@
+//! The second unit as a spare, end to end offline: the cases (2 s faults at 8 s of
+//! a 20 s run, default seed) isolated on the right unit, the attitude kept, and a stepped
+//! unit's errors re-estimated.
+
+use dimu_core::devices::faults::{
+    DeviceFaultKind, DeviceFaultSpec, FaultedPart, schedule_device_fault,
+};
+use dimu_core::health::Unit;
+use dimu_core::health::spare::HealthChange;
+use dimu_core::offline::OfflineRun;
+use dimu_core::scenario::Scenario;
+use dimu_core::state::{EPS_A, EPS_B};
+
+struct Outcome {
+    attitude_error_rad: f64,
+    /// (time, unit) of every event that blames a unit: out or isolated.
+    blamed: Vec<(f64, Unit)>,
+}
+
+fn run(fault: Option<DeviceFaultSpec>, redundancy: bool) -> Outcome {
+    let mut s = Scenario::load(None, &["run.duration_s=20".into()]).unwrap();
+    s.filter.redundancy = redundancy;
+    if let Some(f) = &fault {
+        schedule_device_fault(&mut s, f);
+    }
+    let mut run = OfflineRun::new(&s);
+    let mut attitude_error_rad = 0.0;
+    while let Some(step) = run.next_step() {
+        attitude_error_rad = step.attitude.compensated_error_rad;
+    }
+    let blamed = run.spare().map_or(Vec::new(), |spare| {
+        spare
+            .events()
+            .iter()
+            .filter(|e| {
+                matches!(
+                    e.what,
+                    HealthChange::Out { .. } | HealthChange::Isolated { .. }
+                )
+            })
+            .map(|e| (e.time_s, e.unit))
+            .collect()
+    });
+    Outcome {
+        attitude_error_rad,
+        blamed,
+    }
+}
+
+#[test]
+fn a_failed_unit_is_isolated_and_the_attitude_kept() {
+    let clean = run(None, true);
+    assert!(clean.blamed.is_empty(), "{:?}", clean.blamed);
+    let bound = 2.0 * clean.attitude_error_rad;
+    for (part, kind, unit) in [
+        (FaultedPart::ImuA, DeviceFaultKind::Stuck, Unit::ImuA),
+        (FaultedPart::ImuB, DeviceFaultKind::Stuck, Unit::ImuB),
+        (FaultedPart::ImuB, DeviceFaultKind::Saturated, Unit::ImuB),
+        (FaultedPart::ImuB, DeviceFaultKind::BiasStep, Unit::ImuB),
+    ] {
+        let fault = DeviceFaultSpec::new(part, kind, 8.0, 2.0);
+        let label = fault.label();
+        let with = run(Some(fault.clone()), true);
+        assert!(!with.blamed.is_empty(), "{label}: not isolated");
+        assert!(
+            with.blamed.iter().all(|(_, u)| *u == unit),
+            "{label}: {:?}",
+            with.blamed
+        );
+        assert!(
+            with.blamed[0].0 >= 8.0 && with.blamed[0].0 <= 10.5,
+            "{label}: {:?}",
+            with.blamed
+        );
+        assert!(
+            with.attitude_error_rad <= bound,
+            "{label}: {} rad with the spare, clean {}",
+            with.attitude_error_rad,
+            clean.attitude_error_rad
+        );
+        if kind != DeviceFaultKind::BiasStep {
+            // A bias step of 2 s costs the attitude little even without the spare (the
+            // filter follows part of it): the figures are in FAULTS.md.
+            let without = run(Some(fault), false);
+            assert!(
+                without.attitude_error_rad > bound,
+                "{label}: {} rad without",
+                without.attitude_error_rad
+            );
+        }
+    }
+}
+
+/// A lasting 200 deg/h step on IMU B: isolated, its errors re-opened, its bias estimates
+/// back inside 3 sigma of the new truth within 10 s of the step, and IMU A's inside theirs.
+#[test]
+fn a_stepped_unit_is_re_estimated() {
+    let mut s = Scenario::load(None, &["run.duration_s=18".into()]).unwrap();
+    schedule_device_fault(
+        &mut s,
+        &DeviceFaultSpec::new(FaultedPart::ImuB, DeviceFaultKind::BiasStep, 8.0, 100.0),
+    );
+    let mut run = OfflineRun::new(&s);
+    let mut last = None;
+    while let Some(step) = run.next_step() {
+        let p = step.filter.covariance();
+        let error = step.state_error();
+        let within = |start: usize| {
+            (0..3)
+                .map(|i| error[start + i].abs() / p[(start + i, start + i)].sqrt())
+                .fold(0.0, f64::max)
+        };
+        last = Some((step.truth.time_s, within(EPS_A), within(EPS_B)));
+    }
+    let (t, a_sigmas, b_sigmas) = last.unwrap();
+    assert!(t >= 17.99, "{t}");
+    assert!(
+        b_sigmas <= 3.0,
+        "IMU B's bias {b_sigmas:.2} sigma from the new truth"
+    );
+    assert!(
+        a_sigmas <= 3.0,
+        "IMU A's bias {a_sigmas:.2} sigma from the truth"
+    );
+    let events = run.spare().unwrap().events();
+    assert!(
+        events
+            .iter()
+            .any(|e| e.unit == Unit::ImuB && matches!(e.what, HealthChange::Isolated { .. })),
+        "{events:?}"
+    );
+    assert!(
+        !events.iter().any(|e| e.unit == Unit::ImuA
+            && matches!(
+                e.what,
+                HealthChange::Isolated { .. } | HealthChange::Out { .. }
+            )),
+        "{events:?}"
+    );
+}
