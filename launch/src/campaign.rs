@@ -1,11 +1,17 @@
 //! `dimu campaign`: every topic fault on every topic and every process fault on every
-//! process, each in its own sped-up run of the scenario, and one table of what happened.
+//! process, each in its own sped-up run of the scenario, and one table of what happened;
+//! then every device fault on every part, each in its own offline run with the spare on
+//! and off, and a second table: who was blamed, how soon, what the attitude lost.
 
 use crate::common::{ScenarioArgs, table, write_file};
 use crate::run::fault_report::{COLUMNS, cells};
 use crate::run::{Output, execute};
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::Args;
+use dimu_core::analysis::device_campaign::{
+    CaseRun, DeviceCaseRow, Isolation, device_campaign, every_device_fault,
+};
+use dimu_core::devices::faults::DeviceFaultSpec;
 use dimu_core::scenario::{ProcessConfig, RestartPolicy, Scenario};
 use dimu_runtime::assess::FaultOutcome;
 use dimu_runtime::faults::schedule::schedule;
@@ -36,9 +42,13 @@ pub struct CampaignArgs {
     /// sample); by default it is deleted once the run's report is written.
     #[arg(long)]
     pub keep_logs: bool,
-    /// Only the faults whose "`<topic or process> <kind>`" contains this text.
+    /// Only the faults whose "`<topic or process> <kind>`" (or "`<part> <kind>`")
+    /// contains this text.
     #[arg(long)]
     pub only: Option<String>,
+    /// Only the device faults (offline runs, about a minute), not the pipeline's.
+    #[arg(long)]
+    pub devices: bool,
 }
 
 /// One run of the campaign.
@@ -92,6 +102,88 @@ pub fn run(args: &CampaignArgs) -> Result<bool> {
             .map_or(0, |d| d.as_secs());
         PathBuf::from("runs").join(format!("campaign-{stamp}"))
     });
+    if args.devices {
+        return run_devices(args, &base, &root);
+    }
+    let pipeline_ok = run_pipeline(args, &base, &root)?;
+    let devices_ok = run_devices(args, &base, &root)?;
+    Ok(pipeline_ok && devices_ok)
+}
+
+/// The device table: offline runs of the scenario, shortened to the campaign's length.
+fn run_devices(args: &CampaignArgs, base: &Scenario, root: &Path) -> Result<bool> {
+    let mut scenario = base.clone();
+    scenario.run.duration_s = args.duration_s;
+    scenario.faults.clear();
+    let faults: Vec<DeviceFaultSpec> = every_device_fault(args.fault_at_s, args.fault_duration_s)
+        .into_iter()
+        .filter(|f| {
+            args.only
+                .as_ref()
+                .is_none_or(|o| f.label().contains(o.as_str()))
+        })
+        .collect();
+    let started = Instant::now();
+    let (clean, rows) = device_campaign(&scenario, &faults);
+    let text = render_devices(&clean, &rows);
+    let json = serde_json::to_string_pretty(&serde_json::json!({
+        "clean_attitude_end_mrad": clean.attitude_end_mrad,
+        "rows": rows,
+    }))?;
+    std::fs::create_dir_all(root).with_context(|| format!("creating {}", root.display()))?;
+    write_file(&root.join("devices.txt"), &text)?;
+    write_file(&root.join("devices.json"), &json)?;
+    if args.scenario.json {
+        println!("{json}");
+    } else {
+        println!("{text}");
+        println!(
+            "{} device faults, each run with the spare and without, offline, in {:.0} s; in {}/devices.txt and devices.json.",
+            rows.len(),
+            started.elapsed().as_secs_f64(),
+            root.display()
+        );
+    }
+    Ok(rows.iter().all(|r| r.isolation != Isolation::WrongUnit))
+}
+
+fn render_devices(clean: &CaseRun, rows: &[DeviceCaseRow]) -> String {
+    let mut out = vec![
+        [
+            "device fault",
+            "isolation",
+            "found after, s",
+            "attitude during / end, mrad, spare",
+            "without spare",
+        ]
+        .map(String::from)
+        .to_vec(),
+    ];
+    for r in rows {
+        out.push(vec![
+            r.fault.clone(),
+            r.isolation.name().into(),
+            r.time_to_isolate_s
+                .map_or("-".into(), |t| format!("{t:.3}")),
+            format!(
+                "{:.1} / {:.1}",
+                r.with_spare.attitude_during_max_mrad, r.with_spare.attitude_end_mrad
+            ),
+            format!(
+                "{:.1} / {:.1}",
+                r.without_spare.attitude_during_max_mrad, r.without_spare.attitude_end_mrad
+            ),
+        ]);
+    }
+    format!(
+        "{}\nClean run, same seed: attitude error {:.1} mrad at the end. Each fault's health \
+         events are in devices.json.",
+        table(&out),
+        clean.attitude_end_mrad
+    )
+}
+
+fn run_pipeline(args: &CampaignArgs, base: &Scenario, root: &Path) -> Result<bool> {
     let all = faults(args.fault_at_s, args.fault_duration_s);
     let chosen: Vec<FaultSpec> = all
         .into_iter()
@@ -105,7 +197,7 @@ pub fn run(args: &CampaignArgs) -> Result<bool> {
     let mut rows = Vec::new();
     for (i, fault) in chosen.iter().enumerate() {
         let label = format!("{} {}", fault.target(), fault.kind.name());
-        let scenario = campaign_scenario(&base, args, fault.clone());
+        let scenario = campaign_scenario(base, args, fault.clone());
         scenario.validate()?;
         let dir = root.join(format!("{:02}-{}", i + 1, label.replace(' ', "-")));
         let mut run_args = args.scenario.clone();

@@ -138,3 +138,30 @@ fn a_stepped_unit_is_re_estimated() {
         "{events:?}"
     );
 }
+
+/// Every device fault of the campaign: none is ever blamed on the healthy unit, and every
+/// fault a device check or the parity test can see is put on its own unit.
+#[test]
+fn no_device_fault_is_blamed_on_the_wrong_unit() {
+    use dimu_core::analysis::device_campaign::{Isolation, device_campaign, every_device_fault};
+    let s = Scenario::load(None, &["run.duration_s=20".into()]).unwrap();
+    let faults = every_device_fault(8.0, 2.0);
+    assert_eq!(faults.len(), 2 * 6 + 2 * 3 + 2 * 2);
+    let (_, rows) = device_campaign(&s, &faults);
+    for row in &rows {
+        assert_ne!(
+            row.isolation,
+            Isolation::WrongUnit,
+            "{}: {:?}",
+            row.fault,
+            row.events
+        );
+    }
+    let right = rows
+        .iter()
+        .filter(|r| r.isolation == Isolation::RightUnit)
+        .count();
+    // IMU A's plausible bias step is reported as not isolated; a sluggish motor still
+    // tracks its profile and is not seen.
+    assert!(right >= 19, "{right} of {} on the right unit", rows.len());
+}
