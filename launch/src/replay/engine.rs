@@ -31,9 +31,10 @@ impl Replay {
             DataLimits::for_scenario(scenario),
         );
         Replay {
-            filter: Filter::with(ModulationFilter::new(FilterSettings::from_scenario(
+            filter: Filter::for_scenario(
                 scenario,
-            ))),
+                ModulationFilter::new(FilterSettings::from_scenario(scenario)),
+            ),
             attitude: Attitude::new(scenario, NO_PATIENCE_LIMIT_NS),
             filter_input: InputMonitor::new(config),
             attitude_samples: InputMonitor::new(config),

@@ -8,6 +8,8 @@
 
 use dimu_core::filter::{FilterSettings, ModulationFilter, StepOutcome};
 use dimu_core::guard::InnovationGuard;
+use dimu_core::health::spare::{AttitudeSource, Spare};
+use dimu_core::scenario::Scenario;
 use dimu_runtime::faults::{Detection, Findings};
 use dimu_runtime::graph::{self, ProcessId};
 use dimu_runtime::messages::{EstimateMsg, SensorSampleMsg, flags};
@@ -30,21 +32,37 @@ pub fn run() -> ExitCode {
             }
             None => ModulationFilter::new(settings),
         };
-        Ok(Filter::with(filter))
+        Ok(Filter::for_scenario(&ctx.scenario, filter))
     })
 }
 
 pub struct Filter {
     filter: ModulationFilter,
     guard: InnovationGuard,
+    /// The second unit as a spare (`filter.redundancy`): device checks and the parity test
+    /// decide which samples the filter takes and which unit carries the attitude.
+    spare: Option<Spare>,
 }
 
 impl Filter {
-    /// The stage around `filter` (a fresh one, or one resumed), with a fresh guard.
+    /// The stage around `filter` (a fresh one, or one resumed), with a fresh guard and no
+    /// spare logic.
     pub fn with(filter: ModulationFilter) -> Filter {
         Filter {
             filter,
             guard: InnovationGuard::new(),
+            spare: None,
+        }
+    }
+
+    /// As [`Filter::with`], with the spare logic if the scenario asks for it.
+    pub fn for_scenario(scenario: &Scenario, filter: ModulationFilter) -> Filter {
+        Filter {
+            spare: scenario
+                .filter
+                .redundancy
+                .then(|| Spare::new(scenario, &filter)),
+            ..Filter::with(filter)
         }
     }
 }
@@ -62,8 +80,17 @@ impl Stage for Filter {
         checks: Findings,
         estimate: &mut EstimateMsg,
     ) -> Findings {
-        let Filter { filter, guard } = self;
+        let Filter {
+            filter,
+            guard,
+            spare,
+        } = self;
         let index = sample.sample_index;
+        let unusable = !checks.usable() || sample.flags & flags::SUSPECT != 0;
+        if unusable && let Some(spare) = spare {
+            spare.gap();
+        }
+        let mut source = AttitudeSource::ImuB;
         let report = if !checks.usable() {
             Err(filter.refuse_unusable(index, "input checks"))
         } else if sample.flags & flags::SUSPECT != 0 {
@@ -71,7 +98,22 @@ impl Stage for Filter {
         } else if !guard.admits(index) {
             Err(filter.refuse_unusable(index, "quarantined after an innovation alarm"))
         } else {
-            filter.process(&message_to_sample(sample))
+            let values = message_to_sample(sample);
+            match spare {
+                // What the offline run does with the same sample (`OfflineRun`).
+                Some(spare) => {
+                    let decision = spare.before_filter(&values);
+                    source = decision.attitude_from;
+                    let report = if decision.filter_sample {
+                        filter.process(&values)
+                    } else {
+                        Err(filter.refuse_unusable(index, "a unit is out (device check)"))
+                    };
+                    spare.after_filter(&values, filter, report.is_ok());
+                    report
+                }
+                None => filter.process(&values),
+            }
         };
         let mut own = Findings::default();
         if let Ok(r) = &report {
@@ -83,6 +125,11 @@ impl Stage for Filter {
             }
         }
         fill_estimate(estimate, filter, sample, &report);
+        estimate.flags |= match source {
+            AttitudeSource::ImuB => 0,
+            AttitudeSource::ImuA => flags::ATTITUDE_FROM_A,
+            AttitudeSource::Hold => flags::ATTITUDE_HELD,
+        };
         own
     }
 }
@@ -90,7 +137,6 @@ impl Stage for Filter {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use dimu_core::scenario::Scenario;
 
     fn filter() -> Filter {
         Filter::with(ModulationFilter::new(FilterSettings::from_scenario(

@@ -17,6 +17,11 @@ pub mod flags {
     /// [`crate::faults::Detection::makes_unusable`]); it is passed on so that every consumer
     /// answers for its sample time, and no consumer uses its values.
     pub const SUSPECT: u32 = 8;
+    /// On an estimate: IMU B is out or re-converging (the filter's spare logic), so the
+    /// attitude integrates IMU A for this sample.
+    pub const ATTITUDE_FROM_A: u32 = 16;
+    /// On an estimate: neither unit can carry the attitude; the body rate is held.
+    pub const ATTITUDE_HELD: u32 = 32;
 }
 
 /// A message of a data topic: it belongs to one sample and carries the [`flags`] bits.

@@ -27,6 +27,9 @@ use crate::state::{C_A, C_B, DELTA, EPS_A, EPS_B};
 
 /// Clean samples before an out unit is taken back.
 pub const RETURN_AFTER_SAMPLES: u32 = 200;
+/// Events kept over a run (preallocated: no allocation on the sample path); later ones
+/// are counted, not kept.
+pub const EVENT_CAPACITY: usize = 256;
 /// A re-converging unit is back in once each of its bias sigmas is at most this many times
 /// the other unit's on the same axis.
 pub const RECONVERGED_SIGMA_RATIO: f64 = 2.0;
@@ -59,19 +62,19 @@ pub struct Decision {
 }
 
 /// Something the health logic found or did, for the run's report.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HealthEvent {
     pub time_s: f64,
     pub unit: Unit,
     pub what: HealthChange,
 }
 
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum HealthChange {
     /// A device check took the unit out.
     Out {
         part: &'static str,
-        findings: String,
+        findings: Findings,
     },
     Back,
     Isolated {
@@ -95,7 +98,9 @@ impl HealthEvent {
     pub fn describe(&self) -> String {
         let unit = self.unit.name();
         match &self.what {
-            HealthChange::Out { part, findings } => format!("{unit} out: {part} {findings}"),
+            HealthChange::Out { part, findings } => {
+                format!("{unit} out: {part} {}", findings.describe())
+            }
             HealthChange::Back => format!("{unit} back in"),
             HealthChange::Isolated { confidence, .. } => format!(
                 "{unit} isolated by the parity test ({:.1} % against the other unit); its errors re-opened",
@@ -132,6 +137,7 @@ pub struct Spare {
     clean_streak: [u32; 2],
     modulation_lost: [bool; 2],
     events: Vec<HealthEvent>,
+    events_dropped: u64,
 }
 
 fn index(unit: Unit) -> usize {
@@ -158,7 +164,8 @@ impl Spare {
             state: [UnitState::In; 2],
             clean_streak: [0; 2],
             modulation_lost: [false; 2],
-            events: Vec::new(),
+            events: Vec::with_capacity(EVENT_CAPACITY),
+            events_dropped: 0,
         }
     }
 
@@ -170,8 +177,17 @@ impl Spare {
         self.state[index(unit)]
     }
 
+    /// Events beyond [`EVENT_CAPACITY`], counted only.
+    pub fn events_dropped(&self) -> u64 {
+        self.events_dropped
+    }
+
     fn event(&mut self, time_s: f64, unit: Unit, what: HealthChange) {
-        self.events.push(HealthEvent { time_s, unit, what });
+        if self.events.len() < EVENT_CAPACITY {
+            self.events.push(HealthEvent { time_s, unit, what });
+        } else {
+            self.events_dropped += 1;
+        }
     }
 
     /// A sample the acquisition could not complete: the checks and the parity test start
@@ -192,7 +208,7 @@ impl Spare {
                     self.clean_streak[i] = 0;
                     if self.state[i] != UnitState::Out {
                         self.state[i] = UnitState::Out;
-                        let findings = found.describe();
+                        let findings = found;
                         self.event(t, unit, HealthChange::Out { part, findings });
                     }
                 }
@@ -279,7 +295,10 @@ impl Spare {
                 // back to the test's reference from before the onset, with delta.
                 if let Some((x, p)) = self.parity.reference() {
                     let healthy = if unit == Unit::ImuA { C_B } else { C_A };
-                    let states: Vec<usize> = (healthy..healthy + 12).chain([DELTA]).collect();
+                    let mut states = [DELTA; 13];
+                    for (k, state) in states.iter_mut().take(12).enumerate() {
+                        *state = healthy + k;
+                    }
                     filter.restore(&states, &x.to_error_vector(), &p);
                 }
                 let start = if unit == Unit::ImuA { C_A } else { C_B };

@@ -8,6 +8,7 @@
 
 use crate::messages::{AttitudeMsg, EstimateMsg, SensorSampleMsg, flags};
 use crate::pipeline::convert::message_to_sample;
+use dimu_core::health::spare::AttitudeSource;
 use dimu_core::offline::AttitudeTracks;
 use dimu_core::scenario::Scenario;
 use dimu_core::state::{GyroErrors, StateVector};
@@ -18,8 +19,9 @@ const RING: usize = 256;
 /// Longest run of missing samples bridged by holding the next sample's rate over it.
 const MAX_BRIDGED_SAMPLES: u64 = RING as u64;
 
-/// A sample index and its estimate's errors, or None if the estimate was rejected.
-type EstimateSlot = (u64, Option<GyroErrors>);
+/// A sample index, its estimate's errors (None if the estimate was rejected), and whether
+/// the filter's spare logic put the attitude on IMU A for it.
+type EstimateSlot = (u64, Option<GyroErrors>, AttitudeSource);
 
 pub struct AttitudeTask {
     samples: Box<[Option<SensorSampleMsg>; RING]>,
@@ -87,14 +89,22 @@ impl AttitudeTask {
 
     pub fn on_estimate(&mut self, estimate: &EstimateMsg) {
         let errors = GyroErrors::from_state(&StateVector::from_column_slice(&estimate.state));
+        let source = if estimate.flags & flags::ATTITUDE_FROM_A != 0 {
+            AttitudeSource::ImuA
+        } else if estimate.flags & flags::ATTITUDE_HELD != 0 {
+            AttitudeSource::Hold
+        } else {
+            AttitudeSource::ImuB
+        };
         self.estimates[estimate.sample_index as usize % RING] =
-            Some((estimate.sample_index, Some(errors)));
+            Some((estimate.sample_index, Some(errors), source));
     }
 
     /// The estimate of `sample_index` was rejected: its sample goes on with the last good
     /// one, at once rather than after the patience.
     pub fn on_rejected_estimate(&mut self, sample_index: u64) {
-        self.estimates[sample_index as usize % RING] = Some((sample_index, None));
+        self.estimates[sample_index as usize % RING] =
+            Some((sample_index, None, AttitudeSource::ImuB));
     }
 
     /// If the next sample never came but a later one has waited longer than `patience_ns`
@@ -128,22 +138,24 @@ impl AttitudeTask {
     /// Integrates the next sample if both it and its estimate are here.
     pub fn next_output(&mut self) -> Option<AttitudeMsg> {
         let sample = *self.waiting_sample()?;
-        let (index, errors) = self.estimates[self.next as usize % RING]?;
+        let (index, errors, source) = self.estimates[self.next as usize % RING]?;
         if index != self.next {
             return None;
         }
         let Some(errors) = errors else {
-            return Some(self.integrate(sample, self.last_good, flags::DEGRADED));
+            let degraded = flags::DEGRADED;
+            return Some(self.integrate(sample, self.last_good, degraded, AttitudeSource::ImuB));
         };
         self.last_good = errors;
         self.last_good_index = index;
-        Some(self.integrate(sample, errors, 0))
+        Some(self.integrate(sample, errors, 0, source))
     }
 
     /// Integrates the next sample with the last good estimate (the filter is late or away).
     pub fn next_output_degraded(&mut self) -> Option<AttitudeMsg> {
         let sample = *self.waiting_sample()?;
-        Some(self.integrate(sample, self.last_good, flags::DEGRADED))
+        let degraded = flags::DEGRADED;
+        Some(self.integrate(sample, self.last_good, degraded, AttitudeSource::ImuB))
     }
 
     fn integrate(
@@ -151,6 +163,7 @@ impl AttitudeTask {
         sample: SensorSampleMsg,
         errors: GyroErrors,
         flag_bits: u32,
+        source: AttitudeSource,
     ) -> AttitudeMsg {
         if let Some(previous) = &self.previous {
             let gap = sample.sample_index.saturating_sub(previous.sample_index);
@@ -167,12 +180,14 @@ impl AttitudeTask {
                     self.tracks.hold_last_increment();
                 }
             } else if (1..=MAX_BRIDGED_SAMPLES).contains(&gap) {
-                // A gap of missing samples is bridged with this sample's rate held over it.
-                self.tracks.step(
-                    &message_to_sample(previous),
-                    &message_to_sample(&sample),
-                    &errors,
-                );
+                // A gap of missing samples is bridged with this sample's rate held over it;
+                // the filter's spare logic says which unit carries it.
+                let (previous, sample) = (message_to_sample(previous), message_to_sample(&sample));
+                match source {
+                    AttitudeSource::ImuB => self.tracks.step(&previous, &sample, &errors),
+                    AttitudeSource::ImuA => self.tracks.step_from_a(&previous, &sample, &errors),
+                    AttitudeSource::Hold => self.tracks.hold_last_increment(),
+                }
             } else {
                 self.tracks.compensated.break_sequence();
                 self.tracks.raw.break_sequence();
