@@ -18,6 +18,7 @@ pub mod attitude;
 pub mod devices;
 pub mod filter;
 pub mod fingerprint;
+pub mod forensics;
 pub mod frames;
 pub mod guard;
 pub mod motion;
