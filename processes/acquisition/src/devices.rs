@@ -257,6 +257,7 @@ pub fn serve_devices(ctx: &mut ProcessContext) -> Result<(), BoxError> {
         }
     }
     ctx.write_latency(&latency);
+    ctx.write_forensics();
     ctx.finish(progress);
     Ok(())
 }

@@ -68,6 +68,13 @@ pub struct PipelineConfig {
     /// (`dimu-live-view`, an extra subscriber at normal priority in a process of its own, on
     /// 127.0.0.1); 0: no live view.
     pub live_view_port: u16,
+    /// Samples of per-sample forensics each flight process keeps (the last ones, in a
+    /// preallocated ring; every missed deadline is kept apart as well); 0: off.
+    pub forensics_samples: usize,
+    /// The launcher runs the wake-up probe (`dimu jitter`'s) on the scenario's cores
+    /// alongside the run, at `SCHED_FIFO` 1 (below every flight process), so that each
+    /// miss can be set against what the bare platform did at that instant.
+    pub probe: bool,
     /// Placements by process name (`filter = { core = 1, fifo_priority = 70 }`), as
     /// written. The processes are the runtime's (its pipeline graph, which also holds each
     /// one's default placement), so it checks the names and fills in the rest.
@@ -162,6 +169,8 @@ impl Default for PipelineConfig {
             hold_cpu_dma_latency: false,
             replay_from: None,
             live_view_port: 0,
+            forensics_samples: 65_536,
+            probe: false,
             placements: BTreeMap::new(),
         }
     }

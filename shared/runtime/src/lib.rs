@@ -17,6 +17,7 @@
 //!   runner, its side of faults ([`pipeline::fault_hub`]).
 pub mod assess;
 pub mod faults;
+pub mod forensics;
 pub mod graph;
 pub mod idle;
 pub mod ipc;

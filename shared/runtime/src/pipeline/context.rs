@@ -5,6 +5,7 @@ use super::ProcessArgs;
 use super::fault_hub::{FaultHub, FaultyPublisher};
 use super::setup::SetupReport;
 use crate::faults::{FaultPayload, Findings, InputMonitor};
+use crate::forensics::{HopRecord, HopRing, NO_CORE, forensics_dir, records_path, write_records};
 use crate::graph::{ProcessId, Topic, TopicId, control_topic};
 use crate::ipc::{
     BoxError, IpcError, IpcNode, Message, ServiceNames, TopicPublisher, TopicQos, TopicSubscriber,
@@ -97,6 +98,10 @@ pub struct ProcessContext {
     faults: Rc<RefCell<FaultHub>>,
     /// The last progress accounted, for heartbeats while idle.
     progress: Progress,
+    /// This process's per-sample hop records.
+    forensics: HopRing,
+    /// When the event loop last woke (the wake-up of the samples taken since), monotonic ns.
+    woke_ns: u64,
 }
 
 /// Runs a process body with its context; any error ends the process with a message naming
@@ -163,6 +168,8 @@ impl ProcessContext {
             );
         }
         let node = Rc::new(IpcNode::new(name, ServiceNames::new(&args.prefix)?)?);
+        // After the real-time setup: the ring's pages are locked as they are touched.
+        let scenario_forensics_samples = scenario.pipeline.forensics_samples;
         let qos = pipeline_qos();
         let control = TopicSubscriber::new(&node, control_topic::CONTROL, &qos)?;
         let status = TopicPublisher::new(&node, &status_topic(process), &qos)?;
@@ -184,6 +191,8 @@ impl ProcessContext {
             shutdown_requested: false,
             faults,
             progress: Progress::default(),
+            forensics: HopRing::new(scenario_forensics_samples),
+            woke_ns: 0,
         })
     }
 
@@ -286,7 +295,19 @@ impl ProcessContext {
         self.faults
             .borrow_mut()
             .slow_loop(progress.last_sample_index);
-        latency.record(times);
+        let missed = latency.record(times);
+        self.record_hop(HopRecord {
+            sample_index: progress.last_sample_index,
+            due_ns: times.input_publish_ns.unwrap_or(times.sample_time_ns),
+            // Taken before the wake-up that led here: a sample drained in the same wake-up.
+            wake_ns: self.woke_ns.min(times.receive_ns),
+            receive_ns: times.receive_ns,
+            work_start_ns: times.receive_ns,
+            work_end_ns: times.work_done_ns,
+            publish_ns: times.output_publish_ns,
+            missed: u64::from(missed),
+            ..HopRecord::default()
+        });
         latency.end_interval_if_due(times.output_publish_ns);
         let progress = Progress {
             deadline_misses: latency.deadline_misses(),
@@ -295,6 +316,45 @@ impl ProcessContext {
         self.progress = progress;
         self.note_progress(progress);
         progress
+    }
+
+    /// Keeps one sample's hop record, with this process's core and what the scheduler did
+    /// to it since the previous one (after publishing: it reads two counters).
+    pub fn record_hop(&mut self, record: HopRecord) {
+        let core = self.placement.core.map_or(NO_CORE, |c| c as u64);
+        self.forensics.push(HopRecord { core, ..record });
+    }
+
+    /// When the event loop last woke, monotonic ns.
+    pub fn woke_ns(&self) -> u64 {
+        self.woke_ns
+    }
+
+    /// Writes this process's hop records to `forensics/<process>.bin` (appended: a restarted
+    /// process adds a block); end-of-run work, after [`write_latency`](Self::write_latency)
+    /// has left the real-time scheduler.
+    pub fn write_forensics(&self) {
+        if !self.forensics.enabled() {
+            return;
+        }
+        let dir = forensics_dir(&self.args.run_dir);
+        let path = records_path(&dir, self.name);
+        let written = std::fs::create_dir_all(&dir)
+            .and_then(|()| write_records(&path, &self.forensics.records()));
+        if let Err(e) = written {
+            crate::log_line!(
+                "{}: warning: hop records not written to {}: {e}",
+                self.name,
+                path.display()
+            );
+        }
+        if self.forensics.missed_dropped() > 0 {
+            crate::log_line!(
+                "{}: warning: {} missed samples' hop records not kept (the first are)",
+                self.name,
+                self.forensics.missed_dropped()
+            );
+        }
     }
 
     /// Tells the launcher that every port exists: the run may start.
@@ -420,7 +480,9 @@ pub fn serve(
     let waiter = Waiter::new(&node, ctx.wake_mode())?;
     let attached = waiter.attach(inputs)?;
     loop {
-        match attached.wait(IDLE_TIMEOUT)? {
+        let outcome = attached.wait(IDLE_TIMEOUT)?;
+        ctx.woke_ns = monotonic_now_ns();
+        match outcome {
             WaitOutcome::Terminate => return Ok(()),
             WaitOutcome::Timeout => {
                 // Heartbeats go on while the inputs are silent: idle is not hung.

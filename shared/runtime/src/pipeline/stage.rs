@@ -10,6 +10,7 @@
 
 use super::context::{Flow, ProcessContext, Progress, run_process, serve};
 use crate::faults::{FaultPayload, Findings};
+use crate::forensics::HopRecord;
 use crate::graph::{ProcessId, Topic};
 use crate::ipc::{BoxError, Message, Waiter, WakeMode, monotonic_now_ns};
 use crate::latency::StageTimes;
@@ -92,6 +93,7 @@ pub fn serve_stage<S: Stage>(ctx: &mut ProcessContext, mut stage: S) -> Result<(
         Ok(Flow::Continue)
     })?;
     ctx.write_latency(&latency);
+    ctx.write_forensics();
     ctx.finish(progress);
     Ok(())
 }
@@ -174,6 +176,7 @@ fn serve_join_stage<S: JoinStage>(ctx: &mut ProcessContext, mut stage: S) -> Res
         Ok(Flow::Continue)
     })?;
     ctx.write_latency(&latency);
+    ctx.write_forensics();
     ctx.finish(progress);
     Ok(())
 }
@@ -259,6 +262,7 @@ fn serve_paced_source<S: PacedSource>(
             // Sleep on the command topic: its publisher may share this core.
             let _ = command_wait.wait(Duration::from_nanos(patience_ns - now_ns))?;
         }
+        let work_start_ns = monotonic_now_ns();
         let Some(output) = source.produce(deadline_ns, index == last_index) else {
             break;
         };
@@ -271,6 +275,16 @@ fn serve_paced_source<S: PacedSource>(
             work_done_ns,
             sample_time_ns: deadline_ns,
             output_publish_ns: published_ns,
+        });
+        ctx.record_hop(HopRecord {
+            sample_index: index,
+            due_ns: deadline_ns,
+            wake_ns: woke_ns,
+            receive_ns: woke_ns,
+            work_start_ns,
+            work_end_ns: work_done_ns,
+            publish_ns: published_ns,
+            ..HopRecord::default()
         });
         latency.end_interval_if_due(published_ns);
         progress = Progress {
@@ -286,6 +300,7 @@ fn serve_paced_source<S: PacedSource>(
         }
     }
     ctx.write_latency(&latency);
+    ctx.write_forensics();
     ctx.finish(progress);
     Ok(())
 }
