@@ -8,11 +8,11 @@ use anyhow::{Result, bail};
 use clap::Args;
 use dimu_runtime::idle::CpuDmaLatencyHold;
 use dimu_runtime::ipc::monotonic_now_ns;
-use dimu_runtime::latency::{StageLatency, StageTimes};
+use dimu_runtime::latency::StageLatency;
 use dimu_runtime::platform::{LateWakeup, StallSummary, StealReading, summarize_stalls};
-use dimu_runtime::rt::{RtRequest, apply, sleep_until_ns};
+use dimu_runtime::probe::{ProbeSpec, probe_core};
 use serde_json::json;
-use std::time::Duration;
+use std::sync::atomic::AtomicBool;
 
 /// At most this many late wake-ups per core are kept for the stall analysis (all are counted).
 const MAX_KEPT_LATE: usize = 100_000;
@@ -131,38 +131,21 @@ fn measure_core(
     period_ns: u64,
     count: u64,
 ) -> CoreResult {
-    let outcome = apply(&RtRequest {
-        core: Some(core),
+    let spec = ProbeSpec {
+        core,
         fifo_priority,
-        lock_memory: true,
-    });
-    let mut latency = StageLatency::new(Some(period_ns), Duration::from_secs(1));
-    let kept = MAX_KEPT_LATE.min(count as usize);
-    let mut late = Vec::with_capacity(kept);
-    for k in 0..count {
-        let due = start_ns + k * period_ns;
-        sleep_until_ns(due);
-        let woke = monotonic_now_ns();
-        let times = StageTimes {
-            input_publish_ns: None,
-            receive_ns: woke,
-            work_done_ns: woke,
-            sample_time_ns: due,
-            output_publish_ns: woke,
-        };
-        if latency.record(times) && late.len() < kept {
-            late.push(LateWakeup {
-                core,
-                due_ns: due,
-                woke_ns: woke,
-            });
-        }
-    }
+        start_ns,
+        period_ns,
+        count,
+        keep_late_above_ns: period_ns,
+        max_kept: MAX_KEPT_LATE,
+    };
+    let p = probe_core(&spec, &AtomicBool::new(false));
     CoreResult {
         core,
-        latency,
-        late,
-        warnings: outcome.warnings,
+        latency: p.latency,
+        late: p.late,
+        warnings: p.warnings,
         steal_ms: None,
     }
 }

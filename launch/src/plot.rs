@@ -1069,3 +1069,104 @@ mod tests {
         assert_eq!(fmt_sig(3.0, 3), "3");
     }
 }
+
+/// One bar of a [`timeline`] panel: series `series` busy on row `row` from `x0` to `x1`.
+#[derive(Debug, Clone, Copy)]
+pub struct TimelineBar {
+    pub row: usize,
+    pub x0: f64,
+    pub x1: f64,
+    /// Index into the series names (its colour and legend entry).
+    pub series: usize,
+    /// Drawn thin and light: a waiting span (a wake-up's lateness), not work.
+    pub thin: bool,
+}
+
+/// One panel of [`timeline`]: rows (e.g. cores) of bars on a common x axis, with a vertical
+/// marker (e.g. the deadline).
+#[derive(Debug, Clone)]
+pub struct TimelinePanel {
+    pub caption: String,
+    pub rows: Vec<String>,
+    pub bars: Vec<TimelineBar>,
+    pub marker_x: f64,
+    pub x_range: Range<f64>,
+}
+
+/// Writes stacked timeline panels (one per entry of `panels`), bars coloured by series.
+pub fn timeline(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    series: &[&str],
+    panels: &[TimelinePanel],
+) -> anyhow::Result<()> {
+    const W: u32 = 1000;
+    const PANEL_H: u32 = 190;
+    const TITLE_H: u32 = 44;
+    let n = panels.len().max(1);
+    render(path, (W, TITLE_H + PANEL_H * n as u32), |root| {
+        let body = titled(root, title, TITLE_H)?;
+        if panels.is_empty() {
+            no_data(&body)?;
+            return Ok(());
+        }
+        for (panel, area) in panels.iter().zip(body.split_evenly((n, 1)).iter()) {
+            let rows = panel.rows.len().max(1) as f64;
+            let mut chart = ChartBuilder::on(area)
+                .caption(&panel.caption, (FONT, 15))
+                .margin(6)
+                .x_label_area_size(30)
+                .y_label_area_size(70)
+                .build_cartesian_2d(panel.x_range.clone(), 0.0..rows)?;
+            let row_names = panel.rows.clone();
+            chart
+                .configure_mesh()
+                .x_desc(x_label)
+                .y_labels(panel.rows.len() * 2 + 1)
+                .y_label_formatter(&|y: &f64| {
+                    let i = y.floor() as usize;
+                    let centred = (y - y.floor() - 0.5).abs() < 0.01;
+                    match row_names.get(i) {
+                        Some(name) if centred => name.clone(),
+                        _ => String::new(),
+                    }
+                })
+                .label_style((FONT, 12))
+                .draw()?;
+            let (lo, hi) = (panel.x_range.start, panel.x_range.end);
+            for (s, name) in series.iter().enumerate() {
+                let colour = PALETTE[s % PALETTE.len()];
+                let bars: Vec<Rectangle<(f64, f64)>> = panel
+                    .bars
+                    .iter()
+                    .filter(|b| b.series == s && b.x1 >= lo && b.x0 <= hi)
+                    .map(|b| {
+                        let y = b.row as f64;
+                        let (y0, y1, style) = if b.thin {
+                            (y + 0.62, y + 0.78, colour.mix(0.35).filled())
+                        } else {
+                            (y + 0.2, y + 0.58, colour.filled())
+                        };
+                        Rectangle::new([(b.x0.max(lo), y0), (b.x1.min(hi), y1)], style)
+                    })
+                    .collect();
+                chart.draw_series(bars)?.label(*name).legend(move |(x, y)| {
+                    Rectangle::new([(x, y - 5), (x + 12, y + 5)], colour.filled())
+                });
+            }
+            chart.draw_series(std::iter::once(PathElement::new(
+                vec![(panel.marker_x, 0.0), (panel.marker_x, rows)],
+                RED.stroke_width(2),
+            )))?;
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .label_font((FONT, 11))
+                .draw()?;
+        }
+        Ok(())
+    })
+}

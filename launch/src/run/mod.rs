@@ -4,7 +4,10 @@
 
 mod fault_desk;
 pub mod fault_report;
+mod forensics;
+mod forensics_plot;
 mod live_view;
+mod probe;
 mod processes;
 mod report;
 mod supervisor;
@@ -116,7 +119,9 @@ pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> 
     let mut supervisor = supervisor::Supervisor::new(&node, scenario, dir, &names, quiet)?;
     let live_view = live_view::LiveView::start(scenario.pipeline.live_view_port, dir);
     let steal_before = StealReading::now();
+    let run_probe = probe::RunProbe::start(scenario);
     let ending = supervisor.run();
+    let probe = run_probe.map(|p| p.stop(scenario.timing().wall_period_ns));
     let steal_ms_per_core = StealReading::now()
         .zip(steal_before)
         .map(|(after, before)| after.per_core_ms_since(&before))
@@ -155,6 +160,7 @@ pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> 
         launcher_warnings: &warnings,
         doctor: &doctor,
         live_view: live_view.as_ref(),
+        probe: probe.as_ref(),
         output,
     })
 }

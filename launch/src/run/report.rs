@@ -33,6 +33,8 @@ pub struct Inputs<'a> {
     pub doctor: &'a Value,
     /// The live view, when the scenario asked for one.
     pub live_view: Option<&'a super::live_view::LiveViewOutcome>,
+    /// The wake-up probe alongside the run (`pipeline.probe`).
+    pub probe: Option<&'a super::probe::ProbeOutcome>,
     pub output: super::Output,
 }
 
@@ -107,6 +109,13 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         .filter(|(name, _)| deadline_keys.contains(name))
         .map(|(_, s)| s.deadline_misses)
         .reduce(|a, b| a + b);
+    let forensics = super::forensics::analyse(
+        inputs.scenario,
+        inputs.dir,
+        filter_misses.unwrap_or(0),
+        inputs.probe,
+    );
+    let timeline_svg = super::forensics::write(inputs.dir, &forensics);
     let recorder_fingerprint = recorder
         .as_ref()
         .and_then(|r| r.get("estimate_fingerprint"))
@@ -141,6 +150,8 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         "scenario": {"duration_s": inputs.scenario.run.duration_s, "sample_rate_hz": inputs.scenario.run.sample_rate_hz, "seed": inputs.scenario.run.seed, "time_scale": inputs.scenario.pipeline.time_scale},
         "filter_deadline_ns": stages.iter().find(|(n, _)| n == "filter_estimate").and_then(|(_, s)| s.deadline_ns),
         "filter_deadline_misses": filter_misses,
+        "misses_by_cause": forensics.to_json(),
+        "probe": inputs.probe.map(super::probe::ProbeOutcome::to_json),
         "stages": stages.iter().map(|(n, s)| (n.clone(), serde_json::to_value(s).unwrap_or(Value::Null))).collect::<serde_json::Map<_, _>>(),
         "recorder": recorder,
         "restarts": inputs.restarts,
@@ -157,7 +168,7 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         "warnings": warnings,
         "process_setup": inputs.setup,
         "doctor": inputs.doctor,
-        "files": {"dir": inputs.dir, "latency_svg": latency_svg, "estimates_svg": estimates_svg},
+        "files": {"dir": inputs.dir, "latency_svg": latency_svg, "estimates_svg": estimates_svg, "forensics_timeline_svg": timeline_svg},
     });
     write_file(
         &inputs.dir.join("summary.json"),
@@ -174,6 +185,15 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
 
     println!("Run {ending}.\n");
     print_latency(&stages);
+    super::forensics::print(&forensics);
+    if let Some(p) = inputs.probe {
+        println!(
+            "The wake-up probe alongside (SCHED_FIFO 1 on the run's cores) woke later than one \
+             period {} times: the bare platform's floor during this run.",
+            p.late_by_more_than_one_period()
+        );
+    }
+    println!();
     if let Some(r) = &recorder {
         print_estimates(r);
     } else {

@@ -18,11 +18,12 @@
 //! the sample's instant to that hop's due instant is one more segment, first, of the
 //! upstream's.
 //!
-//! Each segment has a baseline (its median over on-time samples) and an allowance of
-//! [`MARGIN_DIVISOR`]th of the deadline above it. The miss's **first cause** is the first
-//! segment, in time order, over its allowance; where none is (the lateness was spread over
-//! many small excesses), the segment with the largest excess. That segment's kind gives the
-//! cause:
+//! Each segment has a baseline (its median over on-time samples); its excess is what it took
+//! beyond that. The miss's **first cause** is the first segment, in time order, whose excess
+//! is at least the larger of [`MARGIN_DIVISOR`]th of the deadline and half the overshoot
+//! (end to end minus deadline: a segment that explains less than half of the miss is not
+//! its cause, however early); where none is (the lateness was spread over many small
+//! excesses), the segment with the largest excess. That segment's kind gives the cause:
 //!
 //! * wake: [`Cause::Sibling`] when another process of the pipeline on the same core was busy
 //!   for at least half of the excess ([`Busy`] intervals), else [`Cause::Platform`] (the core
@@ -30,16 +31,18 @@
 //! * queue: [`Cause::Queue`];
 //! * wait, and the unrecorded upstream span: [`Cause::Upstream`];
 //! * work: [`Cause::Sibling`] as for wake (it was preempted by a sibling), else
-//!   [`Cause::Platform`] when the hop spent at least half of the excess runnable but not
-//!   running (its run delay), else [`Cause::Work`] (its own work was long).
+//!   [`Cause::Platform`] when the hop was off its CPU for at least half of the excess (its
+//!   work span minus its time on a CPU since the previous sample: runnable but not run, or
+//!   the CPU taken away by the hypervisor, which a guest with steal accounting does not count
+//!   as the task's), else [`Cause::Work`] (its own work was long).
 //!
 //! A miss with no hop at all is [`Cause::Unrecorded`]. Every miss gets exactly one cause, so
 //! the counts by cause add up to the misses.
 
 use serde::{Deserialize, Serialize};
 
-/// A segment's allowance above its baseline is the deadline divided by this (100 us of a
-/// 1 ms deadline).
+/// A segment's excess over its baseline makes it a cause from the deadline divided by this
+/// (100 us of a 1 ms deadline), or from half the overshoot where that is more.
 pub const MARGIN_DIVISOR: u64 = 10;
 
 /// The first cause of a miss.
@@ -133,6 +136,8 @@ pub struct Hop<P> {
     pub publish_ns: u64,
     /// Time spent runnable but not running since the previous sample.
     pub run_delay_ns: u64,
+    /// Time on a CPU since the previous sample (`None`: not measured).
+    pub on_cpu_ns: Option<u64>,
     /// The process it waited for between receive and work start, if any (the source's
     /// command's publisher).
     pub waits_for: Option<P>,
@@ -196,7 +201,11 @@ pub fn classify<P: Copy + PartialEq>(
             excess_ns: 0,
         };
     };
-    let margin_ns = deadline_ns / MARGIN_DIVISOR;
+    let end_ns = hops.last().map_or(0, |h| h.publish_ns);
+    let overshoot_ns = end_ns
+        .saturating_sub(sample_time_ns)
+        .saturating_sub(deadline_ns);
+    let threshold_ns = (deadline_ns / MARGIN_DIVISOR).max(overshoot_ns / 2);
     // (hop index, segment, excess), in time order.
     let mut segments: Vec<(usize, Segment, u64)> = Vec::with_capacity(1 + 4 * hops.len());
     let upstream_ns = first.due_ns.saturating_sub(sample_time_ns);
@@ -211,7 +220,7 @@ pub fn classify<P: Copy + PartialEq>(
     }
     let chosen = segments
         .iter()
-        .find(|(_, _, excess)| *excess > margin_ns)
+        .find(|(_, _, excess)| *excess >= threshold_ns && *excess > 0)
         .or_else(|| {
             // Largest excess, the first of equals.
             segments.iter().rev().max_by_key(|(_, _, excess)| *excess)
@@ -249,12 +258,20 @@ pub fn classify<P: Copy + PartialEq>(
         },
         Segment::Work => match sibling() {
             Some(p) => attribution(Cause::Sibling, Some(p)),
-            None if hop.run_delay_ns >= excess_ns / 2 && hop.run_delay_ns > 0 => {
+            None if off_cpu_ns(hop) >= excess_ns / 2 && off_cpu_ns(hop) > 0 => {
                 attribution(Cause::Platform, None)
             }
             None => attribution(Cause::Work, None),
         },
     }
+}
+
+/// How long `hop` was off its CPU during its work: its work span minus its time on a CPU
+/// since the previous sample (where measured), and at least its run delay.
+fn off_cpu_ns<P>(hop: &Hop<P>) -> u64 {
+    let span = hop.publish_ns.saturating_sub(hop.work_start_ns);
+    let not_run = hop.on_cpu_ns.map_or(0, |on| span.saturating_sub(on));
+    not_run.max(hop.run_delay_ns.min(span))
 }
 
 /// The sibling (another process on `hop`'s core) busy longest inside `span`, if at least
@@ -311,6 +328,7 @@ mod tests {
             work_start_ns: wake,
             publish_ns: wake + work,
             run_delay_ns: 0,
+            on_cpu_ns: None,
             waits_for: None,
             upstream: None,
             baseline: SegmentsNs {
@@ -448,6 +466,20 @@ mod tests {
         let a = classify(0, DEADLINE, &spread, &[]);
         assert_eq!((a.cause, a.process), (Cause::Work, Some("filter")));
         assert_eq!(a.excess_ns, 95 * US);
+    }
+
+    #[test]
+    fn a_small_early_excess_is_not_the_cause_of_a_large_miss() {
+        // The sim woke 120 us late (100 over its baseline), then the filter woke 3 ms late:
+        // 2.2 ms over the deadline, of which the sim explains too little.
+        let mut hops = chain(120 * US, 30 * US);
+        hops[2].wake_ns += 3_000 * US;
+        hops[2].receive_ns = hops[2].wake_ns;
+        hops[2].work_start_ns = hops[2].wake_ns;
+        hops[2].publish_ns = hops[2].wake_ns + 30 * US;
+        let a = classify(0, DEADLINE, &hops, &[]);
+        assert_eq!((a.cause, a.process), (Cause::Platform, Some("filter")));
+        assert_eq!(a.segment, Some(Segment::Wake));
     }
 
     #[test]

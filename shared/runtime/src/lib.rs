@@ -26,6 +26,7 @@ pub mod messages;
 pub mod pipeline;
 pub mod placement;
 pub mod platform;
+pub mod probe;
 pub mod recorder;
 pub mod rt;
 pub mod sd_notify;

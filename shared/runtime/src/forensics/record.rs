@@ -1,12 +1,12 @@
 //! One process's times for one sample, and the file they are written to at the end of a
-//! run: blocks of `DIMUHOP1`, a little-endian u64 count and that many records of
+//! run: blocks of `DIMUHOP3`, a little-endian u64 count and that many records of
 //! [`HopRecord::FIELDS`] little-endian u64 each; a restarted process appends a block.
 
 use std::fs::{File, OpenOptions};
 use std::io::{self, BufReader, BufWriter, Read, Write};
 use std::path::Path;
 
-const MAGIC: &[u8; 8] = b"DIMUHOP1";
+const MAGIC: &[u8; 8] = b"DIMUHOP3";
 
 /// `core` of a process that is not pinned.
 pub const NO_CORE: u64 = u64::MAX;
@@ -16,6 +16,8 @@ pub const NO_CORE: u64 = u64::MAX;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct HopRecord {
     pub sample_index: u64,
+    /// The sample's instant (what its end to end is measured from).
+    pub sample_time_ns: u64,
     /// When the sample was due here: the source's deadline, else its input's publish.
     pub due_ns: u64,
     /// The wake-up that led to taking the sample (several samples taken in one wake-up share
@@ -28,6 +30,8 @@ pub struct HopRecord {
     pub publish_ns: u64,
     /// Run delay since the previous sample, ns.
     pub run_delay_ns: u64,
+    /// Time on a CPU since the previous sample, ns.
+    pub on_cpu_ns: u64,
     /// Involuntary context switches since the previous sample.
     pub involuntary_switches: u64,
     /// The core it is pinned to, or [`NO_CORE`].
@@ -38,11 +42,12 @@ pub struct HopRecord {
 
 impl HopRecord {
     /// u64 fields per record in the file.
-    pub const FIELDS: usize = 11;
+    pub const FIELDS: usize = 13;
 
     fn to_words(self) -> [u64; Self::FIELDS] {
         [
             self.sample_index,
+            self.sample_time_ns,
             self.due_ns,
             self.wake_ns,
             self.receive_ns,
@@ -50,6 +55,7 @@ impl HopRecord {
             self.work_end_ns,
             self.publish_ns,
             self.run_delay_ns,
+            self.on_cpu_ns,
             self.involuntary_switches,
             self.core,
             self.missed,
@@ -59,16 +65,18 @@ impl HopRecord {
     fn from_words(w: [u64; Self::FIELDS]) -> HopRecord {
         HopRecord {
             sample_index: w[0],
-            due_ns: w[1],
-            wake_ns: w[2],
-            receive_ns: w[3],
-            work_start_ns: w[4],
-            work_end_ns: w[5],
-            publish_ns: w[6],
-            run_delay_ns: w[7],
-            involuntary_switches: w[8],
-            core: w[9],
-            missed: w[10],
+            sample_time_ns: w[1],
+            due_ns: w[2],
+            wake_ns: w[3],
+            receive_ns: w[4],
+            work_start_ns: w[5],
+            work_end_ns: w[6],
+            publish_ns: w[7],
+            run_delay_ns: w[8],
+            on_cpu_ns: w[9],
+            involuntary_switches: w[10],
+            core: w[11],
+            missed: w[12],
         }
     }
 
@@ -112,7 +120,7 @@ pub fn read_records(path: &Path) -> io::Result<Vec<HopRecord>> {
             Err(e) => return Err(e),
         }
         if &magic != MAGIC {
-            return Err(bad(offset, "not a hop-record block (no DIMUHOP1)"));
+            return Err(bad(offset, "not a hop-record block (no DIMUHOP3)"));
         }
         let count = read_word(&mut r).map_err(|_| bad(offset + 8, "block cut short"))?;
         offset += 16;

@@ -42,7 +42,8 @@ impl HopRing {
         !self.records.is_empty()
     }
 
-    /// Stores `record` with the thread's run delay and involuntary switches since the
+    /// Stores `record` with the thread's time on a CPU, run delay and involuntary switches
+    /// since the
     /// previous one (read now: call it after publishing).
     #[inline]
     pub fn push(&mut self, mut record: HopRecord) {
@@ -51,6 +52,7 @@ impl HopRing {
         }
         let now = self.counters.read();
         record.run_delay_ns = now.run_delay_ns.saturating_sub(self.last.run_delay_ns);
+        record.on_cpu_ns = now.on_cpu_ns.saturating_sub(self.last.on_cpu_ns);
         record.involuntary_switches = now
             .involuntary_switches
             .saturating_sub(self.last.involuntary_switches);

@@ -298,6 +298,7 @@ impl ProcessContext {
         let missed = latency.record(times);
         self.record_hop(HopRecord {
             sample_index: progress.last_sample_index,
+            sample_time_ns: times.sample_time_ns,
             due_ns: times.input_publish_ns.unwrap_or(times.sample_time_ns),
             // Taken before the wake-up that led here: a sample drained in the same wake-up.
             wake_ns: self.woke_ns.min(times.receive_ns),

@@ -278,6 +278,7 @@ fn serve_paced_source<S: PacedSource>(
         });
         ctx.record_hop(HopRecord {
             sample_index: index,
+            sample_time_ns: deadline_ns,
             due_ns: deadline_ns,
             wake_ns: woke_ns,
             receive_ns: woke_ns,
