@@ -42,6 +42,10 @@ pub struct Scenario {
     pub faults: Vec<toml::Table>,
 }
 
+/// The most hop records a flight process may preallocate (`pipeline.forensics_samples`):
+/// 70 minutes at 1 kHz, 436 MB per process.
+pub const MAX_FORENSICS_SAMPLES: usize = 4_194_304;
+
 /// How the real-time pipeline runs: speed, cores, priorities, waking.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -482,6 +486,12 @@ impl Scenario {
         }
         positive("pipeline.time_scale", s.pipeline.time_scale)?;
         at_most("pipeline.time_scale", s.pipeline.time_scale, 1000.0)?;
+        // Each flight process preallocates this many hop records (104 bytes each).
+        at_most(
+            "pipeline.forensics_samples",
+            s.pipeline.forensics_samples as f64,
+            MAX_FORENSICS_SAMPLES as f64,
+        )?;
         for (name, p) in &s.pipeline.placements {
             p.validate(name)?;
         }
@@ -603,6 +613,24 @@ mod tests {
             "{err}"
         );
         assert!(err.to_string().contains("negative"));
+    }
+
+    #[test]
+    fn a_forensics_ring_beyond_its_limit_is_refused_by_name() {
+        let s = Scenario::load(None, &["pipeline.forensics_samples=0".into()]).unwrap();
+        assert_eq!(s.pipeline.forensics_samples, 0);
+        let too_many = format!("pipeline.forensics_samples={}", MAX_FORENSICS_SAMPLES + 1);
+        let err = Scenario::load(None, &[too_many]).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                ScenarioError::Invalid {
+                    field: "pipeline.forensics_samples",
+                    ..
+                }
+            ),
+            "{err}"
+        );
     }
 
     #[test]
