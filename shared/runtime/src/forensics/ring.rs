@@ -90,7 +90,7 @@ impl HopRing {
         all
     }
 
-    /// Misses not kept because [`MAX_MISSED`] were.
+    /// Misses not kept because the first 4096 were.
     pub fn missed_dropped(&self) -> u64 {
         self.missed_dropped
     }
