@@ -43,6 +43,10 @@ pub struct Scenario {
     pub faults: Vec<toml::Table>,
 }
 
+/// The most hop records a flight process may preallocate (`pipeline.forensics_samples`):
+/// 70 minutes at 1 kHz, 436 MB per process.
+pub const MAX_FORENSICS_SAMPLES: usize = 4_194_304;
+
 /// How the real-time pipeline runs: speed, cores, priorities, waking.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -69,6 +73,13 @@ pub struct PipelineConfig {
     /// (`dimu-live-view`, an extra subscriber at normal priority in a process of its own, on
     /// 127.0.0.1); 0: no live view.
     pub live_view_port: u16,
+    /// Samples of per-sample forensics each flight process keeps (the last ones, in a
+    /// preallocated ring; every missed deadline is kept apart as well); 0: off.
+    pub forensics_samples: usize,
+    /// The launcher runs the wake-up probe (`dimu jitter`'s) on the scenario's cores
+    /// alongside the run, at `SCHED_FIFO` 1 (below every flight process), so that each
+    /// miss can be set against what the bare platform did at that instant.
+    pub probe: bool,
     /// Placements by process name (`filter = { core = 1, fifo_priority = 70 }`), as
     /// written. The processes are the runtime's (its pipeline graph, which also holds each
     /// one's default placement), so it checks the names and fills in the rest.
@@ -163,6 +174,8 @@ impl Default for PipelineConfig {
             hold_cpu_dma_latency: false,
             replay_from: None,
             live_view_port: 0,
+            forensics_samples: 65_536,
+            probe: false,
             placements: BTreeMap::new(),
         }
     }
@@ -487,6 +500,12 @@ impl Scenario {
         }
         positive("pipeline.time_scale", s.pipeline.time_scale)?;
         at_most("pipeline.time_scale", s.pipeline.time_scale, 1000.0)?;
+        // Each flight process preallocates this many hop records (104 bytes each).
+        at_most(
+            "pipeline.forensics_samples",
+            s.pipeline.forensics_samples as f64,
+            MAX_FORENSICS_SAMPLES as f64,
+        )?;
         for (name, p) in &s.pipeline.placements {
             p.validate(name)?;
         }
@@ -609,6 +628,24 @@ mod tests {
             "{err}"
         );
         assert!(err.to_string().contains("negative"));
+    }
+
+    #[test]
+    fn a_forensics_ring_beyond_its_limit_is_refused_by_name() {
+        let s = Scenario::load(None, &["pipeline.forensics_samples=0".into()]).unwrap();
+        assert_eq!(s.pipeline.forensics_samples, 0);
+        let too_many = format!("pipeline.forensics_samples={}", MAX_FORENSICS_SAMPLES + 1);
+        let err = Scenario::load(None, &[too_many]).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                ScenarioError::Invalid {
+                    field: "pipeline.forensics_samples",
+                    ..
+                }
+            ),
+            "{err}"
+        );
     }
 
     #[test]

@@ -17,6 +17,7 @@
 //!   runner, its side of faults ([`pipeline::fault_hub`]).
 pub mod assess;
 pub mod faults;
+pub mod forensics;
 pub mod graph;
 pub mod idle;
 pub mod ipc;
@@ -25,6 +26,7 @@ pub mod messages;
 pub mod pipeline;
 pub mod placement;
 pub mod platform;
+pub mod probe;
 pub mod recorder;
 pub mod rt;
 pub mod sd_notify;
