@@ -13,6 +13,7 @@
 //! * Attitude integration: [`attitude`].
 //! * Offline runs and their analysis: [`offline`], [`analysis`], the estimates' [`fingerprint`];
 //!   the run's clock: [`timing`].
+//! * The ground link's settings (`[telemetry]`): [`telemetry`].
 pub mod analysis;
 pub mod attitude;
 pub mod devices;
@@ -29,5 +30,6 @@ pub mod scenario;
 pub mod sensors;
 pub mod simulator;
 pub mod state;
+pub mod telemetry;
 pub mod timing;
 pub mod units;

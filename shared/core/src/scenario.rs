@@ -6,6 +6,7 @@
 
 pub use crate::devices::config::{AcquisitionConfig, DevicesConfig};
 pub use crate::devices::hardware::HardwareConfig;
+pub use crate::telemetry::{TelemetryConfig, TelemetryTopic};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fmt;
@@ -35,6 +36,9 @@ pub struct Scenario {
     pub hardware: HardwareConfig,
     #[serde(default)]
     pub pipeline: PipelineConfig,
+    /// The ground link (`dimu-telemetry` over Zenoh); omitted, off.
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub telemetry: TelemetryConfig,
     /// Faults to inject during a pipeline run: the `[[fault]]` tables as written. They name
     /// the pipeline's topics and processes, which the core does not know: the runtime's
     /// fault schedule (`dimu_runtime::faults::schedule`) reads and checks them.
@@ -476,6 +480,7 @@ impl Scenario {
         for (name, p) in &s.pipeline.placements {
             p.validate(name)?;
         }
+        s.telemetry.validate()?;
         Ok(())
     }
 }
