@@ -1,10 +1,7 @@
-//! The command line, the run it attaches to, and the core it runs on: plain functions of
-//! their inputs.
+//! The command line: a plain function of its inputs. (The run it attaches to and the core it
+//! runs on: [`dimu_runtime::sidecar`], shared with the telemetry.)
 
-use dimu_core::scenario::Scenario;
-use dimu_runtime::graph::ProcessId;
-use dimu_runtime::placement::placement;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Foxglove's own default port.
 pub const DEFAULT_PORT: u16 = 8765;
@@ -69,78 +66,9 @@ impl LiveViewArgs {
     }
 }
 
-/// What `<run dir>/ipc.json` says of the run.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct RunIpc {
-    /// The run's private service-name prefix.
-    pub prefix: String,
-    /// The launcher of the run: when it is gone, so is the run.
-    pub launcher_pid: Option<u32>,
-}
-
-/// The file the launcher writes into the run folder.
-pub const IPC_FILE: &str = "ipc.json";
-
-/// Parses the text of `ipc.json` (`path` names it in errors).
-pub fn parse_ipc(path: &Path, text: &str) -> Result<RunIpc, String> {
-    let v: serde_json::Value = serde_json::from_str(text)
-        .map_err(|e| format!("{}: not JSON ({e}): is this a run folder?", path.display()))?;
-    let prefix = v["prefix"]
-        .as_str()
-        .ok_or_else(|| format!("{}: no \"prefix\" string", path.display()))?
-        .to_string();
-    let launcher_pid = v["launcher_pid"]
-        .as_u64()
-        .and_then(|p| u32::try_from(p).ok());
-    Ok(RunIpc {
-        prefix,
-        launcher_pid,
-    })
-}
-
-/// The core the live view is pinned to, and why.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct CoreChoice {
-    pub core: usize,
-    pub why: &'static str,
-}
-
-/// A core of `available` on which the scenario places no process (the live view then
-/// disturbs none); else the recorder's core, where the other normal-priority reader already
-/// takes what the real-time processes leave (the default placement's core 0, with the
-/// hardware side, away from the filter whose deadline is counted on core 1); else the first
-/// available core. `None` with no core available (nothing to pin to).
-pub fn choose_core(scenario: &Scenario, available: &[usize]) -> Option<CoreChoice> {
-    let placed: Vec<usize> = ProcessId::ALL
-        .into_iter()
-        .filter_map(|p| placement(scenario, p).core)
-        .collect();
-    if let Some(&core) = available.iter().find(|c| !placed.contains(c)) {
-        return Some(CoreChoice {
-            core,
-            why: "no process of the scenario runs there",
-        });
-    }
-    if let Some(core) = placement(scenario, ProcessId::Recorder)
-        .core
-        .filter(|c| available.contains(c))
-    {
-        return Some(CoreChoice {
-            core,
-            why: "the recorder's core: no core is free of the pipeline, and there the real-time processes above it keep their priority",
-        });
-    }
-    available.first().map(|&core| CoreChoice {
-        core,
-        why: "the first core available: no core is free and the recorder is not pinned",
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use dimu_core::scenario::ProcessConfig;
-    use dimu_runtime::placement::place;
 
     fn strings(args: &[&str]) -> Vec<String> {
         args.iter().map(|s| s.to_string()).collect()
@@ -168,46 +96,5 @@ mod tests {
                 .unwrap_err()
                 .contains("`--fast`")
         );
-    }
-
-    #[test]
-    fn the_run_is_read_from_ipc_json() {
-        let path = Path::new("/r/ipc.json");
-        let ipc = parse_ipc(path, r#"{"prefix":"dimu/1-2-0","launcher_pid":42}"#).unwrap();
-        assert_eq!(
-            ipc,
-            RunIpc {
-                prefix: "dimu/1-2-0".into(),
-                launcher_pid: Some(42)
-            }
-        );
-        let e = parse_ipc(path, "{}").unwrap_err();
-        assert!(e.contains("/r/ipc.json") && e.contains("prefix"), "{e}");
-        assert!(
-            parse_ipc(path, "not json")
-                .unwrap_err()
-                .contains("run folder")
-        );
-    }
-
-    #[test]
-    fn a_free_core_first_then_the_recorders() {
-        let s = Scenario::default();
-        // The default placement uses cores 0 and 1.
-        assert_eq!(choose_core(&s, &[0, 1, 2, 3]).unwrap().core, 2);
-        let c = choose_core(&s, &[0, 1]).unwrap();
-        assert_eq!(c.core, 0);
-        assert!(c.why.contains("recorder"));
-        let mut s = Scenario::default();
-        place(
-            &mut s,
-            ProcessId::Recorder,
-            ProcessConfig {
-                core: None,
-                ..ProcessConfig::on(0, 0)
-            },
-        );
-        assert_eq!(choose_core(&s, &[1, 0]).unwrap().core, 1, "first available");
-        assert_eq!(choose_core(&s, &[]), None);
     }
 }

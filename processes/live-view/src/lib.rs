@@ -5,13 +5,13 @@
 //! It attaches to the run as one more subscriber of every topic (the prefix from
 //! `<run dir>/ipc.json`, the recorder's long queues, [`lagging_qos`]), off the real-time
 //! path: at the normal priority, pinned to a core the scenario leaves free or else to the
-//! recorder's ([`args::choose_core`]). It never waits on the topics' wake-up events: it reads
-//! its queues [`VIEW_RATE_HZ`] times a second, so a publisher never wakes it (its notify stays
+//! recorder's ([`dimu_runtime::sidecar::choose_core`]). It never waits on the topics' wake-up
+//! events: it reads its queues [`VIEW_RATE_HZ`] times a second, so a publisher never wakes it (its notify stays
 //! a flag in shared memory) and a slow or stopped live view only loses the oldest messages of
 //! its own queues. It is its own binary, the only one linking a web server; the launcher
 //! starts it when the scenario sets `pipeline.live_view_port`.
 //!
-//! * [`args`]: the command line, `ipc.json`, the core;
+//! * [`args`]: the command line;
 //! * [`feed`]: records into view messages (the recorder's join and view stream);
 //! * [`server`]: the Foxglove WebSocket server, a bounded queue per client that drops the
 //!   oldest.
@@ -20,16 +20,16 @@ pub mod args;
 pub mod feed;
 pub mod server;
 
-use args::{CoreChoice, IPC_FILE, LiveViewArgs, RunIpc, choose_core, parse_ipc};
-use dimu_core::scenario::Scenario;
+use args::LiveViewArgs;
 use dimu_runtime::ipc::{IpcNode, ServiceNames};
 use dimu_runtime::pipeline::lagging_qos;
 use dimu_runtime::recorder::mcap::view::{VIEW_RATE_HZ, level};
 use dimu_runtime::recorder::subscribe_all;
-use dimu_runtime::rt::{RtRequest, apply, current_affinity, leave_real_time};
+use dimu_runtime::sidecar::{
+    IPC_FILE, alive, leave_the_real_time_path, read_run, write_atomically,
+};
 use feed::{LiveFeed, view_every};
 use server::LiveServer;
-use std::path::Path;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -55,49 +55,10 @@ pub fn main() -> ExitCode {
     }
 }
 
-fn read_run(dir: &Path) -> Result<(RunIpc, Scenario), String> {
-    let path = dir.join(IPC_FILE);
-    let text = std::fs::read_to_string(&path).map_err(|e| {
-        format!(
-            "reading {}: {e} (the run folder of a running `dimu run`)",
-            path.display()
-        )
-    })?;
-    let ipc = parse_ipc(&path, &text)?;
-    let scenario_path = dir.join("scenario.toml");
-    let scenario = Scenario::load(Some(&scenario_path), &[])
-        .map_err(|e| format!("reading {}: {e}", scenario_path.display()))?;
-    Ok((ipc, scenario))
-}
-
-/// Off the real-time path: the normal scheduler (a launcher at a real-time priority would
-/// hand its own down), pinned as [`choose_core`] says, before any thread is started (the
-/// server's threads inherit it).
-fn leave_the_real_time_path(scenario: &Scenario) -> Option<CoreChoice> {
-    if let Err(e) = leave_real_time() {
-        dimu_runtime::log_line!("live_view: warning: could not take the normal scheduler: {e}");
-    }
-    let available = current_affinity().unwrap_or_default();
-    let choice = choose_core(scenario, &available)?;
-    let outcome = apply(&RtRequest {
-        core: Some(choice.core),
-        ..RtRequest::default()
-    });
-    for warning in &outcome.warnings {
-        dimu_runtime::log_line!("live_view: warning: {warning}");
-    }
-    Some(choice)
-}
-
-/// Whether the process `pid` is still there (a run whose launcher is gone has ended).
-fn alive(pid: u32) -> bool {
-    Path::new(&format!("/proc/{pid}")).exists()
-}
-
 /// Serves the run in `args.run_dir` until SIGINT or SIGTERM, or until its launcher is gone.
 pub fn run(args: &LiveViewArgs) -> Result<(), String> {
     let (ipc, scenario) = read_run(&args.run_dir)?;
-    match leave_the_real_time_path(&scenario) {
+    match leave_the_real_time_path("live_view", &scenario) {
         Some(c) => {
             dimu_runtime::log_line!("live_view: normal priority on core {} ({})", c.core, c.why)
         }
@@ -162,11 +123,4 @@ pub fn run(args: &LiveViewArgs) -> Result<(), String> {
     );
     server.stop();
     Ok(())
-}
-
-fn write_atomically(path: &Path, text: &str) -> Result<(), String> {
-    let tmp = path.with_extension("json.tmp");
-    std::fs::write(&tmp, text)
-        .and_then(|()| std::fs::rename(&tmp, path))
-        .map_err(|e| format!("writing {}: {e}", path.display()))
 }

@@ -15,6 +15,8 @@
 //!   launcher's fault log and the recorder's log (above both).
 //! * [`pipeline`]: what every process shares: its run context and event loop, the stage
 //!   runner, its side of faults ([`pipeline::fault_hub`]).
+//! * [`sidecar`]: what a process beside the pipeline (live view, telemetry) needs to attach
+//!   to a running `dimu run`.
 pub mod assess;
 pub mod faults;
 pub mod graph;
@@ -28,3 +30,4 @@ pub mod platform;
 pub mod recorder;
 pub mod rt;
 pub mod sd_notify;
+pub mod sidecar;

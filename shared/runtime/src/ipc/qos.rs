@@ -36,9 +36,9 @@ pub struct TopicQos {
 }
 
 impl Default for TopicQos {
-    /// Sized for the pipeline: about 8 processes, one publisher per topic and up to 5
-    /// subscribers (the sensor sample's: filter, attitude, motor, recorder and the live
-    /// view), with headroom for a restarted process whose dead predecessor is not cleaned up
+    /// Sized for the pipeline: about 8 processes, one publisher per topic and up to 6
+    /// subscribers (the sensor sample's: filter, attitude, motor, recorder, the live view
+    /// and the telemetry), with headroom for a restarted process whose dead predecessor is not cleaned up
     /// yet and for diagnostic tools (`pipeline::extra_subscribers` and its test keep count).
     fn default() -> Self {
         Self {

@@ -51,12 +51,14 @@ pub fn lagging_qos() -> TopicQos {
 pub const RECORDER_BUFFER: usize = 1024;
 
 /// Subscribers of a data topic that are no process of the graph: the launcher (it keeps the
-/// last estimate, for a restarted filter to resume from) and the live view
-/// (`dimu-live-view`, every topic, with [`lagging_qos`]).
+/// last estimate, for a restarted filter to resume from), the live view
+/// (`dimu-live-view`) and the telemetry (`dimu-telemetry`), both of every topic, with
+/// [`lagging_qos`].
 pub fn extra_subscribers(topic: TopicId) -> usize {
     let launcher = usize::from(topic == TopicId::Estimate);
     let live_view = 1;
-    launcher + live_view
+    let telemetry = 1;
+    launcher + live_view + telemetry
 }
 
 /// What a process's counters report in its heartbeats.
@@ -452,11 +454,12 @@ mod tests {
     use super::*;
     use crate::graph::PROCESSES;
 
-    /// Every topic's subscribers (its readers in the graph, the launcher, the live view),
+    /// Every topic's subscribers (its readers in the graph, the launcher, the live view, the
+    /// telemetry),
     /// plus one restarted reader whose dead predecessor is not cleaned up yet, fit within the
     /// QoS every participant shares.
     #[test]
-    fn every_topic_has_room_for_its_subscribers_and_the_live_view() {
+    fn every_topic_has_room_for_its_subscribers_the_live_view_and_the_telemetry() {
         let max = pipeline_qos().max_subscribers;
         for topic in TopicId::ALL {
             let readers = PROCESSES
