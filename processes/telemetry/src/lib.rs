@@ -1,0 +1,167 @@
+//! The ground link over Zenoh. Two binaries, the only ones linking Zenoh (the flight
+//! binaries and `dimu` do not):
+//!
+//! * `dimu-telemetry --run-dir DIR`: started by `dimu run` when the scenario's
+//!   `[telemetry] enabled = true`, beside the pipeline as the live view is: one more
+//!   subscriber of every topic (the recorder's long queues), read [`POLLS_PER_S`] times a
+//!   second without ever waiting on the topics' events, at the normal priority on a core the
+//!   scenario leaves free or else the recorder's
+//!   ([`dimu_runtime::sidecar::leave_the_real_time_path`]; Zenoh's threads are started after
+//!   the pinning and inherit it). It publishes [`feed`]'s messages under
+//!   `<key_prefix>/<topic>` with congestion control *drop*: a slow or absent ground loses
+//!   messages, the pipeline never waits (its publishers overwrite the oldest in this
+//!   process's queues, which it counts).
+//! * `dimu-ground` (`dimu ground` runs it): subscribes to `<prefix>/**` and shows the latest
+//!   of each topic as a table redrawn in the terminal, and every message as CSV rows
+//!   ([`ground`]).
+//!
+//! * [`args`]: the telemetry's command line; [`feed`]: records into messages; [`link`]: the
+//!   Zenoh session of either end.
+
+pub mod args;
+pub mod feed;
+pub mod ground;
+pub mod link;
+
+use args::TelemetryArgs;
+use dimu_core::scenario::TelemetryTopic;
+use dimu_runtime::ipc::{IpcNode, ServiceNames};
+use dimu_runtime::pipeline::lagging_qos;
+use dimu_runtime::recorder::subscribe_all;
+use dimu_runtime::sidecar::{
+    IPC_FILE, alive, leave_the_real_time_path, read_run, write_atomically,
+};
+use feed::TelemetryFeed;
+use std::process::ExitCode;
+use std::time::Duration;
+use zenoh::Wait;
+use zenoh::qos::CongestionControl;
+
+/// How often the telemetry reads its queues: at 5x a queue of 1024 holds 200 ms of a 1 kHz
+/// topic, 10 reads of it.
+pub const POLLS_PER_S: f64 = 50.0;
+
+/// Written into the run folder once the session is open: the key expressions and endpoints.
+pub const TELEMETRY_FILE: &str = "telemetry.json";
+
+/// `main` of `dimu-telemetry`.
+pub fn main() -> ExitCode {
+    let args = match TelemetryArgs::parse(std::env::args().skip(1)) {
+        Ok(args) => args,
+        Err(e) => {
+            dimu_runtime::log_line!("telemetry: error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    match run(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            dimu_runtime::log_line!("telemetry: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Publishes the run in `args.run_dir` until SIGINT or SIGTERM, or until its launcher is
+/// gone.
+pub fn run(args: &TelemetryArgs) -> Result<(), String> {
+    let (ipc, scenario) = read_run(&args.run_dir)?;
+    let config = &scenario.telemetry;
+    match leave_the_real_time_path("telemetry", &scenario) {
+        Some(c) => {
+            dimu_runtime::log_line!("telemetry: normal priority on core {} ({})", c.core, c.why)
+        }
+        None => dimu_runtime::log_line!("telemetry: normal priority, not pinned"),
+    }
+    // Subscribed first: what the pipeline publishes while the session opens is queued.
+    let names = ServiceNames::new(&ipc.prefix).map_err(|e| format!("{IPC_FILE}: {e}"))?;
+    let node = IpcNode::new("telemetry", names).map_err(|e| e.to_string())?;
+    let sources = subscribe_all(&node, &lagging_qos())
+        .map_err(|e| format!("subscribing to the run's topics: {e}"))?;
+    let session = link::open(&config.connect, &config.listen)?;
+    let mut publishers = Vec::new();
+    for &topic in &config.topics {
+        let key = config.key(topic);
+        let publisher = session
+            .declare_publisher(key.clone())
+            .congestion_control(CongestionControl::Drop)
+            .wait()
+            .map_err(|e| format!("declaring the publisher of {key}: {e}"))?;
+        publishers.push((topic, publisher));
+    }
+    let keys: Vec<String> = config.topics.iter().map(|&t| config.key(t)).collect();
+    let info = serde_json::json!({
+        "keys": keys, "rate_hz": config.rate_hz, "connect": config.connect,
+        "listen": config.listen, "zid": session.zid().to_string(), "pid": std::process::id(),
+    });
+    write_atomically(&args.run_dir.join(TELEMETRY_FILE), &info.to_string())?;
+    dimu_runtime::log_line!(
+        "telemetry: publishing {} at {} Hz (connect {:?}, listen {:?})",
+        keys.join(", "),
+        config.rate_hz,
+        config.connect,
+        config.listen
+    );
+
+    let mut feed = TelemetryFeed::new(
+        config,
+        scenario.run.sample_rate_hz,
+        scenario.pipeline.time_scale,
+    );
+    let mut counts = Counts::default();
+    let put = |topic: TelemetryTopic, value: &serde_json::Value, counts: &mut Counts| {
+        let Some((_, publisher)) = publishers.iter().find(|(t, _)| *t == topic) else {
+            return;
+        };
+        match publisher.put(value.to_string()).wait() {
+            Ok(()) => counts.sent += 1,
+            Err(_) => counts.failed += 1,
+        }
+    };
+    let period = Duration::from_secs_f64(1.0 / POLLS_PER_S);
+    let mut last_index = 0;
+    let stop = loop {
+        if node.termination_requested() {
+            break "SIGINT or SIGTERM";
+        }
+        if ipc.launcher_pid.is_some_and(|pid| !alive(pid)) {
+            break "the run's launcher is gone";
+        }
+        for source in &sources {
+            counts.read += source
+                .take_all(&mut |record| {
+                    last_index = last_index.max(record.sample_index());
+                    feed.take(&record);
+                })
+                .map_err(|e| format!("reading {}: {e}", source.topic().name()))?;
+        }
+        feed.set_lost_in_queues(sources.iter().map(|s| s.lost_samples()).sum());
+        for m in feed.drain() {
+            put(m.topic, &m.value, &mut counts);
+        }
+        std::thread::sleep(period);
+    };
+    feed.finish(last_index, &format!("telemetry stopped: {stop}"));
+    for m in feed.drain() {
+        put(m.topic, &m.value, &mut counts);
+    }
+    let lost: u64 = sources.iter().map(|s| s.lost_samples()).sum();
+    dimu_runtime::log_line!(
+        "telemetry: stopped ({stop}): {} messages read, {lost} lost in its queues, {} published, {} refused by Zenoh",
+        counts.read,
+        counts.sent,
+        counts.failed
+    );
+    drop(publishers);
+    session
+        .close()
+        .wait()
+        .map_err(|e| format!("closing the Zenoh session: {e}"))
+}
+
+#[derive(Debug, Default)]
+struct Counts {
+    read: u64,
+    sent: u64,
+    failed: u64,
+}
