@@ -7,6 +7,7 @@ mod deploy;
 mod doctor;
 mod estimates_plot;
 mod export;
+mod ground;
 mod inject;
 mod jitter;
 mod montecarlo;
@@ -64,6 +65,14 @@ enum Command {
     /// heartbeat patience and default placement, and every topic with its message and
     /// publisher (Markdown, as in the README).
     Graph,
+    /// The ground station: subscribes to a running pipeline's telemetry over Zenoh and shows
+    /// it live (a table redrawn in the terminal; `--csv FILE` for every message). Runs
+    /// `dimu-ground` from the folder of `dimu`; `dimu ground --help` lists its options.
+    #[command(disable_help_flag = true)]
+    Ground {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
     /// Runs one pipeline process (the launcher starts them this way).
     #[command(hide = true)]
     Process {
@@ -87,6 +96,7 @@ fn main() -> ExitCode {
         Command::Export(args) => export::run(args).map(|()| true),
         Command::Doctor(args) => doctor::run(args),
         Command::Deploy(args) => deploy::run(args).map(|()| true),
+        Command::Ground { args } => ground::run(args),
         Command::Graph => {
             print!("{}", dimu_runtime::graph::markdown_table());
             Ok(true)

@@ -48,6 +48,29 @@ pub fn dimu_exe() -> PathBuf {
         .clone()
 }
 
+/// `dimu-ground` of this build profile, with `dimu-telemetry` beside `dimu` (the launcher
+/// starts it when a scenario enables `[telemetry]`), brought up to date once per test binary
+/// (only the tests of the ground link build Zenoh this way).
+pub fn ground_exe() -> PathBuf {
+    static BUILT: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    BUILT
+        .get_or_init(|| {
+            let dimu = dimu_exe();
+            let profile_dir = dimu.parent().expect("target/<profile>");
+            let mut build = Command::new(env!("CARGO"));
+            build.args(["build", "-p", "dimu-telemetry", "--bins"]);
+            if profile_dir.file_name().is_some_and(|n| n == "release") {
+                build.arg("--release");
+            }
+            let status = build
+                .status()
+                .expect("running cargo build for dimu-telemetry");
+            assert!(status.success(), "cargo build of dimu-telemetry failed");
+            profile_dir.join("dimu-ground")
+        })
+        .clone()
+}
+
 /// A TCP port of the loopback that is free now (the kernel's pick for port 0; another
 /// program could take it before it is used, which the kernel's round-robin makes unlikely).
 pub fn free_port() -> u16 {

@@ -7,7 +7,9 @@ pub mod fault_report;
 mod live_view;
 mod processes;
 mod report;
+mod sidecar;
 mod supervisor;
+mod telemetry;
 
 use crate::common::{self, ScenarioArgs};
 use anyhow::{Context, Result};
@@ -24,6 +26,7 @@ use dimu_runtime::rt::placeable_cores;
 use std::path::{Path, PathBuf};
 
 pub use processes::run_process_by_name;
+pub use sidecar::beside_dimu;
 
 /// How a run ended.
 #[derive(Debug, Clone, PartialEq)]
@@ -113,6 +116,9 @@ pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> 
     // This machine's preflight as the doctor sees it, without its measurements.
     let doctor = crate::doctor::record_for_run(scenario);
     let quiet = output != Output::Text;
+    // Before the pipeline's processes: its subscriptions exist by the time they publish (it
+    // is not waited for; what is published before it subscribes is not queued for it).
+    let telemetry = telemetry::Telemetry::start(&scenario.telemetry, dir);
     let mut supervisor = supervisor::Supervisor::new(&node, scenario, dir, &names, quiet)?;
     let live_view = live_view::LiveView::start(scenario.pipeline.live_view_port, dir);
     let steal_before = StealReading::now();
@@ -132,6 +138,12 @@ pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> 
         && output != Output::Text
     {
         dimu_runtime::log_line!("launcher: warning: live view: {w}");
+    }
+    let telemetry = telemetry.map(|t| t.stop(&scenario.telemetry));
+    if let Some(w) = telemetry.as_ref().and_then(|t| t.warning.as_ref())
+        && output != Output::Text
+    {
+        dimu_runtime::log_line!("launcher: warning: telemetry: {w}");
     }
     drop(supervisor);
     drop(node);
@@ -155,6 +167,7 @@ pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> 
         launcher_warnings: &warnings,
         doctor: &doctor,
         live_view: live_view.as_ref(),
+        telemetry: telemetry.as_ref(),
         output,
     })
 }

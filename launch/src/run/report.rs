@@ -33,6 +33,7 @@ pub struct Inputs<'a> {
     pub doctor: &'a Value,
     /// The live view, when the scenario asked for one.
     pub live_view: Option<&'a super::live_view::LiveViewOutcome>,
+    pub telemetry: Option<&'a super::telemetry::TelemetryOutcome>,
     pub output: super::Output,
 }
 
@@ -153,6 +154,7 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         "process_exits": inputs.exits.iter().map(|p| (p.name.to_string(), Value::from(p.exit.clone()))).collect::<serde_json::Map<_, _>>(),
         "leftover_shared_memory": inputs.leftovers,
         "live_view": inputs.live_view,
+        "telemetry": inputs.telemetry,
         "steal_ms_per_core": inputs.steal_ms_per_core.iter().map(|(c, ms)| (c.to_string(), Value::from(*ms))).collect::<serde_json::Map<_, _>>(),
         "warnings": warnings,
         "process_setup": inputs.setup,
@@ -216,6 +218,17 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
             warning: Some(w), ..
         }) => println!("WARNING: live view: {w}."),
         Some(v) => println!("The live view served {} (Foxglove WebSocket).", v.url),
+        None => {}
+    }
+    match inputs.telemetry {
+        Some(super::telemetry::TelemetryOutcome {
+            warning: Some(w), ..
+        }) => println!("WARNING: telemetry: {w}."),
+        Some(t) => println!(
+            "The telemetry published {} at {} Hz (Zenoh; `dimu ground` shows it).",
+            t.keys.join(", "),
+            t.rate_hz
+        ),
         None => {}
     }
     if let Some(losses) = recorder.as_ref().map(recorder_losses).filter(|n| *n > 0) {

@@ -24,6 +24,10 @@ pub const REDRAWS_PER_S: f64 = 4.0;
 
 /// `main` of `dimu-ground`.
 pub fn main() -> ExitCode {
+    if std::env::args().any(|a| a == "--help" || a == "-h") {
+        println!("{}", GroundArgs::USAGE);
+        return ExitCode::SUCCESS;
+    }
     let args = match GroundArgs::parse(std::env::args().skip(1)) {
         Ok(args) => args,
         Err(e) => {

@@ -1,0 +1,253 @@
+//! The ground link over Zenoh, on the loopback with two sessions: a sped-up lockstep run with
+//! `[telemetry]` on, and `dimu-ground` listening on a private port (no scouting: tests do not
+//! find each other); the estimates arrive every `rate_hz` of wall-clock time, each equal to
+//! the run's own (its `estimates.csv`), and the run is what it is without telemetry. And with
+//! no ground at all, the run is unchanged too.
+
+use dimu_integration_tests::*;
+use dimu_runtime::recorder::csv::decimation;
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::sync::{Mutex, MutexGuard};
+use std::time::Duration;
+
+/// Two pipelines at once on two cores would each see the other's load: one at a time.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn exclusive() -> MutexGuard<'static, ()> {
+    ONE_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+const LIMIT: Duration = Duration::from_secs(120);
+const TIME_SCALE: f64 = 5.0;
+const RATE_HZ: f64 = 25.0;
+
+/// The private key prefix and the settings of a run with telemetry connecting to `port`.
+fn telemetry_settings(name: &str, port: u16) -> (String, Vec<String>) {
+    let prefix = format!("dimu/it-{name}-{}", std::process::id());
+    let settings = vec![
+        format!("pipeline.time_scale={TIME_SCALE}"),
+        "pipeline.lockstep=true".into(),
+        "run.duration_s=6".into(),
+        "telemetry.enabled=true".into(),
+        format!("telemetry.rate_hz={RATE_HZ}"),
+        format!("telemetry.key_prefix={prefix}"),
+        format!("telemetry.connect=[\"tcp/127.0.0.1:{port}\"]"),
+        "telemetry.listen=[]".into(),
+    ];
+    (prefix, settings)
+}
+
+/// `message number -> (key, field -> value)` from the ground's CSV.
+fn read_ground_csv(path: &Path) -> BTreeMap<u64, (String, BTreeMap<String, String>)> {
+    let text = std::fs::read_to_string(path).expect("the ground's CSV");
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("message,received_s,key,field,value"));
+    let mut messages: BTreeMap<u64, (String, BTreeMap<String, String>)> = BTreeMap::new();
+    for line in lines {
+        // No field of an estimate, attitude or health message holds a comma.
+        let cells: Vec<&str> = line.splitn(5, ',').collect();
+        let number: u64 = cells[0].parse().expect("message number");
+        let entry = messages
+            .entry(number)
+            .or_insert_with(|| (cells[2].to_string(), BTreeMap::new()));
+        entry.1.insert(cells[3].to_string(), cells[4].to_string());
+    }
+    messages
+}
+
+/// The recorder's `estimates.csv`, by the bits of its `time_s`: column name -> value.
+fn read_estimates_csv(path: &Path) -> BTreeMap<u64, BTreeMap<String, f64>> {
+    let text = std::fs::read_to_string(path).expect("estimates.csv");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("a header").split(',').collect();
+    lines
+        .map(|line| {
+            let cells: Vec<&str> = line.split(',').collect();
+            let row = header
+                .iter()
+                .zip(&cells)
+                .map(|(h, c)| (h.to_string(), c.parse::<f64>().unwrap_or(f64::NAN)))
+                .collect();
+            let time_s: f64 = cells[0].parse().expect("time_s");
+            (time_s.to_bits(), row)
+        })
+        .collect()
+}
+
+#[test]
+fn a_ground_station_receives_the_runs_own_estimates_at_the_configured_rate() {
+    let ground = ground_exe();
+    let _one = exclusive();
+    let dir = fresh_dir("ground");
+    let port = free_port();
+    let (prefix, settings) = telemetry_settings("ground", port);
+    let settings: Vec<&str> = settings.iter().map(String::as_str).collect();
+    let (scenario, _) = write_scenario(&dir, &settings);
+    let csv = dir.join("ground.csv");
+    let mut station = Command::new(&ground)
+        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
+        .args(["--key", &format!("{prefix}/**")])
+        .arg("--csv")
+        .arg(&csv)
+        .args(["--until-end", "--duration", "60", "--no-table"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("starting dimu-ground");
+    // Its first line comes once it listens and has subscribed.
+    let mut stderr = BufReader::new(station.stderr.take().expect("stderr"));
+    let mut first = String::new();
+    stderr
+        .read_line(&mut first)
+        .expect("the ground's first line");
+    assert!(first.contains("dimu ground:"), "{first}");
+
+    let out = dir.join("run");
+    let output = wait_with_limit(start_run(&scenario, &out), LIMIT);
+    let summary = read_json(&out.join("summary.json"));
+    assert_eq!(
+        summary["success"],
+        true,
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert_eq!(
+        summary["telemetry"]["warning"],
+        Value::Null,
+        "{}",
+        summary["telemetry"]
+    );
+    assert_eq!(
+        summary["telemetry"]["keys"][0],
+        format!("{prefix}/estimate")
+    );
+    assert_eq!(
+        summary["identical_to_offline"], true,
+        "lockstep, nothing dropped: the telemetry changes no estimate"
+    );
+    let status = station
+        .wait()
+        .expect("the ground ends after the run's last estimate");
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut stderr, &mut rest).expect("its last lines");
+    assert!(status.success(), "{rest}");
+    assert!(rest.contains("the run's last sample"), "{rest}");
+
+    let messages = read_ground_csv(&csv);
+    let of_topic = |topic: &str| -> Vec<&BTreeMap<String, String>> {
+        messages
+            .values()
+            .filter(|(key, _)| key == &format!("{prefix}/{topic}"))
+            .map(|(_, fields)| fields)
+            .collect()
+    };
+    let estimates = of_topic("estimate");
+    let indices: Vec<u64> = estimates
+        .iter()
+        .map(|e| e["sample_index"].parse().expect("sample_index"))
+        .collect();
+    // Every `every`-th sample, `rate_hz` of wall-clock time at the run's speed, and the last.
+    let every = decimation(1000.0 * TIME_SCALE, RATE_HZ);
+    let last = summary["recorder"]["estimates"]
+        .as_u64()
+        .expect("estimates")
+        - 1;
+    let mut expected: Vec<u64> = (0..=last).step_by(every as usize).collect();
+    if expected.last() != Some(&last) {
+        expected.push(last);
+    }
+    // Nothing may be missing: the launcher starts the telemetry before the pipeline's
+    // processes, so its subscriptions exist before anything is published (and its queues
+    // hold 200 ms at 5x while its session opens), and the session opens connected, the ground
+    // listening first (Zenoh sends nothing before the ground's subscription is known).
+    assert_eq!(
+        indices,
+        expected,
+        "{} estimates, every {every} samples",
+        indices.len()
+    );
+
+    let recorded = read_estimates_csv(&out.join("estimates.csv"));
+    for e in &estimates {
+        let row = recorded
+            .get(&e["time_s"].parse::<f64>().expect("time_s").to_bits())
+            .unwrap_or_else(|| panic!("no row of estimates.csv at {} s", e["time_s"]));
+        for s in &dimu_core::state::STATES {
+            for (field, column) in [
+                ("estimate", s.name.to_string()),
+                ("sigma", format!("{}_sigma", s.name)),
+            ] {
+                let sent: f64 = e[&format!("states.{}.{field}", s.name)]
+                    .parse()
+                    .expect("a number");
+                assert_eq!(
+                    sent.to_bits(),
+                    row[&column].to_bits(),
+                    "sample {}: {column} sent {sent}, recorded {}",
+                    e["sample_index"],
+                    row[&column]
+                );
+            }
+        }
+    }
+    // The attitude of each of those samples; the last may come after the ground stopped at the
+    // run's last estimate (the attitude process answers after the filter).
+    let attitudes: Vec<u64> = of_topic("attitude")
+        .iter()
+        .map(|a| a["sample_index"].parse().expect("sample_index"))
+        .collect();
+    assert!(
+        attitudes.len() + 1 >= expected.len() && expected.starts_with(&attitudes),
+        "attitudes of samples {attitudes:?}"
+    );
+    let health = of_topic("health");
+    assert!(!health.is_empty(), "health once a second");
+    assert!(health.iter().all(
+        |h| h.contains_key("filter.updated") && h.contains_key("since_start.estimates_refused")
+    ));
+    let latency = of_topic("latency");
+    assert!(!latency.is_empty(), "latency once a second of the run");
+    assert!(latency[0].contains_key("from_sample_instant.estimate.p99_us"));
+}
+
+#[test]
+fn with_no_ground_station_the_run_is_unchanged() {
+    let _ = ground_exe();
+    let _one = exclusive();
+    let dir = fresh_dir("ground-absent");
+    // Nobody listens there: the telemetry retries in the background and drops what it sends.
+    let (_, settings) = telemetry_settings("absent", free_port());
+    let settings: Vec<&str> = settings.iter().map(String::as_str).collect();
+    let (scenario, _) = write_scenario(&dir, &settings);
+    let out = dir.join("run");
+    let output = wait_with_limit(start_run(&scenario, &out), LIMIT);
+    let summary = read_json(&out.join("summary.json"));
+    assert_eq!(
+        summary["success"],
+        true,
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert_eq!(
+        summary["telemetry"]["warning"],
+        Value::Null,
+        "{}",
+        summary["telemetry"]
+    );
+    assert_eq!(summary["identical_to_offline"], true);
+    let log = std::fs::read_to_string(out.join("logs/telemetry.log")).expect("its log");
+    assert!(log.contains("stopped (SIGINT or SIGTERM)"), "{log}");
+    let published: u64 = log
+        .split(" published")
+        .next()
+        .and_then(|head| head.rsplit(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no count of published messages: {log}"));
+    assert!(published > 0, "it published into the void, dropping: {log}");
+}
