@@ -10,7 +10,9 @@ mod live_view;
 mod probe;
 mod processes;
 mod report;
+mod sidecar;
 mod supervisor;
+mod telemetry;
 
 use crate::common::{self, ScenarioArgs};
 use anyhow::{Context, Result};
@@ -27,6 +29,7 @@ use dimu_runtime::rt::placeable_cores;
 use std::path::{Path, PathBuf};
 
 pub use processes::run_process_by_name;
+pub use sidecar::beside_dimu;
 
 /// How a run ended.
 #[derive(Debug, Clone, PartialEq)]
@@ -116,6 +119,9 @@ pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> 
     // This machine's preflight as the doctor sees it, without its measurements.
     let doctor = crate::doctor::record_for_run(scenario);
     let quiet = output != Output::Text;
+    // Before the pipeline's processes: its subscriptions exist by the time they publish (it
+    // is not waited for; what is published before it subscribes is not queued for it).
+    let telemetry = telemetry::Telemetry::start(&scenario.telemetry, dir);
     let mut supervisor = supervisor::Supervisor::new(&node, scenario, dir, &names, quiet)?;
     let live_view = live_view::LiveView::start(scenario.pipeline.live_view_port, dir);
     let steal_before = StealReading::now();
@@ -137,6 +143,12 @@ pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> 
         && output != Output::Text
     {
         dimu_runtime::log_line!("launcher: warning: live view: {w}");
+    }
+    let telemetry = telemetry.map(|t| t.stop(&scenario.telemetry));
+    if let Some(w) = telemetry.as_ref().and_then(|t| t.warning.as_ref())
+        && output != Output::Text
+    {
+        dimu_runtime::log_line!("launcher: warning: telemetry: {w}");
     }
     drop(supervisor);
     drop(node);
@@ -161,6 +173,7 @@ pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> 
         doctor: &doctor,
         live_view: live_view.as_ref(),
         probe: probe.as_ref(),
+        telemetry: telemetry.as_ref(),
         output,
     })
 }

@@ -6,6 +6,7 @@
 
 pub use crate::devices::config::{AcquisitionConfig, DevicesConfig};
 pub use crate::devices::hardware::HardwareConfig;
+pub use crate::telemetry::{TelemetryConfig, TelemetryTopic};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fmt;
@@ -35,6 +36,9 @@ pub struct Scenario {
     pub hardware: HardwareConfig,
     #[serde(default)]
     pub pipeline: PipelineConfig,
+    /// The ground link (`dimu-telemetry` over Zenoh); omitted, off.
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub telemetry: TelemetryConfig,
     /// Faults, the `[[fault]]` tables as written. Those with a `device` key strike one part
     /// of the hardware, and the simulator applies them (`devices::faults`); the others name
     /// the pipeline's topics and processes, which the core does not know: the runtime's
@@ -510,6 +514,7 @@ impl Scenario {
             p.validate(name)?;
         }
         crate::devices::faults::device_faults(s)?;
+        s.telemetry.validate()?;
         Ok(())
     }
 }
