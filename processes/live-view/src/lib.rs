@@ -3,7 +3,7 @@
 //! WebSocket protocol.
 //!
 //! It attaches to the run as one more subscriber of every topic (the prefix from
-//! `<run dir>/ipc.json`, the recorder's long queues, [`lagging_qos`]), off the real-time
+//! `<run dir>/ipc.json`, the recorder's long queues, [`dimu_runtime::pipeline::lagging_qos`]), off the real-time
 //! path: at the normal priority, pinned to a core the scenario leaves free or else to the
 //! recorder's ([`dimu_runtime::sidecar::choose_core`]). It never waits on the topics' wake-up
 //! events: it reads its queues [`VIEW_RATE_HZ`] times a second, so a publisher never wakes it (its notify stays
@@ -21,13 +21,8 @@ pub mod feed;
 pub mod server;
 
 use args::LiveViewArgs;
-use dimu_runtime::ipc::{IpcNode, ServiceNames};
-use dimu_runtime::pipeline::lagging_qos;
 use dimu_runtime::recorder::mcap::view::{VIEW_RATE_HZ, level};
-use dimu_runtime::recorder::subscribe_all;
-use dimu_runtime::sidecar::{
-    IPC_FILE, alive, leave_the_real_time_path, read_run, write_atomically,
-};
+use dimu_runtime::sidecar::{alive, attach, read_run, sidecar_main, write_atomically};
 use feed::{LiveFeed, view_every};
 use server::LiveServer;
 use std::process::ExitCode;
@@ -39,35 +34,13 @@ pub const LIVE_VIEW_FILE: &str = "live_view.json";
 
 /// `main` of `dimu-live-view`.
 pub fn main() -> ExitCode {
-    let args = match LiveViewArgs::parse(std::env::args().skip(1)) {
-        Ok(args) => args,
-        Err(e) => {
-            dimu_runtime::log_line!("live_view: error: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    match run(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            dimu_runtime::log_line!("live_view: error: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    sidecar_main("live_view", LiveViewArgs::parse, run)
 }
 
 /// Serves the run in `args.run_dir` until SIGINT or SIGTERM, or until its launcher is gone.
 pub fn run(args: &LiveViewArgs) -> Result<(), String> {
     let (ipc, scenario) = read_run(&args.run_dir)?;
-    match leave_the_real_time_path("live_view", &scenario) {
-        Some(c) => {
-            dimu_runtime::log_line!("live_view: normal priority on core {} ({})", c.core, c.why)
-        }
-        None => dimu_runtime::log_line!("live_view: normal priority, not pinned"),
-    }
-    let names = ServiceNames::new(&ipc.prefix).map_err(|e| format!("{IPC_FILE}: {e}"))?;
-    let node = IpcNode::new("live_view", names).map_err(|e| e.to_string())?;
-    let sources = subscribe_all(&node, &lagging_qos())
-        .map_err(|e| format!("subscribing to the run's topics: {e}"))?;
+    let (node, sources) = attach("live_view", &ipc, &scenario)?;
     let mut server = LiveServer::start(&args.bind, args.port)?;
     let port = server.port();
     let url = format!("ws://{}:{port}", args.bind);

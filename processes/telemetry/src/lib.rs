@@ -25,12 +25,7 @@ pub mod link;
 
 use args::TelemetryArgs;
 use dimu_core::scenario::TelemetryTopic;
-use dimu_runtime::ipc::{IpcNode, ServiceNames};
-use dimu_runtime::pipeline::lagging_qos;
-use dimu_runtime::recorder::subscribe_all;
-use dimu_runtime::sidecar::{
-    IPC_FILE, alive, leave_the_real_time_path, read_run, write_atomically,
-};
+use dimu_runtime::sidecar::{alive, attach, read_run, sidecar_main, write_atomically};
 use feed::TelemetryFeed;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -46,20 +41,7 @@ pub const TELEMETRY_FILE: &str = "telemetry.json";
 
 /// `main` of `dimu-telemetry`.
 pub fn main() -> ExitCode {
-    let args = match TelemetryArgs::parse(std::env::args().skip(1)) {
-        Ok(args) => args,
-        Err(e) => {
-            dimu_runtime::log_line!("telemetry: error: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    match run(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            dimu_runtime::log_line!("telemetry: error: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    sidecar_main("telemetry", TelemetryArgs::parse, run)
 }
 
 /// Publishes the run in `args.run_dir` until SIGINT or SIGTERM, or until its launcher is
@@ -67,17 +49,8 @@ pub fn main() -> ExitCode {
 pub fn run(args: &TelemetryArgs) -> Result<(), String> {
     let (ipc, scenario) = read_run(&args.run_dir)?;
     let config = &scenario.telemetry;
-    match leave_the_real_time_path("telemetry", &scenario) {
-        Some(c) => {
-            dimu_runtime::log_line!("telemetry: normal priority on core {} ({})", c.core, c.why)
-        }
-        None => dimu_runtime::log_line!("telemetry: normal priority, not pinned"),
-    }
     // Subscribed first: what the pipeline publishes while the session opens is queued.
-    let names = ServiceNames::new(&ipc.prefix).map_err(|e| format!("{IPC_FILE}: {e}"))?;
-    let node = IpcNode::new("telemetry", names).map_err(|e| e.to_string())?;
-    let sources = subscribe_all(&node, &lagging_qos())
-        .map_err(|e| format!("subscribing to the run's topics: {e}"))?;
+    let (node, sources) = attach("telemetry", &ipc, &scenario)?;
     let session = link::open(&config.connect, &config.listen)?;
     let mut publishers = Vec::new();
     for &topic in &config.topics {

@@ -4,10 +4,56 @@
 //! recorder's long queues ([`crate::pipeline::lagging_qos`]) and never waits on their events.
 
 use crate::graph::ProcessId;
+use crate::ipc::{IpcNode, ServiceNames};
+use crate::pipeline::lagging_qos;
 use crate::placement::placement;
+use crate::recorder::{RecordSource, subscribe_all};
 use crate::rt::{RtRequest, apply, current_affinity, leave_real_time};
 use dimu_core::scenario::Scenario;
 use std::path::Path;
+use std::process::ExitCode;
+
+/// A sidecar binary's `main`: its arguments parsed by `parse`, then `run`; an error is
+/// logged under `who` (exit status 2 for bad arguments, 1 for a failed run).
+pub fn sidecar_main<A>(
+    who: &str,
+    parse: impl FnOnce(std::iter::Skip<std::env::Args>) -> Result<A, String>,
+    run: impl FnOnce(&A) -> Result<(), String>,
+) -> ExitCode {
+    let args = match parse(std::env::args().skip(1)) {
+        Ok(args) => args,
+        Err(e) => {
+            crate::log_line!("{who}: error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    match run(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            crate::log_line!("{who}: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Attaches `who` to the run `ipc` names: off the real-time path (said in its log), an
+/// iceoryx2 node, and a subscriber with the recorder's long queues on every topic. Called
+/// before anything else is opened, so that what the pipeline publishes meanwhile is queued.
+pub fn attach(
+    who: &str,
+    ipc: &RunIpc,
+    scenario: &Scenario,
+) -> Result<(IpcNode, Vec<Box<dyn RecordSource>>), String> {
+    match leave_the_real_time_path(who, scenario) {
+        Some(c) => crate::log_line!("{who}: normal priority on core {} ({})", c.core, c.why),
+        None => crate::log_line!("{who}: normal priority, not pinned"),
+    }
+    let names = ServiceNames::new(&ipc.prefix).map_err(|e| format!("{IPC_FILE}: {e}"))?;
+    let node = IpcNode::new(who, names).map_err(|e| e.to_string())?;
+    let sources = subscribe_all(&node, &lagging_qos())
+        .map_err(|e| format!("subscribing to the run's topics: {e}"))?;
+    Ok((node, sources))
+}
 
 /// What `<run dir>/ipc.json` says of the run.
 #[derive(Debug, Clone, PartialEq, Eq)]
