@@ -22,7 +22,7 @@ pub mod server;
 
 use args::LiveViewArgs;
 use dimu_runtime::recorder::mcap::view::{VIEW_RATE_HZ, level};
-use dimu_runtime::sidecar::{alive, attach, read_run, sidecar_main, write_atomically};
+use dimu_runtime::sidecar::{attach, read_run, sidecar_main, why_stop, write_atomically};
 use feed::{LiveFeed, view_every};
 use server::LiveServer;
 use std::process::ExitCode;
@@ -59,11 +59,8 @@ pub fn run(args: &LiveViewArgs) -> Result<(), String> {
     let mut last_index = 0;
     let mut received = 0u64;
     let stop = loop {
-        if node.termination_requested() {
-            break "SIGINT or SIGTERM";
-        }
-        if ipc.launcher_pid.is_some_and(|pid| !alive(pid)) {
-            break "the run's launcher is gone";
+        if let Some(why) = why_stop(&node, &ipc) {
+            break why;
         }
         for source in &sources {
             received += source

@@ -25,7 +25,7 @@ pub mod link;
 
 use args::TelemetryArgs;
 use dimu_core::scenario::TelemetryTopic;
-use dimu_runtime::sidecar::{alive, attach, read_run, sidecar_main, write_atomically};
+use dimu_runtime::sidecar::{attach, read_run, sidecar_main, why_stop, write_atomically};
 use feed::TelemetryFeed;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -94,11 +94,8 @@ pub fn run(args: &TelemetryArgs) -> Result<(), String> {
     let period = Duration::from_secs_f64(1.0 / POLLS_PER_S);
     let mut last_index = 0;
     let stop = loop {
-        if node.termination_requested() {
-            break "SIGINT or SIGTERM";
-        }
-        if ipc.launcher_pid.is_some_and(|pid| !alive(pid)) {
-            break "the run's launcher is gone";
+        if let Some(why) = why_stop(&node, &ipc) {
+            break why;
         }
         for source in &sources {
             counts.read += source

@@ -36,6 +36,18 @@ pub fn sidecar_main<A>(
     }
 }
 
+/// Why a sidecar attached to the run `ipc` names should stop now, if it should: a signal,
+/// or the run's launcher gone.
+pub fn why_stop(node: &IpcNode, ipc: &RunIpc) -> Option<&'static str> {
+    if node.termination_requested() {
+        return Some("SIGINT or SIGTERM");
+    }
+    if ipc.launcher_pid.is_some_and(|pid| !alive(pid)) {
+        return Some("the run's launcher is gone");
+    }
+    None
+}
+
 /// Attaches `who` to the run `ipc` names: off the real-time path (said in its log), an
 /// iceoryx2 node, and a subscriber with the recorder's long queues on every topic. Called
 /// before anything else is opened, so that what the pipeline publishes meanwhile is queued.

@@ -54,8 +54,8 @@ pub type ErrorCovariance = SMatrix<f64, ERROR_STATE_COUNT, ERROR_STATE_COUNT>;
 /// The test's thresholds.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ParitySettings {
-    /// Samples per window.
-    pub window_samples: usize,
+    /// Length of a window, s (its samples follow from the sample rate).
+    pub window_s: f64,
     /// A hypothesis's fit residual at or below this is consistent with the noise
     /// (chi-square, `3 WINDOWS - 3` degrees of freedom, 99 %).
     pub consistent: f64,
@@ -67,7 +67,7 @@ pub struct ParitySettings {
 impl Default for ParitySettings {
     fn default() -> Self {
         ParitySettings {
-            window_samples: 500,
+            window_s: 0.5,
             consistent: chi_square_quantile((ROWS - UNKNOWNS) as f64, 0.99),
             margin: 9.21,
         }
@@ -129,6 +129,8 @@ impl Window {
 #[derive(Debug, Clone)]
 pub struct ParityMonitor {
     settings: ParitySettings,
+    /// Samples per window: `settings.window_s` at the filter's sample period.
+    window_samples: usize,
     /// Both units' gyro noise per sample, as an angle, rad^2.
     gyro_variance_rad2: f64,
     encoder_variance_rad2: f64,
@@ -152,6 +154,7 @@ impl ParityMonitor {
         let dt = filter.sample_period_s;
         ParityMonitor {
             settings,
+            window_samples: ((settings.window_s / dt).round() as usize).max(1),
             gyro_variance_rad2: 2.0 * (filter.gyro_sigma_rad_s * dt).powi(2),
             encoder_variance_rad2: filter.encoder_variance_rad2,
             current: Window::empty(),
@@ -236,7 +239,7 @@ impl ParityMonitor {
         add_signature(&mut w.m_b, &(-c_b), &sample.gyro_b_rad_s, dt);
         add_sensitivity(&mut w.sensitivity, &c_a, &c_b, sample, &b, dt);
         w.samples += 1;
-        if w.samples < self.settings.window_samples {
+        if w.samples < self.window_samples {
             return None;
         }
         Some(self.close_window(*estimate, covariance))
@@ -319,12 +322,11 @@ impl ParityMonitor {
 
     /// The windows' `r` stacked and whitened, and the whitening: the inverse Cholesky
     /// factor of their covariance (each window's noise, plus the reference estimate's
-    /// uncertainty, which all windows share). The rows of windows not yet complete are 0.
+    /// uncertainty, which all windows share).
     fn whitened(&self) -> Option<(SVector<f64, ROWS>, SMatrix<f64, ROWS, ROWS>)> {
         let mut r = SVector::<f64, ROWS>::zeros();
         let mut j = SMatrix::<f64, ROWS, ERROR_STATE_COUNT>::zeros();
         let mut cov = SMatrix::<f64, ROWS, ROWS>::identity();
-        let first = 0;
         for (n, w) in self.done.iter().enumerate() {
             for i in 0..3 {
                 r[3 * n + i] = w.r[i];
@@ -333,11 +335,7 @@ impl ParityMonitor {
             }
         }
         let estimate_part = j * self.reference_p * j.transpose();
-        for a in 3 * first..ROWS {
-            for b in 3 * first..ROWS {
-                cov[(a, b)] += estimate_part[(a, b)];
-            }
-        }
+        cov += estimate_part;
         let l = cov.cholesky()?;
         let whiten = l.l().try_inverse()?;
         Some((whiten * r, whiten))
