@@ -56,6 +56,7 @@ fn a_failed_unit_is_isolated_and_the_attitude_kept() {
         (FaultedPart::ImuA, DeviceFaultKind::Stuck, Unit::ImuA),
         (FaultedPart::ImuB, DeviceFaultKind::Stuck, Unit::ImuB),
         (FaultedPart::ImuB, DeviceFaultKind::Saturated, Unit::ImuB),
+        (FaultedPart::ImuA, DeviceFaultKind::BiasStep, Unit::ImuA),
         (FaultedPart::ImuB, DeviceFaultKind::BiasStep, Unit::ImuB),
     ] {
         let fault = DeviceFaultSpec::new(part, kind, 8.0, 2.0);
@@ -91,52 +92,58 @@ fn a_failed_unit_is_isolated_and_the_attitude_kept() {
     }
 }
 
-/// A lasting 200 deg/h step on IMU B: isolated, its errors re-opened, its bias estimates
-/// back inside 3 sigma of the new truth within 10 s of the step, and IMU A's inside theirs.
+/// A lasting 200 deg/h step on either unit: isolated, its errors re-opened, its bias
+/// estimates back inside 3 sigma of the new truth within 10 s of the step, and the other
+/// unit's inside theirs.
 #[test]
 fn a_stepped_unit_is_re_estimated() {
-    let mut s = Scenario::load(None, &["run.duration_s=18".into()]).unwrap();
-    schedule_device_fault(
-        &mut s,
-        &DeviceFaultSpec::new(FaultedPart::ImuB, DeviceFaultKind::BiasStep, 8.0, 100.0),
-    );
-    let mut run = OfflineRun::new(&s);
-    let mut last = None;
-    while let Some(step) = run.next_step() {
-        let p = step.filter.covariance();
-        let error = step.state_error();
-        let within = |start: usize| {
-            (0..3)
-                .map(|i| error[start + i].abs() / p[(start + i, start + i)].sqrt())
-                .fold(0.0, f64::max)
-        };
-        last = Some((step.truth.time_s, within(EPS_A), within(EPS_B)));
+    for (part, unit, other) in [
+        (FaultedPart::ImuA, Unit::ImuA, Unit::ImuB),
+        (FaultedPart::ImuB, Unit::ImuB, Unit::ImuA),
+    ] {
+        let mut s = Scenario::load(None, &["run.duration_s=18".into()]).unwrap();
+        schedule_device_fault(
+            &mut s,
+            &DeviceFaultSpec::new(part, DeviceFaultKind::BiasStep, 8.0, 100.0),
+        );
+        let mut run = OfflineRun::new(&s);
+        let mut last = None;
+        while let Some(step) = run.next_step() {
+            let p = step.filter.covariance();
+            let error = step.state_error();
+            let within = |start: usize| {
+                (0..3)
+                    .map(|i| error[start + i].abs() / p[(start + i, start + i)].sqrt())
+                    .fold(0.0, f64::max)
+            };
+            last = Some((step.truth.time_s, within(EPS_A), within(EPS_B)));
+        }
+        let (t, a_sigmas, b_sigmas) = last.unwrap();
+        assert!(t >= 17.99, "{t}");
+        assert!(
+            a_sigmas <= 3.0,
+            "{part:?}: IMU A's bias {a_sigmas:.2} sigma off"
+        );
+        assert!(
+            b_sigmas <= 3.0,
+            "{part:?}: IMU B's bias {b_sigmas:.2} sigma off"
+        );
+        let events = run.spare().unwrap().events();
+        assert!(
+            events
+                .iter()
+                .any(|e| e.unit == unit && matches!(e.what, HealthChange::Isolated { .. })),
+            "{events:?}"
+        );
+        assert!(
+            !events.iter().any(|e| e.unit == other
+                && matches!(
+                    e.what,
+                    HealthChange::Isolated { .. } | HealthChange::Out { .. }
+                )),
+            "{events:?}"
+        );
     }
-    let (t, a_sigmas, b_sigmas) = last.unwrap();
-    assert!(t >= 17.99, "{t}");
-    assert!(
-        b_sigmas <= 3.0,
-        "IMU B's bias {b_sigmas:.2} sigma from the new truth"
-    );
-    assert!(
-        a_sigmas <= 3.0,
-        "IMU A's bias {a_sigmas:.2} sigma from the truth"
-    );
-    let events = run.spare().unwrap().events();
-    assert!(
-        events
-            .iter()
-            .any(|e| e.unit == Unit::ImuB && matches!(e.what, HealthChange::Isolated { .. })),
-        "{events:?}"
-    );
-    assert!(
-        !events.iter().any(|e| e.unit == Unit::ImuA
-            && matches!(
-                e.what,
-                HealthChange::Isolated { .. } | HealthChange::Out { .. }
-            )),
-        "{events:?}"
-    );
 }
 
 /// Every device fault of the campaign: none is ever blamed on the healthy unit, and every
@@ -161,7 +168,6 @@ fn no_device_fault_is_blamed_on_the_wrong_unit() {
         .iter()
         .filter(|r| r.isolation == Isolation::RightUnit)
         .count();
-    // IMU A's plausible bias step is reported as not isolated; a sluggish motor still
-    // tracks its profile and is not seen.
-    assert!(right >= 19, "{right} of {} on the right unit", rows.len());
+    // A sluggish motor still tracks its profile and is not seen.
+    assert!(right >= 20, "{right} of {} on the right unit", rows.len());
 }

@@ -35,7 +35,7 @@ pub fn unit_of(part: FaultedPart) -> Unit {
 #[serde(rename_all = "snake_case")]
 pub enum Isolation {
     RightUnit,
-    /// Any blame on the healthy unit while the fault lasted or just after: a failure.
+    /// Any blame on the healthy unit from the fault's start on, however late: a failure.
     WrongUnit,
     /// The units were seen to disagree, and the test said it could not tell which.
     NotIsolated,
@@ -105,20 +105,24 @@ pub fn run_case(scenario: &Scenario, fault: Option<&DeviceFaultSpec>, spare: boo
 pub fn classify(fault: &DeviceFaultSpec, events: &[HealthEvent]) -> (Isolation, Option<f64>) {
     let faulty = unit_of(fault.device);
     let (from, to) = (fault.start_s, fault.start_s + fault.duration_s + 1.0);
-    let blames = |e: &&HealthEvent| {
-        e.time_s >= from
-            && e.time_s <= to
-            && matches!(
-                e.what,
-                HealthChange::Out { .. }
-                    | HealthChange::Isolated { .. }
-                    | HealthChange::ModulationLost
-            )
+    let is_blame = |e: &HealthEvent| {
+        matches!(
+            e.what,
+            HealthChange::Out { .. } | HealthChange::Isolated { .. } | HealthChange::ModulationLost
+        )
     };
-    let blamed: Vec<&HealthEvent> = events.iter().filter(blames).collect();
-    if blamed.iter().any(|e| e.unit != faulty) {
+    // A clean run blames nothing, so a blame on the healthy unit at any time from the
+    // fault's start on is the fault's doing: a wrong isolation, however late.
+    if events
+        .iter()
+        .any(|e| e.time_s >= from && is_blame(e) && e.unit != faulty)
+    {
         return (Isolation::WrongUnit, None);
     }
+    let blamed: Vec<&HealthEvent> = events
+        .iter()
+        .filter(|e| e.time_s >= from && e.time_s <= to && is_blame(e))
+        .collect();
     if let Some(first) = blamed.first() {
         return (Isolation::RightUnit, Some(first.time_s - fault.start_s));
     }
@@ -151,7 +155,7 @@ pub fn device_campaign(
                 events: with_spare
                     .events
                     .iter()
-                    .map(HealthEvent::describe)
+                    .map(|e| format!("{:.3} s: {}", e.time_s, e.describe()))
                     .collect(),
                 with_spare,
                 without_spare,

@@ -3,6 +3,7 @@
 //! test between the two triads' body rotations that tells IMU A from IMU B by how each
 //! one's errors reach the difference ([`parity`]).
 
+pub mod boundary;
 pub mod checks;
 pub mod parity;
 pub mod spare;

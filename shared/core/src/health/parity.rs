@@ -17,9 +17,28 @@
 //!   `... diag(J_B) ... d_k`): B's errors turn with platform B, about the body's x axis.
 //!
 //! Over several windows the platforms turn, and the two hypotheses predict different
-//! sequences of `r`: each is fitted by least squares to the windows (six unknowns: three
-//! biases and three scale factors), and the one whose fit leaves a residual consistent with
-//! the noise, while the other's does not, is the faulty unit.
+//! sequences of `r`: each is fitted by least squares to the windows (three biases, or three
+//! scale factors), and the one whose fit leaves a residual consistent with the noise, while
+//! the other's is at least 100 times less likely, is the faulty unit.
+//!
+//! # The test
+//!
+//! * **Onset**: one window beyond chance (chi-square, 3 degrees of freedom, 1 in 1000). The
+//!   windows from it on are compensated with the reference estimate from before it.
+//! * **Noise**: the gyros' over the window, the encoders' at its two ends (smoothed: a
+//!   quadratic fitted to the readings either side, [`super::boundary`], which cuts a
+//!   boundary's noise about five times), and the reference estimate's own uncertainty,
+//!   propagated through the columns of F; consecutive windows share a boundary's noise.
+//! * **Looks**: the first at [`WINDOWS`] windows from the onset, then one per window up to
+//!   [`MAX_WINDOWS`]; each hypothesis may last any number of windows from the onset (the
+//!   fault may have ended). The verdict is the first look that isolates, else "not
+//!   isolated" at the last.
+//!
+//! Early in a run the reference estimate's uncertainty is as large as the noise (50 deg/h
+//! on each bias at 8 s of the default scenario): much of one unit's step can then pass for
+//! an error of the estimate plus a step of the other unit. Before the boundaries were
+//! smoothed, IMU A's 200 deg/h step at 8 s was "not isolated" for that reason (fit residuals
+//! 7.7 against 11.8); it is now isolated at 99.4 %.
 //!
 //! # Where it cannot tell them apart
 //!
@@ -31,6 +50,7 @@
 //! guess. The same holds when the body's rate is too small for a scale step to show.
 
 use super::Unit;
+use super::boundary::BoundarySmoother;
 use crate::analysis::chi_square::chi_square_quantile;
 use crate::attitude::{body_increment_from_a, body_increment_from_b};
 use crate::filter::FilterSettings;
@@ -39,13 +59,18 @@ use crate::sample::SensorSample;
 use crate::state::{ERROR_STATE_COUNT, GyroErrors, StateMatrix};
 use nalgebra::{SMatrix, SVector};
 
-/// Windows the hypotheses are fitted over.
+/// Windows from the onset on at the first look: the hypotheses are fitted from then on.
 pub const WINDOWS: usize = 4;
+/// Windows from the onset on at the last look. A test that has not isolated the fault
+/// goes on gathering windows up to this many: each adds the platforms' further turn while
+/// the fault lasts, and, once it has ended, windows free of it that pin down the reference
+/// estimate's own error (which the filter's covariance alone leaves wide early in a run).
+pub const MAX_WINDOWS: usize = 8;
 /// Unknowns per hypothesis: three bias steps, or three scale-factor steps.
 const UNKNOWNS: usize = 3;
 /// Columns of a unit's signature: its three scale-factor steps, then its three biases.
 const SIGNATURE: usize = 6;
-const ROWS: usize = 3 * WINDOWS;
+const ROWS: usize = 3 * MAX_WINDOWS;
 
 type Regressor = SMatrix<f64, 3, SIGNATURE>;
 type Sensitivity = SMatrix<f64, 3, ERROR_STATE_COUNT>;
@@ -56,9 +81,12 @@ pub type ErrorCovariance = SMatrix<f64, ERROR_STATE_COUNT, ERROR_STATE_COUNT>;
 pub struct ParitySettings {
     /// Length of a window, s (its samples follow from the sample rate).
     pub window_s: f64,
-    /// A hypothesis's fit residual at or below this is consistent with the noise
-    /// (chi-square, `3 WINDOWS - 3` degrees of freedom, 99 %).
-    pub consistent: f64,
+    /// The encoder readings either side of a window's boundary that its smoothed angles
+    /// are fitted to, s ([`BoundarySmoother`]).
+    pub boundary_half_width_s: f64,
+    /// A hypothesis's fit residual is consistent with the noise at or below this quantile
+    /// of its chi-square (the degrees of freedom: the rows fitted less three).
+    pub consistent_probability: f64,
     /// How much worse the other hypothesis must fit (log-likelihood ratio times two: 9.2
     /// is 100 to 1).
     pub margin: f64,
@@ -68,7 +96,8 @@ impl Default for ParitySettings {
     fn default() -> Self {
         ParitySettings {
             window_s: 0.5,
-            consistent: chi_square_quantile((ROWS - UNKNOWNS) as f64, 0.99),
+            boundary_half_width_s: 0.025,
+            consistent_probability: 0.99,
             margin: 9.21,
         }
     }
@@ -106,8 +135,14 @@ struct Window {
     sensitivity: Sensitivity,
     m_a: Regressor,
     m_b: Regressor,
-    /// Noise variance of each component of `r`, rad^2.
+    /// The gyros' noise variance in each component of `r`, rad^2.
     variance: Vec3,
+    /// The encoders' at the window's start and end: B's turn is in `r`'s x, A's in its y.
+    start_variance: Vec3,
+    end_variance: Vec3,
+    /// Whether the window starts where the one before it ended: the two share that
+    /// boundary's encoder angles, and so their noise.
+    continues: bool,
     samples: usize,
 }
 
@@ -119,8 +154,16 @@ impl Window {
             m_a: Regressor::zeros(),
             m_b: Regressor::zeros(),
             variance: Vec3::zeros(),
+            start_variance: Vec3::zeros(),
+            end_variance: Vec3::zeros(),
+            continues: false,
             samples: 0,
         }
+    }
+
+    /// The noise variance of each component of `r`, rad^2.
+    fn total_variance(&self) -> Vec3 {
+        self.variance + self.start_variance + self.end_variance
     }
 }
 
@@ -135,7 +178,12 @@ pub struct ParityMonitor {
     gyro_variance_rad2: f64,
     encoder_variance_rad2: f64,
     current: Window,
-    done: [Window; WINDOWS],
+    /// A window that has reached its length, waiting for the readings after its end that
+    /// smooth the boundary's encoder angles; then closed.
+    pending: Option<Window>,
+    smoother: BoundarySmoother,
+    /// The windows from the onset on, in order.
+    done: [Window; MAX_WINDOWS],
     done_count: usize,
     /// Since a window that disagreed: the windows from it on are being gathered.
     suspect: bool,
@@ -158,7 +206,9 @@ impl ParityMonitor {
             gyro_variance_rad2: 2.0 * (filter.gyro_sigma_rad_s * dt).powi(2),
             encoder_variance_rad2: filter.encoder_variance_rad2,
             current: Window::empty(),
-            done: [Window::empty(); WINDOWS],
+            pending: None,
+            smoother: BoundarySmoother::new((settings.boundary_half_width_s / dt).round() as usize),
+            done: [Window::empty(); MAX_WINDOWS],
             done_count: 0,
             suspect: false,
             previous: None,
@@ -172,7 +222,7 @@ impl ParityMonitor {
     /// Starts over: after a gap, or once a verdict has been acted on; windows are then
     /// compensated with `estimate`.
     pub fn restart(&mut self) {
-        self.current = Window::empty();
+        self.gap();
         self.done_count = 0;
         self.suspect = false;
         self.previous = None;
@@ -186,9 +236,12 @@ impl ParityMonitor {
         self.reference.map(|r| (r, self.reference_p))
     }
 
-    /// A sample whose devices the checks flagged: the window under way is dropped.
+    /// A sample whose devices the checks flagged: the window under way is dropped, and one
+    /// waiting for its boundary.
     pub fn gap(&mut self) {
         self.current = Window::empty();
+        self.pending = None;
+        self.smoother.clear();
         self.previous = None;
     }
 
@@ -225,10 +278,13 @@ impl ParityMonitor {
             self.gap();
             return None;
         };
+        self.smoother
+            .push(sample.time_s, sample.encoder_a_rad, sample.encoder_b_rad);
+        let single_reading = self.boundary_variance(1.0);
         let w = &mut self.current;
-        if w.samples == 0 {
-            // The encoders' end angles enter once per window (the turns telescope).
-            w.variance = Vec3::new(2.0, 2.0, 0.0) * self.encoder_variance_rad2;
+        if w.samples == 0 && !w.continues {
+            // A window after a gap starts at a single reading of each encoder.
+            w.start_variance = single_reading;
         }
         w.r += a - b;
         w.variance += Vec3::repeat(self.gyro_variance_rad2);
@@ -239,24 +295,69 @@ impl ParityMonitor {
         add_signature(&mut w.m_b, &(-c_b), &sample.gyro_b_rad_s, dt);
         add_sensitivity(&mut w.sensitivity, &c_a, &c_b, sample, &b, dt);
         w.samples += 1;
-        if w.samples < self.window_samples {
-            return None;
+        let verdict = self.settle_boundary(&reference, estimate, covariance);
+        if self.current.samples >= self.window_samples {
+            let ended = std::mem::replace(&mut self.current, Window::empty());
+            self.current.continues = true;
+            match self.pending.replace(ended) {
+                // No readings after it to wait for (no smoothing): closed at once.
+                None if self.smoother.half_width() == 0 => {
+                    return self.settle_boundary(&reference, estimate, covariance);
+                }
+                None => {}
+                Some(_) => unreachable!("a window waits at most its half width"),
+            }
         }
-        Some(self.close_window(*estimate, covariance))
+        verdict
     }
 
-    fn close_window(&mut self, estimate: GyroErrors, p: &StateMatrix) -> ParityVerdict {
-        self.done.rotate_left(1);
-        self.done[WINDOWS - 1] = self.current;
-        self.done_count = (self.done_count + 1).min(WINDOWS);
-        self.current = Window::empty();
-        let newest = self.newest_statistic();
+    /// The encoder variance of a boundary, as `r` holds it: B's in x, A's in y.
+    fn boundary_variance(&self, factor: f64) -> Vec3 {
+        Vec3::new(1.0, 1.0, 0.0) * (factor * self.encoder_variance_rad2)
+    }
+
+    /// Closes the pending window once the readings after its end are here: its end angles,
+    /// which the window under way starts from, are replaced by the smoothed ones.
+    fn settle_boundary(
+        &mut self,
+        reference: &GyroErrors,
+        estimate: &GyroErrors,
+        covariance: &StateMatrix,
+    ) -> Option<ParityVerdict> {
+        if self.pending.is_none() || self.current.samples < self.smoother.half_width() {
+            return None;
+        }
+        let smoothed = self.smoother.middle();
+        let variance = self.boundary_variance(smoothed.map_or(1.0, |s| s.variance_factor));
+        let pending = self.pending.as_mut().expect("checked above");
+        if let Some(s) = smoothed {
+            // In `r = dtheta_A - dtheta_B`, A's turn enters as `-e_y`, B's as
+            // `+C_delta^T e_x` (attitude::body_increment_from_a, _from_b).
+            let b_axis = mounting_delta(reference.delta_rad).transpose() * Vec3::x();
+            let correction = b_axis * s.correction_b_rad - Vec3::y() * s.correction_a_rad;
+            pending.r += correction;
+            self.current.r -= correction;
+        }
+        pending.end_variance = variance;
+        self.current.start_variance = variance;
+        let pending = self.pending.take().expect("checked above");
+        Some(self.close_window(pending, *estimate, covariance))
+    }
+
+    fn close_window(
+        &mut self,
+        window: Window,
+        estimate: GyroErrors,
+        p: &StateMatrix,
+    ) -> ParityVerdict {
+        let newest = self.window_statistic(&window);
         if !self.suspect {
             // One window alone beyond chance (chi-square, 3 degrees of freedom, 1 in 1000)
             // is a fault's onset: the windows from it on are fitted, with the reference
             // from before it.
             if newest > chi_square_quantile(3.0, 0.999) {
                 self.suspect = true;
+                self.done[0] = window;
                 self.done_count = 1;
                 return ParityVerdict::Suspect { statistic: newest };
             }
@@ -270,12 +371,23 @@ impl ParityMonitor {
             self.candidate_p = error_block(p);
             return ParityVerdict::Agree { statistic: newest };
         }
+        self.done[self.done_count] = window;
+        self.done_count += 1;
         if self.done_count < WINDOWS {
             return ParityVerdict::Suspect { statistic: newest };
         }
-        self.suspect = false;
-        self.done_count = 0;
-        self.candidate = None;
+        let verdict = self.decide();
+        if !matches!(verdict, ParityVerdict::Suspect { .. }) {
+            self.suspect = false;
+            self.done_count = 0;
+            self.candidate = None;
+        }
+        verdict
+    }
+
+    /// The verdict on the windows since the onset: Suspect while more windows may still
+    /// tell the units apart.
+    fn decide(&self) -> ParityVerdict {
         let Some((r, whiten)) = self.whitened() else {
             return ParityVerdict::NotIsolated {
                 statistic: f64::NAN,
@@ -284,26 +396,36 @@ impl ParityMonitor {
             };
         };
         let statistic = r.norm_squared();
-        // The windows since the onset together within chance (99 %): a false alarm.
-        if statistic <= chi_square_quantile(ROWS as f64, 0.99) {
+        let rows = 3 * self.done_count;
+        // The first windows since the onset together within chance (99 %): a false alarm.
+        if self.done_count == WINDOWS && statistic <= chi_square_quantile(rows as f64, 0.99) {
             return ParityVerdict::Agree { statistic };
         }
-        // Each unit's better fit of its two hypotheses: a bias step, or a scale step.
-        let best_of = |m: SMatrix<f64, ROWS, SIGNATURE>| {
-            let m = whiten * m;
-            let scale = fit(&r, &m.fixed_columns::<UNKNOWNS>(0).into_owned());
-            let bias = fit(&r, &m.fixed_columns::<UNKNOWNS>(UNKNOWNS).into_owned());
-            scale.min(bias)
+        // Each unit's best fit over its hypotheses: a bias step or a scale step, present
+        // from the onset to the end of any window since (the fault may have ended).
+        let best_of = |signature: fn(&Window) -> &Regressor| {
+            // The whitened signature of a fault lasting `n + 1` windows is that of one
+            // lasting `n` plus the whitening's columns of window `n` times its signature.
+            let mut m = SMatrix::<f64, ROWS, SIGNATURE>::zeros();
+            let mut best = f64::INFINITY;
+            for (n, w) in self.done[..self.done_count].iter().enumerate() {
+                m += whiten.fixed_columns::<3>(3 * n) * signature(w);
+                let scale = fit(&r, &m.fixed_columns::<UNKNOWNS>(0).into_owned());
+                let bias = fit(&r, &m.fixed_columns::<UNKNOWNS>(UNKNOWNS).into_owned());
+                best = best.min(scale).min(bias);
+            }
+            best
         };
-        let fit_a = best_of(self.stacked(|w| &w.m_a));
-        let fit_b = best_of(self.stacked(|w| &w.m_b));
+        let fit_a = best_of(|w| &w.m_a);
+        let fit_b = best_of(|w| &w.m_b);
         let s = self.settings;
+        let consistent = chi_square_quantile((rows - UNKNOWNS) as f64, s.consistent_probability);
         let (unit, best, worst) = if fit_a <= fit_b {
             (Unit::ImuA, fit_a, fit_b)
         } else {
             (Unit::ImuB, fit_b, fit_a)
         };
-        if best <= s.consistent && worst - best >= s.margin {
+        if best <= consistent && worst - best >= s.margin {
             ParityVerdict::Isolated {
                 unit,
                 confidence: 1.0 / (1.0 + (-(worst - best) / 2.0).exp()),
@@ -311,6 +433,8 @@ impl ParityMonitor {
                 fit_a,
                 fit_b,
             }
+        } else if self.done_count < MAX_WINDOWS {
+            ParityVerdict::Suspect { statistic }
         } else {
             ParityVerdict::NotIsolated {
                 statistic,
@@ -322,16 +446,28 @@ impl ParityMonitor {
 
     /// The windows' `r` stacked and whitened, and the whitening: the inverse Cholesky
     /// factor of their covariance (each window's noise, plus the reference estimate's
-    /// uncertainty, which all windows share).
+    /// uncertainty, which all windows share). Rows past the windows gathered are zero with
+    /// unit variance, which no fit uses.
     fn whitened(&self) -> Option<(SVector<f64, ROWS>, SMatrix<f64, ROWS, ROWS>)> {
         let mut r = SVector::<f64, ROWS>::zeros();
         let mut j = SMatrix::<f64, ROWS, ERROR_STATE_COUNT>::zeros();
         let mut cov = SMatrix::<f64, ROWS, ROWS>::identity();
-        for (n, w) in self.done.iter().enumerate() {
+        let done = &self.done[..self.done_count];
+        for (n, w) in done.iter().enumerate() {
+            let variance = w.total_variance();
             for i in 0..3 {
                 r[3 * n + i] = w.r[i];
                 j.set_row(3 * n + i, &w.sensitivity.row(i));
-                cov[(3 * n + i, 3 * n + i)] = w.variance[i];
+                cov[(3 * n + i, 3 * n + i)] = variance[i];
+            }
+            // A boundary two windows share: its angle ends one window's turn and starts
+            // the next one's, with opposite signs.
+            if n > 0 && w.continues {
+                for i in 0..2 {
+                    let shared = -w.start_variance[i];
+                    cov[(3 * (n - 1) + i, 3 * n + i)] = shared;
+                    cov[(3 * n + i, 3 * (n - 1) + i)] = shared;
+                }
             }
         }
         let estimate_part = j * self.reference_p * j.transpose();
@@ -341,25 +477,15 @@ impl ParityMonitor {
         Some((whiten * r, whiten))
     }
 
-    /// The newest window's own whitened sum of squares.
-    fn newest_statistic(&self) -> f64 {
-        let w = &self.done[WINDOWS - 1];
+    /// A window's own whitened sum of squares.
+    fn window_statistic(&self, w: &Window) -> f64 {
         let mut cov = w.sensitivity * self.reference_p * w.sensitivity.transpose();
+        let variance = w.total_variance();
         for i in 0..3 {
-            cov[(i, i)] += w.variance[i];
+            cov[(i, i)] += variance[i];
         }
         cov.cholesky()
             .map_or(f64::INFINITY, |c| w.r.dot(&c.solve(&w.r)))
-    }
-
-    fn stacked(&self, signature: impl Fn(&Window) -> &Regressor) -> SMatrix<f64, ROWS, SIGNATURE> {
-        let mut m = SMatrix::<f64, ROWS, SIGNATURE>::zeros();
-        for (n, w) in self.done.iter().enumerate() {
-            for i in 0..3 {
-                m.set_row(3 * n + i, &signature(w).row(i));
-            }
-        }
-        m
     }
 }
 
@@ -378,8 +504,11 @@ fn fit(r: &SVector<f64, ROWS>, m: &SMatrix<f64, ROWS, UNKNOWNS>) -> f64 {
             col.fill(0.0);
         }
     }
-    let svd = normalised.svd(true, true);
-    match svd.solve(r, 1e-6) {
+    // Through the 3 x 3 normal equations (the decision runs on the sample path): a
+    // singular value of the columns below 1e-6 is one of theirs below 1e-12.
+    let gram = normalised.transpose() * normalised;
+    let projection = normalised.transpose() * r;
+    match gram.svd(true, true).solve(&projection, 1e-12) {
         Ok(solution) => (r - normalised * solution).norm_squared(),
         Err(_) => f64::INFINITY,
     }
@@ -487,29 +616,20 @@ mod tests {
         );
     }
 
-    /// The issue's case, 200 deg/h on every axis for 2 s at 8 s: IMU B's is isolated;
-    /// IMU A's is not (its platform turns about body y, and over these 2 s its signature
-    /// stays too close to B's to pass the margin), and is never blamed on B.
+    /// The issue's case, 200 deg/h on every axis for 2 s at 8 s: each is isolated on its
+    /// own unit once its four windows are in (and the boundary after the last smoothed).
     #[test]
     fn a_bias_step_is_found_in_its_unit_and_never_in_the_other() {
-        for part in [FaultedPart::ImuA, FaultedPart::ImuB] {
+        for (part, unit) in [
+            (FaultedPart::ImuA, Unit::ImuA),
+            (FaultedPart::ImuB, Unit::ImuB),
+        ] {
             let spec = DeviceFaultSpec::new(part, DeviceFaultKind::BiasStep, 8.0, 2.0);
             let v = verdicts(Some(spec));
             let found = isolated(&v);
-            let disagreed = v
-                .iter()
-                .any(|(t, v)| *t <= 10.5 && matches!(v, ParityVerdict::NotIsolated { .. }));
-            match part {
-                FaultedPart::ImuB => {
-                    assert_eq!(found.len(), 1, "{v:?}");
-                    assert_eq!(found[0].1, Unit::ImuB);
-                    assert!(found[0].0 > 8.0 && found[0].0 <= 10.5, "{found:?}");
-                }
-                _ => {
-                    assert!(found.is_empty(), "A's step blamed: {found:?}");
-                    assert!(disagreed, "the disagreement is reported: {v:?}");
-                }
-            }
+            assert_eq!(found.len(), 1, "{unit:?}: {v:?}");
+            assert_eq!(found[0].1, unit, "{v:?}");
+            assert!(found[0].0 > 8.0 && found[0].0 <= 10.5, "{found:?}");
         }
     }
 

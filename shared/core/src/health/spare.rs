@@ -12,8 +12,11 @@
 //!   fault's onset ([`ModulationFilter::restore`]); the attitude uses the other
 //!   unit meanwhile, and the unit is back in once its bias sigmas are within
 //!   [`RECONVERGED_SIGMA_RATIO`] of the other unit's.
-//! * A disagreement the test cannot pin on either unit is reported as such; nothing is
-//!   re-opened on a guess.
+//! * A disagreement the test cannot pin on either unit is reported as such and blames
+//!   neither: the estimate no longer fits the data, so the filter re-opens the covariance
+//!   of all its error states and re-learns them, rather than trusting an estimate that is
+//!   wrong with a small sigma (a later test against it could blame the healthy unit: the
+//!   aftermath of an encoder's missed counts did, before).
 //! * A platform off its profile (a stalled or weak motor) keeps its unit in, but its
 //!   modulation is gone: the report says which errors are no longer observable.
 
@@ -313,6 +316,12 @@ impl Spare {
                 self.parity.restart();
             }
             Some(ParityVerdict::NotIsolated { fit_a, fit_b, .. }) => {
+                // The estimate disagrees with the data beyond chance and neither unit's
+                // step explains it: neither is blamed, and the estimate's covariance is
+                // re-opened, so that it is re-learnt rather than trusted (a later test
+                // against an estimate that is wrong with a small sigma could blame the
+                // healthy unit).
+                filter.reopen(C_A, 2 * 12 + 1);
                 self.event(t, Unit::ImuB, HealthChange::NotIsolated { fit_a, fit_b });
                 self.parity.restart();
             }
