@@ -6,7 +6,7 @@ use dimu_core::devices::faults::{
     DeviceFaultKind, DeviceFaultSpec, FaultedPart, schedule_device_fault,
 };
 use dimu_core::health::Unit;
-use dimu_core::health::spare::HealthChange;
+use dimu_core::health::spare::{HealthChange, HealthEvent};
 use dimu_core::offline::OfflineRun;
 use dimu_core::scenario::Scenario;
 use dimu_core::state::{EPS_A, EPS_B};
@@ -101,25 +101,7 @@ fn a_stepped_unit_is_re_estimated() {
         (FaultedPart::ImuA, Unit::ImuA, Unit::ImuB),
         (FaultedPart::ImuB, Unit::ImuB, Unit::ImuA),
     ] {
-        let mut s = Scenario::load(None, &["run.duration_s=18".into()]).unwrap();
-        schedule_device_fault(
-            &mut s,
-            &DeviceFaultSpec::new(part, DeviceFaultKind::BiasStep, 8.0, 100.0),
-        );
-        let mut run = OfflineRun::new(&s);
-        let mut last = None;
-        while let Some(step) = run.next_step() {
-            let p = step.filter.covariance();
-            let error = step.state_error();
-            let within = |start: usize| {
-                (0..3)
-                    .map(|i| error[start + i].abs() / p[(start + i, start + i)].sqrt())
-                    .fold(0.0, f64::max)
-            };
-            last = Some((step.truth.time_s, within(EPS_A), within(EPS_B)));
-        }
-        let (t, a_sigmas, b_sigmas) = last.unwrap();
-        assert!(t >= 17.99, "{t}");
+        let (a_sigmas, b_sigmas, events) = lasting_step(part, true);
         assert!(
             a_sigmas <= 3.0,
             "{part:?}: IMU A's bias {a_sigmas:.2} sigma off"
@@ -128,7 +110,6 @@ fn a_stepped_unit_is_re_estimated() {
             b_sigmas <= 3.0,
             "{part:?}: IMU B's bias {b_sigmas:.2} sigma off"
         );
-        let events = run.spare().unwrap().events();
         assert!(
             events
                 .iter()
@@ -143,7 +124,52 @@ fn a_stepped_unit_is_re_estimated() {
                 )),
             "{events:?}"
         );
+        // Without the spare the filter carries its confident pre-step estimate: the
+        // stepped unit's biases are still far outside their sigmas at 18 s.
+        let (a_without, b_without, _) = lasting_step(part, false);
+        let stepped = if unit == Unit::ImuA {
+            a_without
+        } else {
+            b_without
+        };
+        assert!(
+            stepped > 3.0,
+            "{part:?} without the spare: {stepped:.2} sigma"
+        );
     }
+}
+
+/// A 200 deg/h step on `part` from 8 s to the end of an 18 s run: the largest bias error of
+/// each unit at the end, in sigmas, and the health events.
+fn lasting_step(part: FaultedPart, redundancy: bool) -> (f64, f64, Vec<HealthEvent>) {
+    let mut s = Scenario::load(
+        None,
+        &[
+            "run.duration_s=18".into(),
+            format!("filter.redundancy={redundancy}"),
+        ],
+    )
+    .unwrap();
+    schedule_device_fault(
+        &mut s,
+        &DeviceFaultSpec::new(part, DeviceFaultKind::BiasStep, 8.0, 100.0),
+    );
+    let mut run = OfflineRun::new(&s);
+    let mut last = None;
+    while let Some(step) = run.next_step() {
+        let p = step.filter.covariance();
+        let error = step.state_error();
+        let within = |start: usize| {
+            (0..3)
+                .map(|i| error[start + i].abs() / p[(start + i, start + i)].sqrt())
+                .fold(0.0, f64::max)
+        };
+        last = Some((step.truth.time_s, within(EPS_A), within(EPS_B)));
+    }
+    let (t, a_sigmas, b_sigmas) = last.unwrap();
+    assert!(t >= 17.99, "{t}");
+    let events = run.spare().map_or(Vec::new(), |s| s.events().to_vec());
+    (a_sigmas, b_sigmas, events)
 }
 
 /// Every device fault of the campaign: none is ever blamed on the healthy unit, and every
