@@ -1,11 +1,13 @@
 //! `motor`: closes both platforms' position loops on the encoder angles and tracks the
 //! modulation profile. A sample whose encoders cannot be used gets the open-loop
-//! feed-forward command, so the platforms keep following the profile. Where the scenario
+//! feed-forward command, so the platforms keep following the profile; a platform whose
+//! encoder is stuck is braked to rest and held until it reads clean again
+//! (`dimu_core::motor_safety`). Where the scenario
 //! names PWM motor drives (`[hardware.motor_a]`, `[hardware.motor_b]`), each command also
 //! goes to its drive, clamped to the drive's limit; a drive is disabled when its command is
 //! not finite, at the end of the run, and by the launcher if this process dies.
 
-use dimu_core::motor::MotorController;
+use dimu_core::motor_safety::SafeMotorController;
 use dimu_drivers::pwm::MotorDrive;
 use dimu_drivers::scenario::open_motor_drives;
 use dimu_runtime::faults::Findings;
@@ -18,20 +20,20 @@ use std::process::ExitCode;
 pub fn run() -> ExitCode {
     run_stage(|ctx| {
         Ok(Motor {
-            controller: MotorController::from_scenario(&ctx.scenario),
+            controller: SafeMotorController::from_scenario(&ctx.scenario),
             drives: open_motor_drives(&ctx.scenario.hardware)?,
         })
     })
 }
 
 pub struct Motor {
-    controller: MotorController,
+    controller: SafeMotorController,
     /// Platform A's and B's PWM drives, where the scenario has them.
     drives: [Option<MotorDrive>; 2],
 }
 
 impl Motor {
-    pub fn simulated(controller: MotorController) -> Motor {
+    pub fn simulated(controller: SafeMotorController) -> Motor {
         Motor {
             controller,
             drives: [None, None],
@@ -95,7 +97,7 @@ mod tests {
 
     fn motor() -> Motor {
         let s = Scenario::default();
-        Motor::simulated(MotorController::from_scenario(&s))
+        Motor::simulated(SafeMotorController::from_scenario(&s))
     }
 
     fn sample(index: u64, flags: u32) -> SensorSampleMsg {

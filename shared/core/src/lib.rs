@@ -5,7 +5,8 @@
 //! * Scenario and units: [`scenario`] (the file model, datasheet units converted once, at
 //!   load), [`units`].
 //! * Frames and the truth model: [`frames`], [`motion`], [`sensors`], [`simulator`], and the
-//!   platforms' position loop [`motor`].
+//!   platforms' position loop [`motor`], made safe against a failed encoder by
+//!   [`motor_safety`].
 //! * The devices as the computer sees them, each on its own clock, and the acquisition's
 //!   alignment of their streams into the filter's [`sample`]: [`devices`].
 //! * The 27-state filter: [`state`], [`regressor`], [`filter`], and its innovation
@@ -25,6 +26,7 @@ pub mod guard;
 pub mod health;
 pub mod motion;
 pub mod motor;
+pub mod motor_safety;
 pub mod offline;
 pub mod regressor;
 pub mod sample;

@@ -42,7 +42,14 @@ pub struct MotorController {
     rate_estimate: [f64; 2],
     /// The reference rate through the same low-pass, so that the filter's lag cancels.
     reference_rate_estimate: f64,
+    /// Each platform's offset from the profile (angle, rad; rate, rad/s), returning to zero
+    /// critically damped: a platform re-acquiring the profile from where it was held, at
+    /// rest ([`MotorController::restart_platform`]). Zero in a run without faults.
+    reference_offset: [(f64, f64); 2],
 }
+
+/// Time constant of a held platform's return to its profile, s.
+pub const REACQUIRE_TIME_CONSTANT_S: f64 = 1.0;
 
 impl MotorController {
     /// The scenario's controller: its profile, sample period and command lead.
@@ -72,7 +79,37 @@ impl MotorController {
             last: None,
             rate_estimate: [start; 2],
             reference_rate_estimate: start,
+            reference_offset: [(0.0, 0.0); 2],
         }
+    }
+
+    /// The profile both platforms track.
+    pub fn profile(&self) -> &ModulationProfile {
+        &self.profile
+    }
+
+    pub fn sample_period_s(&self) -> f64 {
+        self.dt_s
+    }
+
+    /// Platform `i`'s rate as the loop estimates it from its encoder, rad/s.
+    pub fn rate_estimate_rad_s(&self, i: usize) -> f64 {
+        self.rate_estimate[i]
+    }
+
+    /// Platform `i` (0 for A, 1 for B) takes up the loop again from `angle_rad`, at rest,
+    /// at sample `index`: it tracks the profile plus an offset that starts where the
+    /// platform is, at rest, and returns to zero critically damped with
+    /// [`REACQUIRE_TIME_CONSTANT_S`], rather than being kicked back at once.
+    pub fn restart_platform(&mut self, i: usize, index: u64, angle_rad: f64) {
+        let t = index as f64 * self.dt_s;
+        self.reference_offset[i] = (
+            angle_rad - self.profile.at(t).angle_rad,
+            -self.reference_rate_estimate,
+        );
+        self.rate_estimate[i] = 0.0;
+        // The stored angles hold the bad readings of the time it was held.
+        self.last = None;
     }
 
     /// The command answering the encoder angles of sample `index` (at `index * dt`).
@@ -97,11 +134,17 @@ impl MotorController {
                 self.rate_smoothing * (reference_raw - self.reference_rate_estimate);
         }
         self.last = Some((index, angles));
+        let offset = self.reference_offset;
         let accel = |i: usize| {
             feedforward
-                + self.kp * (reference.angle_rad - angles[i])
-                + self.kd * (self.reference_rate_estimate - self.rate_estimate[i])
+                + self.kp * (reference.angle_rad + offset[i].0 - angles[i])
+                + self.kd * (self.reference_rate_estimate + offset[i].1 - self.rate_estimate[i])
         };
+        let tau = REACQUIRE_TIME_CONSTANT_S;
+        for (angle, rate) in &mut self.reference_offset {
+            *rate += (-2.0 / tau * *rate - *angle / (tau * tau)) * self.dt_s;
+            *angle += *rate * self.dt_s;
+        }
         MotorCommand {
             from_sample: index,
             accel_a_rad_s2: accel(0),

@@ -11,7 +11,8 @@ use crate::devices::transport::seconds_to_ns;
 use crate::filter::{FilterSettings, ModulationFilter, Refusal, StepReport};
 use crate::health::Unit;
 use crate::health::spare::{AttitudeSource, Decision, Spare, UnitState};
-use crate::motor::{MotorCommand, MotorController};
+use crate::motor::MotorCommand;
+use crate::motor_safety::SafeMotorController;
 use crate::sample::SensorSample;
 use crate::scenario::Scenario;
 use crate::simulator::{MAX_READINGS_PER_TICK, Simulator, TruthSample};
@@ -193,7 +194,7 @@ impl AttitudeTracks {
 /// The whole chain for one scenario, stepped one sample at a time.
 pub struct OfflineRun {
     source: SimulatedAcquisition,
-    motor: MotorController,
+    motor: SafeMotorController,
     filter: ModulationFilter,
     /// The last sample integrated (a held one keeps the last usable values).
     nominal_period_s: f64,
@@ -214,7 +215,7 @@ impl OfflineRun {
         let filter = ModulationFilter::new(FilterSettings::from_scenario(scenario));
         OfflineRun {
             source: SimulatedAcquisition::new(scenario),
-            motor: MotorController::from_scenario(scenario),
+            motor: SafeMotorController::from_scenario(scenario),
             spare: scenario
                 .filter
                 .redundancy

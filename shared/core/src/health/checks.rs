@@ -138,14 +138,24 @@ impl GyroTrack {
     }
 }
 
+/// Whether a platform on its profile at `profile_rate_rad_s` turns enough that its encoder
+/// must not repeat a reading: below one count per ten samples it may rightly read the same
+/// count.
+pub fn platform_should_turn(profile_rate_rad_s: f64) -> bool {
+    profile_rate_rad_s.abs() > 1e-2
+}
+
+/// One encoder's checks: repeating while its platform should turn, or jumping (its second
+/// difference beyond motion and noise). The motor loop runs them on its own too.
 #[derive(Debug, Clone, Copy, Default)]
-struct EncoderTrack {
+pub struct EncoderCheck {
     previous: [Option<f64>; 2],
     repeats: u32,
 }
 
-impl EncoderTrack {
-    fn check(&mut self, angle_rad: f64, should_turn: bool, c: &CheckSettings) -> Findings {
+impl EncoderCheck {
+    /// Checks the next reading (call on every sample, in order).
+    pub fn check(&mut self, angle_rad: f64, should_turn: bool, c: &CheckSettings) -> Findings {
         let mut found = Findings::default();
         if let Some(p) = self.previous[0] {
             self.repeats = if angle_rad == p { self.repeats + 1 } else { 0 };
@@ -170,8 +180,8 @@ pub struct DeviceChecks {
     profile: ModulationProfile,
     gyro_a: GyroTrack,
     gyro_b: GyroTrack,
-    encoder_a: EncoderTrack,
-    encoder_b: EncoderTrack,
+    encoder_a: EncoderCheck,
+    encoder_b: EncoderCheck,
 }
 
 impl DeviceChecks {
@@ -181,8 +191,8 @@ impl DeviceChecks {
             profile: ModulationProfile::from_scenario(scenario),
             gyro_a: GyroTrack::default(),
             gyro_b: GyroTrack::default(),
-            encoder_a: EncoderTrack::default(),
-            encoder_b: EncoderTrack::default(),
+            encoder_a: EncoderCheck::default(),
+            encoder_b: EncoderCheck::default(),
         }
     }
 
@@ -194,16 +204,15 @@ impl DeviceChecks {
     pub fn gap(&mut self) {
         self.gyro_a = GyroTrack::default();
         self.gyro_b = GyroTrack::default();
-        self.encoder_a = EncoderTrack::default();
-        self.encoder_b = EncoderTrack::default();
+        self.encoder_a = EncoderCheck::default();
+        self.encoder_b = EncoderCheck::default();
     }
 
     /// Checks one sample (call on every sample, in order).
     pub fn check(&mut self, s: &SensorSample) -> SampleFindings {
         let c = self.settings;
         let reference = self.profile.at(s.time_s);
-        // Below one count per ten samples a platform may rightly read the same count.
-        let should_turn = reference.rate_rad_s.abs() > 1e-2;
+        let should_turn = platform_should_turn(reference.rate_rad_s);
         let off_profile = |angle_rad: f64| {
             if (angle_rad - reference.angle_rad).abs() > c.tracking_limit_rad {
                 Findings::TRACKING
