@@ -10,12 +10,14 @@
 //!   alignment of their streams into the filter's [`sample`]: [`devices`].
 //! * The 27-state filter: [`state`], [`regressor`], [`filter`], and its innovation
 //!   [`guard`] against wrong but plausible data.
-//! * Attitude integration: [`attitude`].
+//! * Attitude integration: [`attitude`], and which unit carries it over each sample, for the
+//!   offline run and the pipeline alike: [`attitude_stepper`].
 //! * Offline runs and their analysis: [`offline`], [`analysis`], the estimates' [`fingerprint`];
 //!   the run's clock: [`timing`].
 //! * The ground link's settings (`[telemetry]`): [`telemetry`].
 pub mod analysis;
 pub mod attitude;
+pub mod attitude_stepper;
 pub mod devices;
 pub mod filter;
 pub mod fingerprint;

@@ -1,9 +1,8 @@
 //! One run of a scenario in one process: simulator, acquisition, motor, filter and attitude
 //! in lockstep. The same library code runs across processes in the real-time pipeline.
 
-use crate::attitude::{
-    AttitudeIntegrator, attitude_error_rad, body_increment_from_a, body_increment_from_b,
-};
+pub use crate::attitude_stepper::AttitudeTracks;
+use crate::attitude_stepper::{AttitudeInput, AttitudeStepper};
 use crate::devices::Device;
 use crate::devices::DeviceReading;
 use crate::devices::align::{Aligned, Aligner};
@@ -16,7 +15,6 @@ use crate::sample::SensorSample;
 use crate::scenario::Scenario;
 use crate::simulator::{MAX_READINGS_PER_TICK, Simulator, TruthSample};
 use crate::state::{GyroErrors, STATE_COUNT, StateVector};
-use nalgebra::UnitQuaternion;
 
 /// The simulator's devices through the acquisition's alignment, as the pipeline's `sim` and
 /// `acquisition` make them: the filter's samples, each with the truth at its end.
@@ -87,6 +85,10 @@ pub struct StepView<'a> {
     pub report: &'a Result<StepReport, Refusal>,
     pub filter: &'a ModulationFilter,
     pub attitude: &'a AttitudeTracks,
+    /// What the spare logic chose for this sample's attitude (IMU B without it).
+    pub attitude_from: AttitudeSource,
+    /// Whether the spare logic had IMU A in after this sample (false without it).
+    pub imu_a_in: bool,
 }
 
 impl StepView<'_> {
@@ -110,103 +112,19 @@ pub fn true_state(truth: &TruthSample) -> StateVector {
     x
 }
 
-/// Attitude integrated with the compensated and with the raw rate of IMU B.
-#[derive(Debug, Clone, Copy)]
-pub struct AttitudeTracks {
-    /// The nominal sample period, s.
-    pub nominal_period_s: f64,
-    pub compensated: AttitudeIntegrator,
-    pub raw: AttitudeIntegrator,
-    pub compensated_error_rad: f64,
-    pub raw_error_rad: f64,
-}
-
-impl AttitudeTracks {
-    pub fn new(initial: UnitQuaternion<f64>, nominal_period_s: f64) -> AttitudeTracks {
-        AttitudeTracks {
-            nominal_period_s,
-            compensated: AttitudeIntegrator::new(initial),
-            raw: AttitudeIntegrator::new(initial),
-            compensated_error_rad: 0.0,
-            raw_error_rad: 0.0,
-        }
-    }
-
-    /// The acquisition's interval, unless a time fault moved a sample's time: then the
-    /// nominal one for the samples between.
-    fn interval_s(&self, previous: &SensorSample, sample: &SensorSample) -> f64 {
-        let nominal_s = self.nominal_period_s * sample.index.saturating_sub(previous.index) as f64;
-        let measured_s = sample.time_s - previous.time_s;
-        if (measured_s - nominal_s).abs() <= 0.5 * self.nominal_period_s {
-            measured_s
-        } else {
-            nominal_s
-        }
-    }
-
-    /// Integrates one interval, ending at `sample`, that started at `previous` (over the
-    /// interval between their times, which the acquisition measured).
-    pub fn step(&mut self, previous: &SensorSample, sample: &SensorSample, estimate: &GyroErrors) {
-        let dt_s = self.interval_s(previous, sample);
-        let (start, end) = (previous.encoder_b_rad, sample.encoder_b_rad);
-        match body_increment_from_b(&sample.gyro_b_rad_s, start, end, dt_s, estimate) {
-            Some(inc) if inc.iter().all(|v| v.is_finite()) => self.compensated.step(&inc),
-            _ => self.compensated.break_sequence(),
-        }
-        match body_increment_from_b(&sample.gyro_b_rad_s, start, end, dt_s, &GyroErrors::ZERO) {
-            Some(inc) if inc.iter().all(|v| v.is_finite()) => self.raw.step(&inc),
-            _ => self.raw.break_sequence(),
-        }
-    }
-
-    /// Integrates one interval with IMU A, the spare, on the compensated track (IMU B is
-    /// out); the raw track holds the body rate, having no raw B reading to integrate.
-    pub fn step_from_a(
-        &mut self,
-        previous: &SensorSample,
-        sample: &SensorSample,
-        estimate: &GyroErrors,
-    ) {
-        let dt_s = self.interval_s(previous, sample);
-        let (start, end) = (previous.encoder_a_rad, sample.encoder_a_rad);
-        match body_increment_from_a(&sample.gyro_a_rad_s, start, end, dt_s, estimate) {
-            Some(inc) if inc.iter().all(|v| v.is_finite()) => self.compensated.step(&inc),
-            _ => self.compensated.break_sequence(),
-        }
-        self.raw.hold_body_rate();
-    }
-
-    /// Holds the body rate on both tracks over an interval whose readings cannot be used
-    /// ([`AttitudeIntegrator::hold_body_rate`]).
-    pub fn hold_last_increment(&mut self) {
-        self.compensated.hold_body_rate();
-        self.raw.hold_body_rate();
-    }
-
-    pub fn measure_against(&mut self, truth: &TruthSample) {
-        self.compensated_error_rad =
-            attitude_error_rad(&self.compensated.attitude(), &truth.attitude);
-        self.raw_error_rad = attitude_error_rad(&self.raw.attitude(), &truth.attitude);
-    }
-}
-
 /// The whole chain for one scenario, stepped one sample at a time.
 pub struct OfflineRun {
     source: SimulatedAcquisition,
     motor: MotorController,
     filter: ModulationFilter,
-    /// The last sample integrated (a held one keeps the last usable values).
     nominal_period_s: f64,
-    previous: Option<SensorSample>,
-    /// Whether `previous` holds the last usable values rather than its own.
-    previous_held: bool,
-    last_usable: Option<SensorSample>,
-    /// The last sample, if IMU A and its encoder were in it.
-    previous_a: Option<SensorSample>,
     current: Option<(Aligned, TruthSample, Result<StepReport, Refusal>)>,
-    attitude: Option<AttitudeTracks>,
+    /// Made at the first sample, from its true attitude.
+    attitude: Option<AttitudeStepper>,
     /// The second unit as a spare (`filter.redundancy`).
     spare: Option<Spare>,
+    /// The last sample's attitude source and whether IMU A was in.
+    decision: (AttitudeSource, bool),
 }
 
 impl OfflineRun {
@@ -221,12 +139,9 @@ impl OfflineRun {
                 .then(|| Spare::new(scenario, &filter)),
             filter,
             nominal_period_s: scenario.sample_period_s(),
-            previous: None,
-            previous_held: false,
-            last_usable: None,
-            previous_a: None,
             current: None,
             attitude: None,
+            decision: (AttitudeSource::ImuB, false),
         }
     }
 
@@ -262,13 +177,7 @@ impl OfflineRun {
         // What the pipeline's motor, filter and attitude do with the acquisition's sample.
         let decision = match (&mut self.spare, aligned.usable()) {
             (Some(spare), true) => spare.before_filter(&sample),
-            (Some(spare), false) => {
-                spare.gap();
-                Decision {
-                    filter_sample: false,
-                    attitude_from: AttitudeSource::Hold,
-                }
-            }
+            (Some(spare), false) => spare.incomplete(),
             _ => Decision {
                 filter_sample: true,
                 attitude_from: AttitudeSource::ImuB,
@@ -296,51 +205,26 @@ impl OfflineRun {
             (self.motor.open_loop(sample.index), Err(refusal))
         };
         self.source.submit_command(command);
-        let tracks = self
+        let stepper = self
             .attitude
-            .get_or_insert_with(|| AttitudeTracks::new(truth.attitude, period_s));
+            .get_or_insert_with(|| AttitudeStepper::new(truth.attitude, period_s));
         let estimate = self.filter.estimated_errors();
-        // IMU A and its encoder in this sample and the one before: with the spare on, the
-        // attitude goes on with A where B's parts are missing or were (a held interval).
-        let a_present =
-            !aligned.missing.contains(Device::ImuA) && !aligned.missing.contains(Device::EncoderA);
-        let spare_a_in = self
+        let imu_a_in = self
             .spare
             .as_ref()
             .is_some_and(|s| s.state(Unit::ImuA) == UnitState::In);
-        let previous_a = self
-            .previous_a
-            .filter(|p| spare_a_in && a_present && p.index + 1 == sample.index);
-        let b_usable = aligned.usable_for_attitude();
-        match &self.previous {
-            None => {}
-            Some(previous) if b_usable && !self.previous_held => match decision.attitude_from {
-                AttitudeSource::ImuB => tracks.step(previous, &sample, &estimate),
-                AttitudeSource::ImuA => tracks.step_from_a(previous, &sample, &estimate),
-                AttitudeSource::Hold => tracks.hold_last_increment(),
-            },
-            // IMU B's parts missing, or back after held values whose encoder angle is
-            // stale: IMU A if it can, else the body rate held (as the pipeline's attitude
-            // does).
-            Some(_) => match previous_a {
-                Some(previous_a) => tracks.step_from_a(&previous_a, &sample, &estimate),
-                None => tracks.hold_last_increment(),
-            },
-        }
-        let integrated = if b_usable {
-            self.last_usable = Some(sample);
-            sample
-        } else {
-            // The last usable sample's values held over this interval.
-            let mut held = self.last_usable.unwrap_or_default();
-            held.index = sample.index;
-            held.time_s = sample.time_s;
-            held
-        };
-        self.previous_a = a_present.then_some(sample);
-        tracks.measure_against(&truth);
-        self.previous_held = !aligned.usable_for_attitude();
-        self.previous = Some(integrated);
+        let a_usable =
+            !aligned.missing.contains(Device::ImuA) && !aligned.missing.contains(Device::EncoderA);
+        stepper.step(&AttitudeInput {
+            sample: &sample,
+            b_usable: aligned.usable_for_attitude(),
+            a_usable,
+            estimate: &estimate,
+            source: decision.attitude_from,
+            imu_a_in,
+        });
+        stepper.measure_against(&truth);
+        self.decision = (decision.attitude_from, imu_a_in);
         self.current = Some((aligned, truth, report));
         let (aligned, truth, report) = self.current.as_ref().expect("just stored");
         Some(StepView {
@@ -349,7 +233,9 @@ impl OfflineRun {
             truth,
             report,
             filter: &self.filter,
-            attitude: self.attitude.as_ref().expect("just stored"),
+            attitude: self.attitude.as_ref().expect("just stored").tracks(),
+            attitude_from: self.decision.0,
+            imu_a_in: self.decision.1,
         })
     }
 

@@ -197,6 +197,18 @@ impl Spare {
         self.parity.gap();
     }
 
+    /// A sample with a part missing (the acquisition could not complete it): the filter
+    /// takes none of it, and the attitude holds the body rate over it, unless IMU B's parts
+    /// are what is missing and IMU A bridges them
+    /// ([`crate::attitude_stepper::AttitudeStepper`]). As [`Spare::gap`] otherwise.
+    pub fn incomplete(&mut self) -> Decision {
+        self.gap();
+        Decision {
+            filter_sample: false,
+            attitude_from: AttitudeSource::Hold,
+        }
+    }
+
     /// Checks a sample the acquisition found complete and decides its use.
     pub fn before_filter(&mut self, sample: &SensorSample) -> Decision {
         let findings = self.checks.check(sample);
