@@ -168,13 +168,13 @@ fn an_asynchronous_run_matches_the_offline_run_bit_for_bit() {
     // gave up waiting for, a message the recorder missed), and then there is nothing to
     // compare; up to three attempts for a complete one.
     let mut attempt = 0;
-    let (out, summary) = loop {
+    let (out, summary, scenario) = loop {
         attempt += 1;
         let dir = fresh_dir("async_bitwise");
-        let (scenario, _) =
+        let (scenario_file, scenario) =
             write_scenario_from(Some(&shipped_scenario("async.toml")), &dir, &SHORT_RUN);
         let out = dir.join("run");
-        let output = wait_with_limit(start_run(&scenario, &out), LIMIT);
+        let output = wait_with_limit(start_run(&scenario_file, &out), LIMIT);
         assert!(
             output.status.success(),
             "dimu run failed: {}",
@@ -182,7 +182,7 @@ fn an_asynchronous_run_matches_the_offline_run_bit_for_bit() {
         );
         let summary = read_json(&out.join("summary.json"));
         if summary["identical_to_offline"] == true || attempt == 3 {
-            break (out, summary);
+            break (out, summary, scenario);
         }
         eprintln!("attempt {attempt}: not comparable, retrying");
     };
@@ -203,6 +203,23 @@ fn an_asynchronous_run_matches_the_offline_run_bit_for_bit() {
         .filter(|e| e["by"] == "acquisition" && e["what"] == "device_missing")
         .count();
     assert!(missing > 0, "no device_missing in {faults}");
+    // The attitude too: the pipeline bridges the samples whose IMU B parts were lost with
+    // IMU A, as the offline run does (dimu_core::attitude_stepper), and ends where it ends.
+    let mut offline = dimu_core::offline::OfflineRun::new(&scenario);
+    let (mut offline_mrad, mut without_b) = (f64::NAN, 0);
+    while let Some(step) = offline.next_step() {
+        offline_mrad = step.attitude.compensated_error_rad * 1e3;
+        without_b += u32::from(!step.aligned.usable_for_attitude());
+    }
+    assert!(without_b > 0, "no sample lost IMU B's parts");
+    let pipeline_mrad = summary["recorder"]["attitude_error_compensated_mrad"]
+        .as_f64()
+        .expect("attitude error");
+    assert!(
+        (pipeline_mrad - offline_mrad).abs() <= 1e-9 * offline_mrad,
+        "attitude error {pipeline_mrad} mrad in the pipeline, {offline_mrad} offline \
+         ({without_b} samples without IMU B)"
+    );
     no_leftovers(&out, &summary);
 }
 

@@ -3,7 +3,6 @@
 //! periods late, or is rejected (implausible, stuck, or a jump its covariance forbids), it
 //! goes on with the last good estimate and flags itself degraded.
 
-use dimu_core::devices::align::DeviceSet;
 use dimu_core::scenario::Scenario;
 use dimu_runtime::faults::{Detection, Findings, estimate_jumped};
 use dimu_runtime::graph::{self, ProcessId};
@@ -58,16 +57,11 @@ impl JoinStage for Attitude {
     const SECOND: graph::Topic<EstimateMsg> = graph::ESTIMATE;
     const OUTPUT: graph::Topic<AttitudeMsg> = graph::ATTITUDE;
 
-    /// Pairing by index over the nominal period: only the values matter here.
-    /// A sample is integrated unless its values are unusable or a part the attitude reads
-    /// (IMU B, encoder B) is missing; then the rate is held.
+    /// Pairing by index over the nominal period: only the values matter here. The task
+    /// does not use values the checks found unusable, nor the parts the acquisition flagged
+    /// missing (IMU A may then bridge IMU B's, as offline).
     fn take_first(&mut self, sample: &SensorSampleMsg, checks: Findings) {
-        let needs = DeviceSet::ATTITUDE_NEEDS.0 as u32;
-        if checks.values_usable() && sample.missing_devices & needs == 0 {
-            self.task.on_sample(sample);
-        } else {
-            self.task.on_unusable_sample(sample);
-        }
+        self.task.on_sample(sample, checks.values_usable());
     }
 
     fn take_second(&mut self, estimate: &EstimateMsg, mut checks: Findings) -> Findings {

@@ -8,12 +8,13 @@
 
 use dimu_core::filter::{FilterSettings, ModulationFilter, StepOutcome};
 use dimu_core::guard::InnovationGuard;
-use dimu_core::health::spare::{AttitudeSource, Spare};
+use dimu_core::health::Unit;
+use dimu_core::health::spare::{AttitudeSource, Spare, UnitState};
 use dimu_core::scenario::Scenario;
 use dimu_runtime::faults::{Detection, Findings};
 use dimu_runtime::graph::{self, ProcessId};
 use dimu_runtime::messages::{EstimateMsg, SensorSampleMsg, flags};
-use dimu_runtime::pipeline::convert::{fill_estimate, message_to_sample};
+use dimu_runtime::pipeline::convert::{attitude_flags, fill_estimate, message_to_sample};
 use dimu_runtime::pipeline::resume::ResumePoint;
 use dimu_runtime::pipeline::stage::{Stage, run_stage};
 use std::process::ExitCode;
@@ -87,10 +88,15 @@ impl Stage for Filter {
         } = self;
         let index = sample.sample_index;
         let unusable = !checks.usable() || sample.flags & flags::SUSPECT != 0;
-        if unusable && let Some(spare) = spare {
-            spare.gap();
-        }
         let mut source = AttitudeSource::ImuB;
+        if unusable && let Some(spare) = spare {
+            if sample.missing_devices != 0 {
+                // What the offline run does with a sample the acquisition could not complete.
+                source = spare.incomplete().attitude_from;
+            } else {
+                spare.gap();
+            }
+        }
         let report = if !checks.usable() {
             Err(filter.refuse_unusable(index, "input checks"))
         } else if sample.flags & flags::SUSPECT != 0 {
@@ -125,11 +131,10 @@ impl Stage for Filter {
             }
         }
         fill_estimate(estimate, filter, sample, &report);
-        estimate.flags |= match source {
-            AttitudeSource::ImuB => 0,
-            AttitudeSource::ImuA => flags::ATTITUDE_FROM_A,
-            AttitudeSource::Hold => flags::ATTITUDE_HELD,
-        };
+        let imu_a_in = spare
+            .as_ref()
+            .is_some_and(|s| s.state(Unit::ImuA) == UnitState::In);
+        estimate.flags |= attitude_flags(source, imu_a_in);
         own
     }
 }

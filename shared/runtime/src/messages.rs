@@ -22,6 +22,9 @@ pub mod flags {
     pub const ATTITUDE_FROM_A: u32 = 16;
     /// On an estimate: neither unit can carry the attitude; the body rate is held.
     pub const ATTITUDE_HELD: u32 = 32;
+    /// On an estimate: the filter's spare logic has IMU A in, so the attitude may bridge
+    /// samples whose IMU B parts are missing or unusable with IMU A.
+    pub const IMU_A_IN: u32 = 64;
 }
 
 /// A message of a data topic: it belongs to one sample and carries the [`flags`] bits.

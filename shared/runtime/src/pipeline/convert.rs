@@ -8,6 +8,7 @@ use dimu_core::devices::align::Aligned;
 use dimu_core::devices::{Device, DeviceReading, Quantity};
 use dimu_core::filter::{ModulationFilter, Refusal, StepOutcome, StepReport};
 use dimu_core::frames::Vec3;
+use dimu_core::health::spare::AttitudeSource;
 use dimu_core::offline::true_state;
 use dimu_core::sample::SensorSample;
 use dimu_core::simulator::TruthSample;
@@ -137,6 +138,29 @@ pub fn fill_estimate(
     let c = filter.counters();
     (out.updated, out.gated, out.reanchored, out.refused) =
         (c.updated, c.gated, c.reanchored, c.refused);
+}
+
+/// The estimate's flags for the spare logic's attitude decision: which unit carries the
+/// attitude over the sample, and whether IMU A is in.
+pub fn attitude_flags(source: AttitudeSource, imu_a_in: bool) -> u32 {
+    let source = match source {
+        AttitudeSource::ImuB => 0,
+        AttitudeSource::ImuA => flags::ATTITUDE_FROM_A,
+        AttitudeSource::Hold => flags::ATTITUDE_HELD,
+    };
+    source | if imu_a_in { flags::IMU_A_IN } else { 0 }
+}
+
+/// The attitude decision an estimate's flags carry ([`attitude_flags`]).
+pub fn attitude_decision(flag_bits: u32) -> (AttitudeSource, bool) {
+    let source = if flag_bits & flags::ATTITUDE_FROM_A != 0 {
+        AttitudeSource::ImuA
+    } else if flag_bits & flags::ATTITUDE_HELD != 0 {
+        AttitudeSource::Hold
+    } else {
+        AttitudeSource::ImuB
+    };
+    (source, flag_bits & flags::IMU_A_IN != 0)
 }
 
 pub fn estimate_state(m: &EstimateMsg) -> StateVector {
