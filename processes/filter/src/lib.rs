@@ -13,10 +13,12 @@ use dimu_core::health::spare::{AttitudeSource, Spare, UnitState};
 use dimu_core::scenario::Scenario;
 use dimu_runtime::faults::{Detection, Findings};
 use dimu_runtime::graph::{self, ProcessId};
+use dimu_runtime::health_record::HealthRecord;
 use dimu_runtime::messages::{EstimateMsg, SensorSampleMsg, flags};
 use dimu_runtime::pipeline::convert::{attitude_flags, fill_estimate, message_to_sample};
 use dimu_runtime::pipeline::resume::ResumePoint;
 use dimu_runtime::pipeline::stage::{Stage, run_stage};
+use std::path::Path;
 use std::process::ExitCode;
 
 /// The process body; `main` of the `dimu-filter` binary and of `dimu process filter`.
@@ -136,6 +138,17 @@ impl Stage for Filter {
             .is_some_and(|s| s.state(Unit::ImuA) == UnitState::In);
         estimate.flags |= attitude_flags(source, imu_a_in);
         own
+    }
+
+    /// The spare logic's health events, for the run's report (`health.json`).
+    fn after_run(&self, run_dir: &Path) {
+        let record = HealthRecord::of(self.spare.as_ref());
+        if let Err(e) = record.write(run_dir) {
+            dimu_runtime::log_line!(
+                "filter: warning: health record not written to {}: {e}",
+                HealthRecord::path(run_dir).display()
+            );
+        }
     }
 }
 

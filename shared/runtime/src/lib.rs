@@ -10,7 +10,8 @@
 //! * [`graph`]: the pipeline's topics and processes, declared once; [`placement`]: where
 //!   each process runs.
 //! * [`faults`]: fault schedules, their injection at a topic's publisher, the input checks.
-//! * [`recorder`]: the run's log, CSV files and summary.
+//! * [`recorder`]: the run's log, CSV files and summary; [`health_record`]: the filter's
+//!   health events (the spare logic's), written for the report after the run.
 //! * [`assess`]: after a run, each fault's detection, response and recovery, from the
 //!   launcher's fault log and the recorder's log (above both).
 //! * [`pipeline`]: what every process shares: its run context and event loop, the stage
@@ -21,6 +22,7 @@ pub mod assess;
 pub mod faults;
 pub mod forensics;
 pub mod graph;
+pub mod health_record;
 pub mod idle;
 pub mod ipc;
 pub mod latency;

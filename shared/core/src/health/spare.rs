@@ -94,6 +94,21 @@ pub enum HealthChange {
     ModulationBack,
 }
 
+impl HealthChange {
+    /// What happened, as a key for machine-readable reports.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            HealthChange::Out { .. } => "out",
+            HealthChange::Back => "back",
+            HealthChange::Isolated { .. } => "isolated",
+            HealthChange::Reconverged => "reconverged",
+            HealthChange::NotIsolated { .. } => "not_isolated",
+            HealthChange::ModulationLost => "modulation_lost",
+            HealthChange::ModulationBack => "modulation_back",
+        }
+    }
+}
+
 impl HealthEvent {
     pub fn describe(&self) -> String {
         let unit = self.unit.name();

@@ -44,6 +44,13 @@ pub trait Stage {
     fn has_output(&self) -> bool {
         true
     }
+
+    /// Once the process has left real time at the end of its run (after its latency and
+    /// forensics files, before it reports itself finished): for files of the stage's own in
+    /// the run folder `run_dir`, such as the filter's health record. Nothing by default.
+    fn after_run(&self, run_dir: &std::path::Path) {
+        let _ = run_dir;
+    }
 }
 
 /// Runs a stage as its process: `make` builds it from the run context (scenario, arguments),
@@ -94,6 +101,7 @@ pub fn serve_stage<S: Stage>(ctx: &mut ProcessContext, mut stage: S) -> Result<(
     })?;
     ctx.write_latency(&latency);
     ctx.write_forensics();
+    stage.after_run(&ctx.args.run_dir);
     ctx.finish(progress);
     Ok(())
 }
