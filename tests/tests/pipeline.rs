@@ -143,6 +143,10 @@ fn short_run_matches_the_offline_run_bit_for_bit() {
         );
     }
     assert_compensation_helps(&summary);
+    // A clean run: the filter's health record is there, and holds no event.
+    assert_eq!(summary["health"]["recorded"], true, "{}", summary["health"]);
+    assert_eq!(summary["health"]["spare"], true);
+    assert_eq!(summary["health"]["events"], Value::Array(vec![]));
     // Deadline misses are reported (the default real-time run is where they must be zero).
     assert!(summary["filter_deadline_misses"].is_u64());
     for file in [
@@ -219,6 +223,52 @@ fn an_asynchronous_run_matches_the_offline_run_bit_for_bit() {
         (pipeline_mrad - offline_mrad).abs() <= 1e-9 * offline_mrad,
         "attitude error {pipeline_mrad} mrad in the pipeline, {offline_mrad} offline \
          ({without_b} samples without IMU B)"
+    );
+    no_leftovers(&out, &summary);
+}
+
+/// IMU B stuck for 2 s from 3 s: the filter's spare logic takes it out and back in, and the
+/// run's report has both events (`summary.json` `"health"`, from the filter's
+/// `health.json`), with their times and what was found.
+#[test]
+fn the_filter_s_health_events_reach_the_run_report() {
+    use dimu_core::devices::faults::{
+        DeviceFaultKind, DeviceFaultSpec, FaultedPart, schedule_device_fault,
+    };
+    let _one = exclusive();
+    let dir = fresh_dir("health_events");
+    let overrides: Vec<String> = SHORT_RUN.iter().map(|s| s.to_string()).collect();
+    let mut scenario = dimu_core::scenario::Scenario::load(None, &overrides).unwrap();
+    let stuck = DeviceFaultSpec::new(FaultedPart::ImuB, DeviceFaultKind::Stuck, 3.0, 2.0);
+    schedule_device_fault(&mut scenario, &stuck);
+    let path = dir.join("scenario.toml");
+    std::fs::write(&path, scenario.to_toml_string()).expect("writing the scenario");
+    let out = dir.join("run");
+    let output = wait_with_limit(start_run(&path, &out), LIMIT);
+    assert!(
+        output.status.success(),
+        "dimu run failed: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert!(out.join("health.json").exists(), "no health.json");
+    let summary = read_json(&out.join("summary.json"));
+    let health = &summary["health"];
+    assert_eq!(health["recorded"], true, "{health}");
+    assert_eq!(health["beyond_capacity"], 0, "{health}");
+    let events = health["events"].as_array().expect("health events");
+    let seen: Vec<(&str, &str)> = events
+        .iter()
+        .map(|e| (e["unit"].as_str().unwrap(), e["kind"].as_str().unwrap()))
+        .collect();
+    assert_eq!(seen, [("imu_b", "out"), ("imu_b", "back")], "{health}");
+    let time = |i: usize| events[i]["time_s"].as_f64().unwrap();
+    assert!((3.0..3.01).contains(&time(0)), "{health}");
+    assert!((5.0..5.5).contains(&time(1)), "{health}");
+    assert!(
+        events[0]["what"]
+            .as_str()
+            .is_some_and(|w| w.starts_with("imu_b out: imu_b stuck")),
+        "{health}"
     );
     no_leftovers(&out, &summary);
 }

@@ -118,6 +118,7 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         inputs.probe,
     );
     let timeline_svg = super::forensics::write(inputs.dir, &forensics);
+    let (health, health_lines) = super::health::read(inputs.dir);
     let recorder_fingerprint = recorder
         .as_ref()
         .and_then(|r| r.get("estimate_fingerprint"))
@@ -153,6 +154,7 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         "filter_deadline_ns": stages.iter().find(|(n, _)| n == "filter_estimate").and_then(|(_, s)| s.deadline_ns),
         "filter_deadline_misses": filter_misses,
         "misses_by_cause": forensics.to_json(),
+        "health": health,
         "probe": inputs.probe.map(super::probe::ProbeOutcome::to_json),
         "stages": stages.iter().map(|(n, s)| (n.clone(), serde_json::to_value(s).unwrap_or(Value::Null))).collect::<serde_json::Map<_, _>>(),
         "recorder": recorder,
@@ -268,6 +270,10 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         if p.exit != "exited normally" {
             println!("Process {}: {}.", p.name, p.exit);
         }
+    }
+    println!();
+    for line in &health_lines {
+        println!("{line}");
     }
     if !faults.is_empty() {
         println!(
