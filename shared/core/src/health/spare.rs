@@ -97,6 +97,21 @@ pub enum HealthChange {
     ModulationBack,
 }
 
+impl HealthChange {
+    /// What happened, as a key for machine-readable reports.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            HealthChange::Out { .. } => "out",
+            HealthChange::Back => "back",
+            HealthChange::Isolated { .. } => "isolated",
+            HealthChange::Reconverged => "reconverged",
+            HealthChange::NotIsolated { .. } => "not_isolated",
+            HealthChange::ModulationLost => "modulation_lost",
+            HealthChange::ModulationBack => "modulation_back",
+        }
+    }
+}
+
 impl HealthEvent {
     pub fn describe(&self) -> String {
         let unit = self.unit.name();
@@ -198,6 +213,18 @@ impl Spare {
     pub fn gap(&mut self) {
         self.checks.gap();
         self.parity.gap();
+    }
+
+    /// A sample with a part missing (the acquisition could not complete it): the filter
+    /// takes none of it, and the attitude holds the body rate over it, unless IMU B's parts
+    /// are what is missing and IMU A bridges them
+    /// ([`crate::attitude_stepper::AttitudeStepper`]). As [`Spare::gap`] otherwise.
+    pub fn incomplete(&mut self) -> Decision {
+        self.gap();
+        Decision {
+            filter_sample: false,
+            attitude_from: AttitudeSource::Hold,
+        }
     }
 
     /// Checks a sample the acquisition found complete and decides its use.
