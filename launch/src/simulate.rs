@@ -8,6 +8,7 @@ use anyhow::{Context, Result};
 use dimu_core::fingerprint::{FINGERPRINT_SEED, chain_fingerprint};
 use dimu_core::offline::OfflineRun;
 use dimu_core::state::{STATE_COUNT, STATES};
+use dimu_runtime::health_record::HealthRecord;
 use dimu_runtime::recorder::mcap::{MCAP_FILE, OfflineRecorder, RecordingInfo};
 use serde_json::json;
 use std::fmt::Write as _;
@@ -133,6 +134,7 @@ pub fn run(simulate: &SimulateArgs) -> Result<()> {
     )?;
 
     let counters = run.filter().counters();
+    let health = HealthRecord::of(run.spare());
     let alignment = *run.aligner().counters();
     let fingerprint = format!("{fingerprint:016x}");
     let inside_3_sigma = (2..STATE_COUNT)
@@ -159,6 +161,7 @@ pub fn run(simulate: &SimulateArgs) -> Result<()> {
             "samples_reanchored": counters.reanchored,
             "samples_refused": counters.refused,
             "estimate_fingerprint": fingerprint,
+            "health": health,
             "alignment": {
                 "samples": alignment.samples,
                 "flagged": alignment.flagged,
@@ -227,6 +230,9 @@ pub fn run(simulate: &SimulateArgs) -> Result<()> {
             alignment.implausible_timestamps,
             alignment.max_age_s * 1e3
         );
+    }
+    for line in crate::run::health::lines(&health) {
+        println!("{line}");
     }
     println!("Estimate fingerprint: {fingerprint}.");
     for r in refusals.iter().take(5) {

@@ -39,7 +39,8 @@ pub fn read(dir: &Path) -> (Value, Vec<String>) {
     }
 }
 
-fn lines(record: &HealthRecord) -> Vec<String> {
+/// The report's lines for `record` (`dimu simulate` prints the same).
+pub fn lines(record: &HealthRecord) -> Vec<String> {
     if !record.spare {
         return vec!["Health: the spare logic was off (filter.redundancy = false).".to_string()];
     }

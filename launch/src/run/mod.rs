@@ -6,7 +6,7 @@ mod fault_desk;
 pub mod fault_report;
 mod forensics;
 mod forensics_plot;
-mod health;
+pub mod health;
 mod live_view;
 mod probe;
 mod processes;
