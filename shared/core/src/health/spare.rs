@@ -216,14 +216,22 @@ impl Spare {
     }
 
     /// A sample with a part missing (the acquisition could not complete it): the filter
-    /// takes none of it, and the attitude holds the body rate over it, unless IMU B's parts
-    /// are what is missing and IMU A bridges them
-    /// ([`crate::attitude_stepper::AttitudeStepper`]). As [`Spare::gap`] otherwise.
+    /// takes none of it (as [`Spare::gap`]). The attitude goes on with the unit that
+    /// carries it, IMU B while it is in: where IMU A's parts are what is missing, B's
+    /// readings are whole and are integrated; where B's are, the attitude stepper bridges
+    /// them with IMU A or holds the body rate ([`crate::attitude_stepper::AttitudeStepper`]).
     pub fn incomplete(&mut self) -> Decision {
         self.gap();
+        let attitude_from = if self.state[index(Unit::ImuB)] == UnitState::In {
+            AttitudeSource::ImuB
+        } else if self.state[index(Unit::ImuA)] == UnitState::In {
+            AttitudeSource::ImuA
+        } else {
+            AttitudeSource::Hold
+        };
         Decision {
             filter_sample: false,
-            attitude_from: AttitudeSource::Hold,
+            attitude_from,
         }
     }
 
