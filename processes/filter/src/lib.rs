@@ -115,7 +115,7 @@ impl Stage for Filter {
                     let report = if decision.filter_sample {
                         filter.process(&values)
                     } else {
-                        Err(filter.refuse_unusable(index, "a unit is out (device check)"))
+                        Err(filter.refuse_unusable(index, spare.withheld_reason()))
                     };
                     spare.after_filter(&values, filter, report.is_ok());
                     report

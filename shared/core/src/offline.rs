@@ -191,9 +191,8 @@ impl OfflineRun {
             let report = if decision.filter_sample {
                 self.filter.process(&sample)
             } else {
-                Err(self
-                    .filter
-                    .refuse_unusable(sample.index, "a unit is out (device check)"))
+                let reason = self.spare.as_ref().map_or("", Spare::withheld_reason);
+                Err(self.filter.refuse_unusable(sample.index, reason))
             };
             if let Some(spare) = &mut self.spare {
                 spare.after_filter(&sample, &mut self.filter, report.is_ok());

@@ -94,54 +94,62 @@ fn a_failed_unit_is_isolated_and_the_attitude_kept() {
 
 /// A lasting 200 deg/h step on either unit: isolated, its errors re-opened, its bias
 /// estimates back inside 3 sigma of the new truth within 10 s of the step, and the other
-/// unit's inside theirs.
+/// unit's inside theirs throughout (the filter takes nothing while the parity test decides,
+/// so the shared estimate does not carry the fault into the healthy unit).
 #[test]
 fn a_stepped_unit_is_re_estimated() {
     for (part, unit, other) in [
         (FaultedPart::ImuA, Unit::ImuA, Unit::ImuB),
         (FaultedPart::ImuB, Unit::ImuB, Unit::ImuA),
     ] {
-        let (a_sigmas, b_sigmas, events) = lasting_step(part, true);
+        let with = lasting_step(part, true);
         assert!(
-            a_sigmas <= 3.0,
-            "{part:?}: IMU A's bias {a_sigmas:.2} sigma off"
+            with.stepped_at_end <= 3.0,
+            "{part:?}: the stepped unit's bias {:.2} sigma off at the end",
+            with.stepped_at_end
         );
         assert!(
-            b_sigmas <= 3.0,
-            "{part:?}: IMU B's bias {b_sigmas:.2} sigma off"
+            with.healthy_worst <= 3.0,
+            "{part:?}: the healthy unit's bias {:.2} sigma off at worst",
+            with.healthy_worst
         );
         assert!(
-            events
+            with.events
                 .iter()
                 .any(|e| e.unit == unit && matches!(e.what, HealthChange::Isolated { .. })),
-            "{events:?}"
+            "{:?}",
+            with.events
         );
         assert!(
-            !events.iter().any(|e| e.unit == other
+            !with.events.iter().any(|e| e.unit == other
                 && matches!(
                     e.what,
                     HealthChange::Isolated { .. } | HealthChange::Out { .. }
                 )),
-            "{events:?}"
+            "{:?}",
+            with.events
         );
         // Without the spare the filter carries its confident pre-step estimate: the
         // stepped unit's biases are still far outside their sigmas at 18 s.
-        let (a_without, b_without, _) = lasting_step(part, false);
-        let stepped = if unit == Unit::ImuA {
-            a_without
-        } else {
-            b_without
-        };
+        let without = lasting_step(part, false);
         assert!(
-            stepped > 3.0,
-            "{part:?} without the spare: {stepped:.2} sigma"
+            without.stepped_at_end > 3.0,
+            "{part:?} without the spare: {:.2} sigma",
+            without.stepped_at_end
         );
     }
 }
 
-/// A 200 deg/h step on `part` from 8 s to the end of an 18 s run: the largest bias error of
-/// each unit at the end, in sigmas, and the health events.
-fn lasting_step(part: FaultedPart, redundancy: bool) -> (f64, f64, Vec<HealthEvent>) {
+/// A 200 deg/h step on one unit from 8 s to the end of an 18 s run.
+struct LastingStep {
+    /// The stepped unit's largest bias error at the end, in its sigmas.
+    stepped_at_end: f64,
+    /// The other unit's largest bias error at any time, in its sigmas.
+    healthy_worst: f64,
+    events: Vec<HealthEvent>,
+}
+
+fn lasting_step(part: FaultedPart, redundancy: bool) -> LastingStep {
     let mut s = Scenario::load(
         None,
         &[
@@ -154,22 +162,30 @@ fn lasting_step(part: FaultedPart, redundancy: bool) -> (f64, f64, Vec<HealthEve
         &mut s,
         &DeviceFaultSpec::new(part, DeviceFaultKind::BiasStep, 8.0, 100.0),
     );
+    let (stepped, healthy) = match part {
+        FaultedPart::ImuA => (EPS_A, EPS_B),
+        _ => (EPS_B, EPS_A),
+    };
     let mut run = OfflineRun::new(&s);
-    let mut last = None;
+    let (mut t, mut stepped_at_end, mut healthy_worst) = (0.0, 0.0, 0.0f64);
     while let Some(step) = run.next_step() {
         let p = step.filter.covariance();
         let error = step.state_error();
-        let within = |start: usize| {
+        let sigmas = |start: usize| {
             (0..3)
                 .map(|i| error[start + i].abs() / p[(start + i, start + i)].sqrt())
                 .fold(0.0, f64::max)
         };
-        last = Some((step.truth.time_s, within(EPS_A), within(EPS_B)));
+        t = step.truth.time_s;
+        stepped_at_end = sigmas(stepped);
+        healthy_worst = healthy_worst.max(sigmas(healthy));
     }
-    let (t, a_sigmas, b_sigmas) = last.unwrap();
     assert!(t >= 17.99, "{t}");
-    let events = run.spare().map_or(Vec::new(), |s| s.events().to_vec());
-    (a_sigmas, b_sigmas, events)
+    LastingStep {
+        stepped_at_end,
+        healthy_worst,
+        events: run.spare().map_or(Vec::new(), |s| s.events().to_vec()),
+    }
 }
 
 /// Every device fault of the campaign: none is ever blamed on the healthy unit, and every

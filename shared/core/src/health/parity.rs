@@ -230,6 +230,11 @@ impl ParityMonitor {
         self.candidate = None;
     }
 
+    /// Whether a window has disagreed and the windows after it are being gathered.
+    pub fn is_suspect(&self) -> bool {
+        self.suspect
+    }
+
     /// The estimate the windows since the last agreement were compensated with, and its
     /// error states' covariance: the last one before a fault's onset.
     pub fn reference(&self) -> Option<(GyroErrors, ErrorCovariance)> {

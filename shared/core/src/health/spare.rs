@@ -154,6 +154,8 @@ pub struct Spare {
     state: [UnitState; 2],
     clean_streak: [u32; 2],
     modulation_lost: [bool; 2],
+    /// The sample under way is held back from the filter while the parity test decides.
+    withheld_for_parity: bool,
     events: Vec<HealthEvent>,
     events_dropped: u64,
 }
@@ -182,6 +184,7 @@ impl Spare {
             state: [UnitState::In; 2],
             clean_streak: [0; 2],
             modulation_lost: [false; 2],
+            withheld_for_parity: false,
             events: Vec::with_capacity(EVENT_CAPACITY),
             events_dropped: 0,
         }
@@ -213,6 +216,7 @@ impl Spare {
     pub fn gap(&mut self) {
         self.checks.gap();
         self.parity.gap();
+        self.withheld_for_parity = false;
     }
 
     /// A sample with a part missing (the acquisition could not complete it): the filter
@@ -276,10 +280,15 @@ impl Spare {
             }
         }
         let out = |u: Unit| self.state[index(u)] == UnitState::Out;
-        let filter_sample = !out(Unit::ImuA) && !out(Unit::ImuB);
-        if !filter_sample {
+        let unit_out = out(Unit::ImuA) || out(Unit::ImuB);
+        if unit_out {
             self.parity.gap();
         }
+        // While the parity test decides, the filter takes nothing: its estimate, shared by
+        // both units through their difference, would follow the fault into the healthy
+        // unit's errors (4 sigma off within the 2 s the test takes, before this).
+        self.withheld_for_parity = !unit_out && self.parity.is_suspect();
+        let filter_sample = !unit_out && !self.withheld_for_parity;
         let attitude_from = match (self.state[0], self.state[1]) {
             (_, UnitState::In) => AttitudeSource::ImuB,
             (UnitState::In, _) => AttitudeSource::ImuA,
@@ -293,15 +302,24 @@ impl Spare {
         }
     }
 
-    /// After the filter's step: the parity test on a sample the filter took (`accepted`),
-    /// and what its verdict makes the filter do.
+    /// Why [`Spare::before_filter`]'s decision kept its sample from the filter.
+    pub fn withheld_reason(&self) -> &'static str {
+        if self.withheld_for_parity {
+            "held back while the parity test decides"
+        } else {
+            "a unit is out (device check)"
+        }
+    }
+
+    /// After the filter's step: the parity test on a sample the filter took (`accepted`)
+    /// or that was held back for it, and what its verdict makes the filter do.
     pub fn after_filter(
         &mut self,
         sample: &SensorSample,
         filter: &mut ModulationFilter,
         accepted: bool,
     ) {
-        if !accepted {
+        if !accepted && !self.withheld_for_parity {
             self.parity.gap();
             return;
         }
