@@ -5,6 +5,9 @@
 //!   while it is (the difference measurement needs both triads), and the attitude goes on
 //!   with the other unit (IMU A compensated and turned to the body through its platform
 //!   angle when IMU B is out). It is back in after [`RETURN_AFTER_SAMPLES`] clean samples.
+//! * From a parity window that disagrees to the test's verdict, the filter takes no
+//!   sample: its estimate is shared by both units through their difference, and would
+//!   carry the fault into the healthy unit's errors meanwhile.
 //! * A unit the parity test isolates (a plausible bias or scale-factor step) is
 //!   **re-converging**: the filter re-opens the covariance of its twelve error states
 //!   ([`ModulationFilter::reopen`]) and re-estimates them, and puts the healthy unit's
