@@ -97,6 +97,12 @@ impl MotorController {
         self.rate_estimate[i]
     }
 
+    /// The angle platform `i` is to be at at sample `index`: the profile's, plus its
+    /// re-acquisition offset.
+    pub fn desired_angle_rad(&self, i: usize, index: u64) -> f64 {
+        self.profile.at(index as f64 * self.dt_s).angle_rad + self.reference_offset[i].0
+    }
+
     /// Platform `i` (0 for A, 1 for B) takes up the loop again from `angle_rad`, at rest,
     /// at sample `index`: it tracks the profile plus an offset that starts where the
     /// platform is, at rest, and returns to zero critically damped with

@@ -4,8 +4,11 @@
 //! encoder is checked on every sample with the same checks the spare logic runs
 //! ([`EncoderCheck`]); once it is stuck the platform is braked to rest open loop, from the rate it is believed to have (its
 //! commands integrated, pulled towards the encoder's rate while that reads clean), and held
-//! there: its modulation is frozen. A jumping or noisy encoder is left to the loop, which
-//! rides it out (a jump is a step of the loop's error, not a runaway). Once its encoder
+//! there: its modulation is frozen. A platform that falls [`STALL_LIMIT_RAD`] behind where
+//! the loop wants it, its encoder fine, has a stalled motor: it is held the same way, rather
+//! than pushed ever harder and flung back to the profile when the motor frees. A jumping or
+//! noisy encoder is left to the loop, which rides it out (a jump is a step of the loop's
+//! error, not a runaway). Once its encoder
 //! has read clean for
 //! [`RETURN_AFTER_SAMPLES`] samples, the loop takes it up again from where it stands and
 //! brings it back to the profile smoothly ([`MotorController::restart_platform`]).
@@ -21,6 +24,12 @@ use crate::scenario::Scenario;
 /// (0.66 rad/s in the default scenario) in under a second, about four times the profile's
 /// own largest acceleration.
 pub const BRAKE_RAD_S2: f64 = 1.0;
+
+/// How far a tracking platform may fall behind where the loop wants it before its motor is
+/// taken for stalled, rad: four times the spare's tracking limit (0.05 rad), well beyond
+/// what the loop leaves in any scenario's clean run, and reached within half a second of a
+/// stall at the profile's usual rates.
+pub const STALL_LIMIT_RAD: f64 = 0.2;
 
 /// What the loop does with one platform.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -82,6 +91,7 @@ impl SafeMotorController {
     pub fn command(&mut self, index: u64, encoder_a_rad: f64, encoder_b_rad: f64) -> MotorCommand {
         let dt_s = self.controller.sample_period_s();
         let reference = self.controller.profile().at(index as f64 * dt_s);
+        let desired_rad = [0, 1].map(|i| self.controller.desired_angle_rad(i, index));
         let mut command = self.controller.command(index, encoder_a_rad, encoder_b_rad);
         for (i, angle_rad) in [encoder_a_rad, encoder_b_rad].into_iter().enumerate() {
             // A held platform's encoder may rightly repeat its reading.
@@ -103,8 +113,9 @@ impl SafeMotorController {
                 self.believed_rate_rad_s[i] +=
                     self.rate_blend * (encoder_rate - self.believed_rate_rad_s[i]);
             }
+            let stalled = (angle_rad - desired_rad[i]).abs() > STALL_LIMIT_RAD;
             self.modes[i] = match self.modes[i] {
-                PlatformMode::Tracking if stuck => PlatformMode::Braking,
+                PlatformMode::Tracking if stuck || stalled => PlatformMode::Braking,
                 PlatformMode::Braking | PlatformMode::Held
                     if self.clean_samples[i] >= RETURN_AFTER_SAMPLES =>
                 {
@@ -200,6 +211,47 @@ mod tests {
         let (held_rate, held_travel, off_at_end) = platform_b_with_encoder_stuck();
         assert!(held_rate < 0.03, "{held_rate} rad/s while held");
         assert!(held_travel < 0.01, "{held_travel} rad of travel while held");
+        assert!(
+            off_at_end < 0.05,
+            "{off_at_end} rad from the profile at the end"
+        );
+    }
+
+    /// Platform B's largest rate, rad/s, over a 20 s run with its motor stalled for 2 s at
+    /// 8 s, from the stall's end on, and its largest distance from the profile over the last
+    /// second.
+    fn platform_b_after_a_stall() -> (f64, f64) {
+        let mut s = Scenario::load(None, &["run.duration_s=20".into()]).unwrap();
+        schedule_device_fault(
+            &mut s,
+            &DeviceFaultSpec::new(FaultedPart::MotorB, DeviceFaultKind::Stalled, 8.0, 2.0),
+        );
+        let profile = ModulationProfile::from_scenario(&s);
+        let mut run = OfflineRun::new(&s);
+        let mut previous: Option<(f64, f64)> = None;
+        let (mut after_rate, mut off_at_end) = (0.0f64, 0.0f64);
+        while let Some(step) = run.next_step() {
+            let (t, phi) = (step.truth.time_s, step.truth.phi_b_rad);
+            if let Some((t0, phi0)) = previous
+                && t >= 10.0
+            {
+                after_rate = after_rate.max(((phi - phi0) / (t - t0)).abs());
+            }
+            if t >= 19.0 {
+                off_at_end = off_at_end.max((phi - profile.at(t).angle_rad).abs());
+            }
+            previous = Some((t, phi));
+        }
+        (after_rate, off_at_end)
+    }
+
+    /// A stalled motor is not pushed ever harder: when it frees, the platform goes back to
+    /// its profile at about 1 rad/s (the profile's own rate plus the critically damped
+    /// return), where the bare loop, its error grown over the 2 s, flung it at 7.3 rad/s.
+    #[test]
+    fn a_freed_motor_returns_to_the_profile_gently() {
+        let (after_rate, off_at_end) = platform_b_after_a_stall();
+        assert!(after_rate < 1.5, "{after_rate} rad/s after the stall");
         assert!(
             off_at_end < 0.05,
             "{off_at_end} rad from the profile at the end"
