@@ -213,3 +213,28 @@ fn no_device_fault_is_blamed_on_the_wrong_unit() {
     // A sluggish motor still tracks its profile and is not seen.
     assert!(right >= 20, "{right} of {} on the right unit", rows.len());
 }
+
+/// A platform held while its encoder is stuck, then brought back to its profile, loses its
+/// modulation once and has it back once: the return does not flicker across the limit.
+#[test]
+fn a_held_platform_s_modulation_is_lost_and_back_once() {
+    let fault = DeviceFaultSpec::new(FaultedPart::EncoderB, DeviceFaultKind::Stuck, 8.0, 2.0);
+    let mut s = Scenario::load(None, &["run.duration_s=20".into()]).unwrap();
+    schedule_device_fault(&mut s, &fault);
+    let mut run = OfflineRun::new(&s);
+    while run.next_step().is_some() {}
+    let kinds: Vec<&str> = run
+        .spare()
+        .unwrap()
+        .events()
+        .iter()
+        .filter(|e| {
+            matches!(
+                e.what,
+                HealthChange::ModulationLost | HealthChange::ModulationBack
+            )
+        })
+        .map(|e| e.what.kind())
+        .collect();
+    assert_eq!(kinds, ["modulation_lost", "modulation_back"]);
+}

@@ -157,6 +157,8 @@ pub struct Spare {
     state: [UnitState; 2],
     clean_streak: [u32; 2],
     modulation_lost: [bool; 2],
+    /// Samples in a row each platform has been on its profile.
+    on_profile_streak: [u32; 2],
     /// The sample under way is held back from the filter while the parity test decides.
     withheld_for_parity: bool,
     events: Vec<HealthEvent>,
@@ -187,6 +189,7 @@ impl Spare {
             state: [UnitState::In; 2],
             clean_streak: [0; 2],
             modulation_lost: [false; 2],
+            on_profile_streak: [0; 2],
             withheld_for_parity: false,
             events: Vec::with_capacity(EVENT_CAPACITY),
             events_dropped: 0,
@@ -271,15 +274,21 @@ impl Spare {
             } else {
                 findings.motor_b
             };
-            let lost = motor.contains(Findings::TRACKING);
-            if lost != self.modulation_lost[i] {
-                self.modulation_lost[i] = lost;
-                let what = if lost {
-                    HealthChange::ModulationLost
-                } else {
-                    HealthChange::ModulationBack
-                };
-                self.event(t, unit, what);
+            // Lost at once, back after as many samples on the profile as a unit takes to be
+            // back in: a platform returning to its profile crosses the limit back and forth
+            // for a few samples.
+            let off_profile = motor.contains(Findings::TRACKING);
+            self.on_profile_streak[i] = if off_profile {
+                0
+            } else {
+                self.on_profile_streak[i].saturating_add(1)
+            };
+            if off_profile && !self.modulation_lost[i] {
+                self.modulation_lost[i] = true;
+                self.event(t, unit, HealthChange::ModulationLost);
+            } else if self.modulation_lost[i] && self.on_profile_streak[i] >= RETURN_AFTER_SAMPLES {
+                self.modulation_lost[i] = false;
+                self.event(t, unit, HealthChange::ModulationBack);
             }
         }
         let out = |u: Unit| self.state[index(u)] == UnitState::Out;
