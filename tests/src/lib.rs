@@ -170,6 +170,32 @@ pub fn wait_with_limit(child: Child, limit: Duration) -> Output {
         .expect("waiting for dimu run")
 }
 
+/// Waits for a run with a sidecar (`"telemetry"`, `"live_view"`) under `sidecar` in its
+/// summary: asserts that the run succeeded and that the sidecar reported no warning, and
+/// returns the summary.
+pub fn summary_of_run_with_sidecar(
+    run: Child,
+    out: &Path,
+    limit: Duration,
+    sidecar: &str,
+) -> Value {
+    let output = wait_with_limit(run, limit);
+    let summary = read_json(&out.join("summary.json"));
+    assert_eq!(
+        summary["success"],
+        true,
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert_eq!(
+        summary[sidecar]["warning"],
+        Value::Null,
+        "{}",
+        summary[sidecar]
+    );
+    summary
+}
+
 pub fn read_json(path: &Path) -> Value {
     let text =
         std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));

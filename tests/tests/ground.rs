@@ -6,7 +6,6 @@
 
 use dimu_integration_tests::*;
 use dimu_runtime::recorder::csv::decimation;
-use serde_json::Value;
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
 use std::path::Path;
@@ -109,20 +108,7 @@ fn a_ground_station_receives_the_runs_own_estimates_at_the_configured_rate() {
     assert!(first.contains("dimu ground:"), "{first}");
 
     let out = dir.join("run");
-    let output = wait_with_limit(start_run(&scenario, &out), LIMIT);
-    let summary = read_json(&out.join("summary.json"));
-    assert_eq!(
-        summary["success"],
-        true,
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    assert_eq!(
-        summary["telemetry"]["warning"],
-        Value::Null,
-        "{}",
-        summary["telemetry"]
-    );
+    let summary = summary_of_run_with_sidecar(start_run(&scenario, &out), &out, LIMIT, "telemetry");
     assert_eq!(
         summary["telemetry"]["keys"][0],
         format!("{prefix}/estimate")
@@ -226,20 +212,7 @@ fn with_no_ground_station_the_run_is_unchanged() {
     let settings: Vec<&str> = settings.iter().map(String::as_str).collect();
     let (scenario, _) = write_scenario(&dir, &settings);
     let out = dir.join("run");
-    let output = wait_with_limit(start_run(&scenario, &out), LIMIT);
-    let summary = read_json(&out.join("summary.json"));
-    assert_eq!(
-        summary["success"],
-        true,
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    assert_eq!(
-        summary["telemetry"]["warning"],
-        Value::Null,
-        "{}",
-        summary["telemetry"]
-    );
+    let summary = summary_of_run_with_sidecar(start_run(&scenario, &out), &out, LIMIT, "telemetry");
     assert_eq!(summary["identical_to_offline"], true);
     let log = std::fs::read_to_string(out.join("logs/telemetry.log")).expect("its log");
     assert!(log.contains("stopped (SIGINT or SIGTERM)"), "{log}");

@@ -64,20 +64,7 @@ fn a_foxglove_client_receives_the_estimates_while_the_run_goes_on() {
             Event::Text(_) | Event::Idle => {}
         }
     }
-    let output = wait_with_limit(run, LIMIT);
-    let summary = read_json(&out.join("summary.json"));
-    assert_eq!(
-        summary["success"],
-        true,
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    assert_eq!(
-        summary["live_view"]["warning"],
-        Value::Null,
-        "{}",
-        summary["live_view"]
-    );
+    let summary = summary_of_run_with_sidecar(run, &out, LIMIT, "live_view");
     assert_eq!(
         summary["live_view"]["url"],
         format!("ws://127.0.0.1:{port}")

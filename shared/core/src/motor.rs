@@ -97,10 +97,10 @@ impl MotorController {
         self.rate_estimate[i]
     }
 
-    /// The angle platform `i` is to be at at sample `index`: the profile's, plus its
-    /// re-acquisition offset.
-    pub fn desired_angle_rad(&self, i: usize, index: u64) -> f64 {
-        self.profile.at(index as f64 * self.dt_s).angle_rad + self.reference_offset[i].0
+    /// Platform `i`'s re-acquisition offset from the profile, rad: where the loop wants it
+    /// is the profile's angle plus this.
+    pub fn reference_offset_rad(&self, i: usize) -> f64 {
+        self.reference_offset[i].0
     }
 
     /// Platform `i` (0 for A, 1 for B) takes up the loop again from `angle_rad`, at rest,

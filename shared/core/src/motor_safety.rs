@@ -91,7 +91,8 @@ impl SafeMotorController {
     pub fn command(&mut self, index: u64, encoder_a_rad: f64, encoder_b_rad: f64) -> MotorCommand {
         let dt_s = self.controller.sample_period_s();
         let reference = self.controller.profile().at(index as f64 * dt_s);
-        let desired_rad = [0, 1].map(|i| self.controller.desired_angle_rad(i, index));
+        let desired_rad =
+            [0, 1].map(|i| reference.angle_rad + self.controller.reference_offset_rad(i));
         let mut command = self.controller.command(index, encoder_a_rad, encoder_b_rad);
         for (i, angle_rad) in [encoder_a_rad, encoder_b_rad].into_iter().enumerate() {
             // A held platform's encoder may rightly repeat its reading.
