@@ -77,9 +77,22 @@ fn a_pipeline_recording_replays_bit_for_bit_and_shows_what_a_changed_gate_does()
     // The recorded settings: bit for bit, and the recorder's own fingerprint.
     let (same, ok) = replay(&out, &[]);
     assert!(ok, "{same}");
-    assert_eq!(same["identical"], true, "{same}");
     assert_eq!(same["estimates_identical"].as_u64(), Some(samples));
-    assert_eq!(same["attitudes_identical"].as_u64(), Some(samples));
+    // The attitudes are bit for bit the same up to the first one the pipeline integrated
+    // with an earlier estimate because its own came late (a machine stall: timing the
+    // replay does not reproduce), and all of them when there was none.
+    match same["first_recorded_degraded_attitude"].as_u64() {
+        None => {
+            assert_eq!(same["identical"], true, "{same}");
+            assert_eq!(same["attitudes_identical"].as_u64(), Some(samples));
+        }
+        Some(degraded) => {
+            let first = same["first_attitude_difference"]
+                .as_u64()
+                .unwrap_or(u64::MAX);
+            assert!(first >= degraded, "{same}");
+        }
+    }
     assert_eq!(
         same["replayed_fingerprint"],
         summary["estimate_fingerprint_hex"]

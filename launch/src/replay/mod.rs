@@ -85,6 +85,10 @@ pub struct Comparison {
     pub attitudes_compared: u64,
     pub attitudes_identical: u64,
     pub first_attitude_difference: Option<u64>,
+    /// The first recorded attitude the pipeline integrated with an earlier estimate, its
+    /// own being late (flagged degraded): a timing the replay, which always has the
+    /// estimate, does not reproduce, so the attitudes may differ from there on.
+    pub first_recorded_degraded_attitude: Option<u64>,
     /// Over the replayed estimates of the samples with a recorded one.
     pub replayed_fingerprint: u64,
     /// Over the recorded estimates of the samples replayed (the recorder's own fingerprint
@@ -154,6 +158,10 @@ pub fn compare(loaded: &Loaded, scenario: &Scenario) -> Comparison {
         for a in attitudes.drain(..) {
             if let Some(recorded) = loaded.attitudes.get(&a.sample_index) {
                 c.attitudes_compared += 1;
+                if recorded.flags & dimu_runtime::messages::flags::DEGRADED != 0 {
+                    c.first_recorded_degraded_attitude
+                        .get_or_insert(a.sample_index);
+                }
                 if same_attitude(recorded, &a) {
                     c.attitudes_identical += 1;
                 } else {
@@ -217,6 +225,7 @@ pub fn run(args: &ReplayArgs) -> Result<bool> {
             "attitudes_compared": c.attitudes_compared,
             "attitudes_identical": c.attitudes_identical,
             "first_attitude_difference": c.first_attitude_difference,
+            "first_recorded_degraded_attitude": c.first_recorded_degraded_attitude,
             "final_attitude_difference_mrad": c.final_attitude_difference_rad.map(|r| r * 1e3),
             "replayed_fingerprint": format!("{:016x}", c.replayed_fingerprint),
             "recorded_fingerprint": format!("{:016x}", c.recorded_fingerprint),
