@@ -48,7 +48,7 @@ pub fn run(args: &InjectArgs) -> Result<()> {
     }
     let node = IpcNode::new("inject", ServiceNames::new(prefix)?)?;
     let mut requests = TopicPublisher::new(&node, control_topic::FAULT_REQUESTS, &fault_qos())?;
-    requests.publish(wire::to_message(0, &spec))?;
+    requests.send_copy(wire::to_message(0, &spec))?;
     std::thread::sleep(LINGER);
     println!(
         "Injected {} {} into the run in {} (see its faults.json and report when it ends).",

@@ -59,8 +59,10 @@ impl Replay {
         self.attitude.take_first(sample, checks);
         let checks = self.attitude_estimates.observe(&*self.estimate, arrival_ns);
         let _ = self.attitude.take_second(&self.estimate, checks);
-        while let Some(out) = self.attitude.next_output(arrival_ns) {
+        let mut out = AttitudeMsg::default();
+        while self.attitude.next_output(arrival_ns, &mut out) {
             attitudes.push(out);
+            out = AttitudeMsg::default();
         }
         &self.estimate
     }

@@ -117,7 +117,7 @@ impl FaultDesk {
             });
         } else {
             self.commands
-                .publish(wire::to_message(id, &spec))
+                .send_copy(wire::to_message(id, &spec))
                 .context("sending a fault to the processes")?;
         }
         self.faults.push(FaultRecord {
@@ -135,7 +135,7 @@ impl FaultDesk {
         sample_index: u64,
         pid_of: &dyn Fn(ProcessId) -> Option<u32>,
     ) -> Vec<Action> {
-        while let Ok(Some(request)) = self.requests.try_take() {
+        while let Ok(Some(request)) = self.requests.take_copy() {
             match wire::from_message(&request) {
                 Ok(spec) => {
                     dimu_runtime::log_line!(
@@ -154,7 +154,7 @@ impl FaultDesk {
         }
         for i in 0..self.events.len() {
             let name = self.events[i].0;
-            while let Ok(Some(event)) = self.events[i].1.try_take() {
+            while let Ok(Some(event)) = self.events[i].1.take_copy() {
                 let record = self.decode(name, &event);
                 self.log.push(record);
             }
@@ -248,7 +248,7 @@ impl FaultDesk {
             if let Some(injected) = events("injected") {
                 spec.start_s = Some(injected.time_s);
             }
-            if let Err(e) = self.commands.publish(wire::to_message(f.id, &spec)) {
+            if let Err(e) = self.commands.send_copy(wire::to_message(f.id, &spec)) {
                 dimu_runtime::log_line!("launcher: warning: fault {} not sent again: {e}", f.id);
             }
         }

@@ -331,7 +331,7 @@ impl<'n> Supervisor<'n> {
         if let Err(e) = self.faults.schedule(&self.scheduled_faults, start_time_ns) {
             return Ending::Timeout(format!("could not hand out the scenario's faults: {e:#}"));
         }
-        if let Err(e) = self.control.publish(ControlMsg {
+        if let Err(e) = self.control.send_copy(ControlMsg {
             command: control::START,
             start_time_ns,
             ..Default::default()
@@ -398,8 +398,13 @@ impl<'n> Supervisor<'n> {
         if self.node.termination_requested() {
             return Some(Ending::Interrupted);
         }
-        while let Ok(Some(estimate)) = self.estimates.try_take() {
-            **self.last_estimate.get_or_insert_with(Box::default) = estimate;
+        // Only the newest is kept (a restarted filter resumes from it): one copy per poll.
+        let mut newest = None;
+        while let Ok(Some(estimate)) = self.estimates.take() {
+            newest = Some(estimate);
+        }
+        if let Some(estimate) = newest {
+            **self.last_estimate.get_or_insert_with(Box::default) = estimate.to_owned_copy();
         }
         if self.run_started.is_some() {
             self.poll_faults();
@@ -410,7 +415,7 @@ impl<'n> Supervisor<'n> {
             .map_or(0.0, |s| now.duration_since(s).as_secs_f64());
         for i in 0..self.processes.len() {
             let p = &mut self.processes[i];
-            while let Ok(Some(status)) = p.status.try_take() {
+            while let Ok(Some(status)) = p.status.take_copy() {
                 p.last = status;
                 p.last_heard = now;
                 p.heartbeat_lost = false;
@@ -602,7 +607,7 @@ impl<'n> Supervisor<'n> {
         if self.watchdog.is_some() || std::env::var_os(sd_notify::NOTIFY_SOCKET_ENV).is_some() {
             tell_systemd("STOPPING=1");
         }
-        let _ = self.control.publish(ControlMsg {
+        let _ = self.control.send_copy(ControlMsg {
             command: control::SHUTDOWN,
             ..Default::default()
         });
@@ -619,7 +624,7 @@ impl<'n> Supervisor<'n> {
             }
         }
         for p in &mut self.processes {
-            while let Ok(Some(status)) = p.status.try_take() {
+            while let Ok(Some(status)) = p.status.take_copy() {
                 p.last = status;
             }
         }

@@ -239,9 +239,10 @@ pub fn serve_devices(ctx: &mut ProcessContext) -> Result<(), BoxError> {
                 };
                 let suspect = if aligned.usable() { 0 } else { flags::SUSPECT };
                 let deadline_ns = start_ns + (k + delay) * wall_period_ns;
-                let message = aligned_to_message(&aligned, deadline_ns, end | suspect);
+                let mut message = outputs.loan()?;
+                *message = aligned_to_message(&aligned, deadline_ns, end | suspect);
                 let work_done_ns = monotonic_now_ns()? as u64;
-                let published_ns = outputs.publish(message)?;
+                let published_ns = outputs.send(message)?;
                 let times = StageTimes {
                     input_publish_ns: None,
                     receive_ns,

@@ -4,7 +4,7 @@
 //! goes on with the last good estimate and flags itself degraded.
 
 use dimu_core::scenario::Scenario;
-use dimu_runtime::faults::{Detection, Findings, estimate_jumped};
+use dimu_runtime::faults::{Detection, Findings, JumpReference};
 use dimu_runtime::graph::{self, ProcessId};
 use dimu_runtime::messages::{AttitudeMsg, EstimateMsg, SensorSampleMsg, flags};
 use dimu_runtime::pipeline::attitude_task::AttitudeTask;
@@ -28,8 +28,9 @@ pub fn run() -> ExitCode {
 
 pub struct Attitude {
     task: AttitudeTask,
-    /// The last estimate accepted, against which the next is checked for a jump.
-    accepted: Option<Box<EstimateMsg>>,
+    /// What of the last estimate accepted the next is checked against for a jump (its
+    /// state and variances: 432 B kept, not the 6 KB estimate).
+    accepted: Option<JumpReference>,
     /// How long a sample waits for its estimate, wall-clock ns.
     patience_ns: u64,
     degraded: u64,
@@ -73,13 +74,13 @@ impl JoinStage for Attitude {
             && self
                 .accepted
                 .as_ref()
-                .is_some_and(|a| estimate_jumped(a, estimate, ESTIMATE_JUMP_SIGMAS))
+                .is_some_and(|a| a.jumped(estimate, ESTIMATE_JUMP_SIGMAS))
         {
             checks.insert(Detection::EstimateJump);
         }
         if checks.usable() && !checks.contains(Detection::EstimateJump) {
             self.task.on_estimate(estimate);
-            **self.accepted.get_or_insert_with(Box::default) = *estimate;
+            self.accepted = Some(JumpReference::of(estimate));
         } else {
             self.task.on_rejected_estimate(estimate.sample_index);
         }
@@ -88,20 +89,20 @@ impl JoinStage for Attitude {
 
     /// The next sample with its estimate; one that waited past its patience goes out
     /// degraded with the last good estimate; samples that never come are skipped.
-    fn next_output(&mut self, now_ns: u64) -> Option<AttitudeMsg> {
+    fn next_output(&mut self, now_ns: u64, output: &mut AttitudeMsg) -> bool {
         self.task.skip_missing(now_ns, self.patience_ns);
-        if let Some(out) = self.task.next_output() {
-            return Some(out);
-        }
-        let overdue = self
-            .task
-            .waiting_sample()
-            .is_some_and(|s| now_ns.saturating_sub(s.header.sample_time_ns) > self.patience_ns);
-        if !overdue {
-            return None;
-        }
-        self.degraded += 1;
-        self.task.next_output_degraded()
+        let next = self.task.next_output().or_else(|| {
+            let overdue = self
+                .task
+                .waiting_sample()
+                .is_some_and(|s| now_ns.saturating_sub(s.header.sample_time_ns) > self.patience_ns);
+            if !overdue {
+                return None;
+            }
+            self.degraded += 1;
+            self.task.next_output_degraded()
+        });
+        next.map(|attitude| *output = attitude).is_some()
     }
 
     fn degraded(&self) -> u64 {

@@ -2,7 +2,7 @@
 //! messages out, with the recorder's view stream (which joins the samples) (so the live view shows what
 //! `run.mcap` holds, decimated for the wire).
 
-use dimu_runtime::recorder::Record;
+use dimu_runtime::recorder::RecordView;
 use dimu_runtime::recorder::csv::decimation;
 use dimu_runtime::recorder::mcap::view::VIEW_RATE_HZ;
 use dimu_runtime::recorder::mcap::{ViewMessage, ViewStream};
@@ -31,7 +31,7 @@ impl LiveFeed {
 
     /// One record of any topic: what it shows on its own (frames, flag episodes, latency
     /// seconds), then the estimate row it completes, if any.
-    pub fn take(&mut self, record: &Record) {
+    pub fn take(&mut self, record: RecordView<'_>) {
         self.stream.record(record, &mut self.out);
     }
 
@@ -61,20 +61,20 @@ mod tests {
     fn sample(feed: &mut LiveFeed, i: u64, end: bool) {
         let flags = if end { flags::END_OF_RUN } else { 0 };
         let q = [1.0, 0.0, 0.0, 0.0];
-        feed.take(&Record::from(TruthMsg {
+        feed.take(RecordView::from(&TruthMsg {
             sample_index: i,
             attitude_wxyz: q,
             flags,
             ..Default::default()
         }));
-        feed.take(&Record::from(AttitudeMsg {
+        feed.take(RecordView::from(&AttitudeMsg {
             sample_index: i,
             compensated_wxyz: q,
             raw_wxyz: q,
             flags,
             ..Default::default()
         }));
-        feed.take(&Record::from(EstimateMsg {
+        feed.take(RecordView::from(&EstimateMsg {
             sample_index: i,
             time_s: i as f64 * 1e-3,
             flags,

@@ -64,9 +64,9 @@ pub fn run(args: &LiveViewArgs) -> Result<(), String> {
         }
         for source in &sources {
             received += source
-                .take_all(&mut |record| {
+                .view_all(&mut |record| {
                     last_index = last_index.max(record.sample_index());
-                    feed.take(&record);
+                    feed.take(record);
                 })
                 .map_err(|e| format!("reading {}: {e}", source.topic().name()))?;
         }

@@ -199,11 +199,10 @@ impl PacedSource for Sim {
         self.last_was_late = !command_in;
     }
 
-    fn produce(&mut self, deadline_ns: u64, last: bool) -> Option<DeviceFrame> {
+    fn produce(&mut self, deadline_ns: u64, last: bool, frame: &mut DeviceFrame) -> bool {
         if let Some(recorded) = &self.recorded {
-            let mut frame = DeviceFrame::default();
-            if !recorded.fill_frame(self.next_recorded, &mut frame) {
-                return None;
+            if !recorded.fill_frame(self.next_recorded, frame) {
+                return false;
             }
             let end = if last { flags::END_OF_RUN } else { 0 };
             let mut truth = recorded.truth(self.next_recorded);
@@ -213,16 +212,15 @@ impl PacedSource for Sim {
             self.next_recorded += 1;
             frame.flags = end;
             frame.header.sample_time_ns = deadline_ns;
-            return Some(frame);
+            return true;
         }
-        let truth = self.sim.next_tick(&mut self.readings)?;
-        let end = if last { flags::END_OF_RUN } else { 0 };
-        let mut frame = DeviceFrame {
-            sample_index: truth.index,
-            time_s: truth.time_s,
-            flags: end,
-            ..Default::default()
+        let Some(truth) = self.sim.next_tick(&mut self.readings) else {
+            return false;
         };
+        let end = if last { flags::END_OF_RUN } else { 0 };
+        frame.sample_index = truth.index;
+        frame.time_s = truth.time_s;
+        frame.flags = end;
         if let Some(hardware) = &self.hardware {
             let start_ns = deadline_ns.saturating_sub(truth.index * self.wall_period_ns);
             if self.feeds.is_none() {
@@ -238,23 +236,23 @@ impl PacedSource for Sim {
                 });
             }
         } else {
-            fill_frame(&mut frame, &self.readings);
+            fill_frame(frame, &self.readings);
         }
         frame.header.sample_time_ns = deadline_ns;
         self.truth = Some((truth, end, deadline_ns));
-        Some(frame)
+        true
     }
 
-    fn reference(&mut self) -> TruthMsg {
+    fn reference(&mut self, reference: &mut TruthMsg) {
         if let Some(truth) = self.recorded_truth.take() {
-            return truth;
+            *reference = truth;
+            return;
         }
         let Some((truth, end, deadline_ns)) = self.truth.take() else {
-            return TruthMsg::default();
+            return;
         };
-        let mut message = truth_to_message(&truth, self.sim.late_commands(), end);
-        message.header.sample_time_ns = deadline_ns;
-        message
+        *reference = truth_to_message(&truth, self.sim.late_commands(), end);
+        reference.header.sample_time_ns = deadline_ns;
     }
 
     fn late_commands(&self) -> u64 {

@@ -7,7 +7,9 @@
 use dimu_core::scenario::{TelemetryConfig, TelemetryTopic};
 use dimu_core::state::{STATE_COUNT, STATES};
 use dimu_runtime::messages::{AttitudeMsg, EstimateMsg, flags};
+#[cfg(test)]
 use dimu_runtime::recorder::Record;
+use dimu_runtime::recorder::RecordView;
 use dimu_runtime::recorder::csv::decimation;
 use dimu_runtime::recorder::mcap::view::{LATENCY_VIEW, LOG_VIEW};
 use dimu_runtime::recorder::mcap::{ViewMessage, ViewStream};
@@ -102,17 +104,17 @@ impl TelemetryFeed {
     }
 
     /// One record of any topic.
-    pub fn take(&mut self, record: &Record) {
-        if matches!(record, Record::Truth(_)) {
+    pub fn take(&mut self, record: RecordView<'_>) {
+        if matches!(record, RecordView::Truth(_)) {
             return;
         }
         self.records += 1;
         match record {
-            Record::SensorSample(m) => {
+            RecordView::SensorSample(m) => {
                 self.health.sample_suspect_now = m.flags & flags::SUSPECT != 0;
                 self.health.samples_suspect += u64::from(self.health.sample_suspect_now);
             }
-            Record::Estimate(m) => {
+            RecordView::Estimate(m) => {
                 self.health.estimate_refused_now = m.flags & flags::REFUSED != 0;
                 self.health.estimates_refused += u64::from(self.health.estimate_refused_now);
                 if self.sends(TelemetryTopic::Estimate)
@@ -133,7 +135,7 @@ impl TelemetryFeed {
                     });
                 }
             }
-            Record::Attitude(m) => {
+            RecordView::Attitude(m) => {
                 self.health.attitude_degraded_now = m.flags & flags::DEGRADED != 0;
                 self.health.attitudes_degraded += u64::from(self.health.attitude_degraded_now);
                 if self.sends(TelemetryTopic::Attitude)
@@ -328,7 +330,7 @@ mod tests {
         let mut feed = TelemetryFeed::new(&config(&TelemetryTopic::ALL), 1000.0, 1.0);
         for i in 0..=250 {
             let f = if i == 250 { flags::END_OF_RUN } else { 0 };
-            feed.take(&estimate(i, f));
+            feed.take(estimate(i, f).view());
         }
         let estimates = sent(&mut feed, TelemetryTopic::Estimate);
         let indices: Vec<u64> = estimates
@@ -349,7 +351,7 @@ mod tests {
     fn health_counts_flags_once_a_second_of_wall_clock_time() {
         let mut feed = TelemetryFeed::new(&config(&[TelemetryTopic::Health]), 1000.0, 2.0);
         for i in 0..=2000 {
-            feed.take(&Record::from(SensorSampleMsg {
+            feed.take(RecordView::from(&SensorSampleMsg {
                 sample_index: i,
                 flags: if (10..15).contains(&i) {
                     flags::SUSPECT
@@ -363,11 +365,11 @@ mod tests {
             } else {
                 0
             };
-            feed.take(&estimate(i, refused));
-            feed.take(&attitude(i, if i == 2000 { flags::DEGRADED } else { 0 }));
+            feed.take(estimate(i, refused).view());
+            feed.take(attitude(i, if i == 2000 { flags::DEGRADED } else { 0 }).view());
         }
         feed.set_lost_in_queues(7);
-        feed.take(&estimate(2001, flags::END_OF_RUN));
+        feed.take(estimate(2001, flags::END_OF_RUN).view());
         let health = sent(&mut feed, TelemetryTopic::Health);
         let indices: Vec<u64> = health
             .iter()
@@ -395,7 +397,7 @@ mod tests {
             1000.0,
             1.0,
         );
-        feed.take(&Record::from(TruthMsg {
+        feed.take(RecordView::from(&TruthMsg {
             sample_index: 5,
             header: Header {
                 sample_time_ns: 1,
@@ -406,7 +408,7 @@ mod tests {
         }));
         assert_eq!(feed.records, 0, "truth is not the vehicle's");
         for i in 0..2100 {
-            feed.take(&estimate(i, if i == 40 { flags::REFUSED } else { 0 }));
+            feed.take(estimate(i, if i == 40 { flags::REFUSED } else { 0 }).view());
         }
         let out: Vec<Outgoing> = feed.drain().collect();
         let faults: Vec<&Outgoing> = out

@@ -99,9 +99,9 @@ pub fn run(args: &TelemetryArgs) -> Result<(), String> {
         }
         for source in &sources {
             counts.read += source
-                .take_all(&mut |record| {
+                .view_all(&mut |record| {
                     last_index = last_index.max(record.sample_index());
-                    feed.take(&record);
+                    feed.take(record);
                 })
                 .map_err(|e| format!("reading {}: {e}", source.topic().name()))?;
         }

@@ -84,7 +84,7 @@ fn roundtrip(mode: WakeMode) {
                     WaitOutcome::Ready => wakeups += 1,
                     other => panic!("{other:?} after {next} of {COUNT} samples"),
                 }
-                while let Some(received) = subscriber.try_take().unwrap() {
+                while let Some(received) = subscriber.take_copy().unwrap() {
                     assert_intact(&received, next);
                     next += 1;
                 }
@@ -100,7 +100,7 @@ fn roundtrip(mode: WakeMode) {
     let node = IpcNode::new("sender", names).unwrap();
     let mut publisher = TopicPublisher::<TestSample>::new(&node, TOPIC, &deep_qos()).unwrap();
     for i in 0..COUNT {
-        publisher.publish(sample(i)).unwrap();
+        publisher.send_copy(sample(i)).unwrap();
     }
     assert_eq!(publisher.published(), COUNT);
     receiver.join().unwrap();
@@ -139,26 +139,26 @@ fn different_prefixes_do_not_see_each_other() {
 
     // Delivery is synchronous: once `publish` returns, the sample is in the subscriber queues.
     for i in 0..10 {
-        pub_a.publish(sample(i)).unwrap();
+        pub_a.send_copy(sample(i)).unwrap();
     }
     assert_eq!(wait_b.wait(short).unwrap(), WaitOutcome::Timeout);
-    assert!(sub_b.try_take().unwrap().is_none());
+    assert!(sub_b.take_copy().unwrap().is_none());
     assert_eq!(wait_a.wait(short).unwrap(), WaitOutcome::Ready);
     for i in 0..10 {
-        assert_intact(&sub_a.try_take().unwrap().unwrap(), i);
+        assert_intact(&sub_a.take_copy().unwrap().unwrap(), i);
     }
-    assert!(sub_a.try_take().unwrap().is_none());
+    assert!(sub_a.take_copy().unwrap().is_none());
 
     for i in 0..5 {
-        pub_b.publish(sample(i)).unwrap();
+        pub_b.send_copy(sample(i)).unwrap();
     }
     assert_eq!(wait_a.wait(short).unwrap(), WaitOutcome::Timeout);
-    assert!(sub_a.try_take().unwrap().is_none());
+    assert!(sub_a.take_copy().unwrap().is_none());
     assert_eq!(wait_b.wait(short).unwrap(), WaitOutcome::Ready);
     for i in 0..5 {
-        assert_intact(&sub_b.try_take().unwrap().unwrap(), i);
+        assert_intact(&sub_b.take_copy().unwrap().unwrap(), i);
     }
-    assert!(sub_b.try_take().unwrap().is_none());
+    assert!(sub_b.take_copy().unwrap().is_none());
 }
 
 #[test]
@@ -173,17 +173,17 @@ fn full_queue_drops_oldest_without_blocking_and_counts_the_loss() {
     let subscriber = TopicSubscriber::<TestSample>::new(&node, TOPIC, &qos).unwrap();
     let mut publisher = TopicPublisher::<TestSample>::new(&node, TOPIC, &qos).unwrap();
 
-    publisher.publish(sample(0)).unwrap();
-    assert_intact(&subscriber.try_take().unwrap().unwrap(), 0);
+    publisher.send_copy(sample(0)).unwrap();
+    assert_intact(&subscriber.take_copy().unwrap().unwrap(), 0);
     // Nobody reads while 10 more arrive: the publisher must not block, the queue keeps the
     // newest 4.
     for i in 1..=10 {
-        publisher.publish(sample(i)).unwrap();
+        publisher.send_copy(sample(i)).unwrap();
     }
     for i in 7..=10 {
-        assert_intact(&subscriber.try_take().unwrap().unwrap(), i);
+        assert_intact(&subscriber.take_copy().unwrap().unwrap(), i);
     }
-    assert!(subscriber.try_take().unwrap().is_none());
+    assert!(subscriber.take_copy().unwrap().is_none());
     assert_eq!(subscriber.received_samples(), 5);
     assert_eq!(subscriber.lost_samples(), 6);
 }

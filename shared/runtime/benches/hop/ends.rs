@@ -199,7 +199,7 @@ pub fn run_tx(cfg: &EndConfig, core: usize) -> BoxResult<()> {
             let mut publisher =
                 TopicPublisher::<SensorSampleMsg>::new(&node, &cfg.topic, &TopicQos::default())?;
             pace(cfg, |msg| {
-                publisher.publish(msg)?;
+                publisher.send_copy(msg)?;
                 Ok(())
             })
         }
@@ -354,7 +354,7 @@ pub fn run_rx(cfg: &EndConfig, core: usize) -> BoxResult<()> {
                     }
                     WaitOutcome::Terminate => break,
                 }
-                while let Some(msg) = subscriber.try_take()? {
+                while let Some(msg) = subscriber.take_copy()? {
                     let now = monotonic_now_ns();
                     if rec.record(&msg, now) {
                         break 'run;

@@ -317,15 +317,38 @@ impl InputMonitor {
     }
 }
 
+/// What of an accepted estimate the next one is checked against for a jump: its state and
+/// the diagonal of its covariance (432 B, where the estimate is 6 KB).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JumpReference {
+    state: [f64; STATE_COUNT],
+    variance: [f64; STATE_COUNT],
+}
+
+impl JumpReference {
+    pub fn of(accepted: &EstimateMsg) -> JumpReference {
+        JumpReference {
+            state: accepted.state,
+            variance: std::array::from_fn(|i| accepted.covariance[i * STATE_COUNT + i]),
+        }
+    }
+
+    /// True if any error state of `next` differs from the accepted one's by more than
+    /// `sigmas` of its one-sigma (the error states are constants: a step that large is not
+    /// the filter's doing). The platform angles are not compared: they move.
+    pub fn jumped(&self, next: &EstimateMsg, sigmas: f64) -> bool {
+        (2..STATE_COUNT).any(|i| {
+            let sigma = self.variance[i].max(0.0).sqrt();
+            let step = (next.state[i] - self.state[i]).abs();
+            step.is_nan() || step > sigmas * sigma
+        })
+    }
+}
+
 /// True if any error state of `next` differs from `accepted`'s by more than `sigmas` of
-/// `accepted`'s one-sigma (the error states are constants: a step that large is not the
-/// filter's doing). The platform angles are not compared: they move.
+/// `accepted`'s one-sigma ([`JumpReference::jumped`]).
 pub fn estimate_jumped(accepted: &EstimateMsg, next: &EstimateMsg, sigmas: f64) -> bool {
-    (2..STATE_COUNT).any(|i| {
-        let sigma = accepted.covariance[i * STATE_COUNT + i].max(0.0).sqrt();
-        let step = (next.state[i] - accepted.state[i]).abs();
-        step.is_nan() || step > sigmas * sigma
-    })
+    JumpReference::of(accepted).jumped(next, sigmas)
 }
 
 #[cfg(test)]

@@ -91,6 +91,12 @@ impl<T: FaultPayload> TopicInjector<T> {
         true
     }
 
+    /// True when no fault is scheduled that has not ended and nothing is held back: every
+    /// sample would pass through unchanged, so its publisher may send it as it is.
+    pub fn idle(&self) -> bool {
+        self.faults.iter().all(|f| f.done) && self.held.is_empty() && self.swap.is_none()
+    }
+
     /// True while any fault is active or holds samples back.
     pub fn busy(&self) -> bool {
         self.faults.iter().any(|f| f.active) || !self.held.is_empty() || self.swap.is_some()

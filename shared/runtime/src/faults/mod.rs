@@ -8,7 +8,9 @@ pub mod schedule;
 pub mod spec;
 pub mod wire;
 
-pub use detect::{Detection, Findings, InputMonitor, MonitorConfig, estimate_jumped};
+pub use detect::{
+    Detection, Findings, InputMonitor, JumpReference, MonitorConfig, estimate_jumped,
+};
 pub use inject::{TopicInjector, Transition};
 pub use payload::{DataLimits, DataProblem, FaultPayload};
 pub use spec::{FaultKind, FaultParams, FaultSpec, FaultSpecError, parse_words};

@@ -6,7 +6,10 @@
 //! * [`IpcNode`]: a process's (or thread's) membership, with the run's [`ServiceNames`]
 //!   (every service is `"{prefix}/{topic}"`, so runs and tests never see each other).
 //! * [`TopicPublisher`] / [`TopicSubscriber`]: the two ends of one typed topic, with the
-//!   [`TopicQos`] every participant of the topic shares.
+//!   [`TopicQos`] every participant of the topic shares. Zero copy: a producer writes its
+//!   message into a [`Loan`]ed slot and sends it; a consumer reads the [`Received`] sample in
+//!   place. The copying calls (`send_copy`, `take_copy`, `to_owned_copy`) are for the control
+//!   plane and for consumers that keep a message, and [`copied_bytes`] counts what they copy.
 //! * [`Waiter`]: sleeps until any of several subscribers has data ([`WakeMode::Event`]) or spins
 //!   on them ([`WakeMode::BusyPoll`]), and reports SIGINT/SIGTERM as [`WaitOutcome::Terminate`].
 //! * [`cleanup_dead_nodes`]: removes what killed processes left in `/dev/shm` and
@@ -38,7 +41,7 @@ pub use naming::{ServiceNames, owner_of_file};
 pub use node::IpcNode;
 pub use qos::TopicQos;
 pub use tool_config::{TOOL_CONFIG_FILE, services_seen_through, write_tool_config};
-pub use topic::{TopicPublisher, TopicSubscriber};
+pub use topic::{CopiedBytes, Loan, Received, TopicPublisher, TopicSubscriber, copied_bytes};
 pub use wait::{Attached, WaitOutcome, Waiter, WakeMode, WakeSource};
 
 /// Derive macro and trait for types that may live in shared memory.

@@ -5,12 +5,16 @@
 //! subscribers that wait in a [`Waiter`](super::Waiter) instead of polling.
 
 use core::cell::Cell;
+use core::ops::{Deref, DerefMut};
+use core::sync::atomic::{AtomicU64, Ordering};
 
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::BackpressureStrategy;
+use iceoryx2::sample::Sample;
+use iceoryx2::sample_mut::SampleMut;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 
@@ -18,8 +22,9 @@ use super::{IpcError, IpcNode, Message, Svc, TopicQos, monotonic_now_ns};
 
 /// Sending end of a topic.
 ///
-/// [`publish`](Self::publish) never blocks on a slow or dead subscriber, and after setup it does
-/// not allocate: it loans a slot in shared memory, writes the value, sends it and notifies.
+/// A producer [`loan`](Self::loan)s a slot in shared memory, writes its message there and
+/// [`send`](Self::send)s it, which notifies the waiting subscribers; that never blocks on a
+/// slow or dead subscriber and, after setup, never allocates.
 #[derive(Debug)]
 pub struct TopicPublisher<T: Message> {
     service: String,
@@ -53,30 +58,37 @@ impl<T: Message> TopicPublisher<T> {
         })
     }
 
-    /// Publishes `value` to every subscriber and wakes the ones waiting; returns the
+    /// Loans a slot in the topic's shared memory, set to the message's default, for the
+    /// producer to write its message in place and hand to [`send`](Self::send): nothing is
+    /// copied on the way to the subscribers.
+    pub fn loan(&self) -> Result<Loan<T>, IpcError>
+    where
+        T: Default,
+    {
+        let sample = self.publisher.loan().map_err(|e| IpcError::Loan {
+            service: self.service.clone(),
+            source: Box::new(e),
+        })?;
+        Ok(Loan { sample })
+    }
+
+    /// Sends a loaned slot to every subscriber and wakes the ones waiting; returns the
     /// `publish_time_ns` it stamped, for latency accounting.
     ///
-    /// Stamps `value`'s [`Header`](super::Header): `sequence` (0, 1, 2, … per publisher) and
-    /// `publish_time_ns`; `sample_time_ns` is left as given. A sequence number is used up even
-    /// if sending fails, so a failed publish shows up as a lost sample downstream.
-    pub fn publish(&mut self, mut value: T) -> Result<u64, IpcError> {
-        let header = value.header_mut();
+    /// Stamps the message's [`Header`](super::Header): `sequence` (0, 1, 2, … per
+    /// publisher) and `publish_time_ns`; `sample_time_ns` is left as given. A sequence
+    /// number is used up even if sending fails, so a failed send shows up as a lost sample
+    /// downstream.
+    pub fn send(&mut self, mut loan: Loan<T>) -> Result<u64, IpcError> {
+        let header = loan.header_mut();
         header.sequence = self.next_sequence;
         self.next_sequence += 1;
         let publish_time_ns = monotonic_now_ns();
         header.publish_time_ns = publish_time_ns;
-
-        let sample = self.publisher.loan_uninit().map_err(|e| IpcError::Loan {
+        loan.sample.send().map_err(|e| IpcError::Send {
             service: self.service.clone(),
             source: Box::new(e),
         })?;
-        sample
-            .write_payload(value)
-            .send()
-            .map_err(|e| IpcError::Send {
-                service: self.service.clone(),
-                source: Box::new(e),
-            })?;
         // Cheap when the subscribers have not drained their last wake-up yet: iceoryx2 then
         // only flips a flag in shared memory instead of writing to the socket.
         self.notifier.notify().map_err(|e| IpcError::Notify {
@@ -86,7 +98,21 @@ impl<T: Message> TopicPublisher<T> {
         Ok(publish_time_ns)
     }
 
-    /// Number of [`publish`](Self::publish) calls so far (the next sequence number).
+    /// Publishes a copy of `value` (loans a slot, copies `value` into it, sends it), as
+    /// [`send`](Self::send) does: for the control plane's small messages and for samples a
+    /// fault held back. The copy is counted in [`copied_bytes`].
+    pub fn send_copy(&mut self, value: T) -> Result<u64, IpcError> {
+        let sample = self.publisher.loan_uninit().map_err(|e| IpcError::Loan {
+            service: self.service.clone(),
+            source: Box::new(e),
+        })?;
+        COPIED_IN.fetch_add(size_of::<T>() as u64, Ordering::Relaxed);
+        self.send(Loan {
+            sample: sample.write_payload(value),
+        })
+    }
+
+    /// Number of messages sent so far (the next sequence number).
     pub fn published(&self) -> u64 {
         self.next_sequence
     }
@@ -99,7 +125,7 @@ impl<T: Message> TopicPublisher<T> {
 
 /// Receiving end of a topic.
 ///
-/// Poll it with [`try_take`](Self::try_take), either after a [`Waiter`](super::Waiter) woke up
+/// Poll it with [`take`](Self::take), either after a [`Waiter`](super::Waiter) woke up
 /// or in a busy loop. It counts samples that never arrived (overwritten in a full queue, or
 /// failed sends) from gaps in [`Header::sequence`](super::Header::sequence); this assumes one
 /// publisher per topic, which is how the pipeline is built.
@@ -140,9 +166,9 @@ impl<T: Message> TopicSubscriber<T> {
         })
     }
 
-    /// Takes the oldest queued sample, if any, copying it out of shared memory (the slot is
-    /// released before returning).
-    pub fn try_take(&self) -> Result<Option<T>, IpcError> {
+    /// Takes the oldest queued sample, if any, in place: the consumer reads it in shared
+    /// memory, and the slot goes back to the publisher when the [`Received`] is dropped.
+    pub fn take(&self) -> Result<Option<Received<T>>, IpcError> {
         let sample = self
             .subscriber
             .receive()
@@ -150,13 +176,16 @@ impl<T: Message> TopicSubscriber<T> {
         let Some(sample) = sample else {
             return Ok(None);
         };
-        let value = *sample.payload();
-        drop(sample);
-
         let mut sequence = self.sequence.get();
-        sequence.observe(value.header().sequence);
+        sequence.observe(sample.payload().header().sequence);
         self.sequence.set(sequence);
-        Ok(Some(value))
+        Ok(Some(Received { sample }))
+    }
+
+    /// Takes the oldest queued sample, if any, as a copy (the slot is released at once): for
+    /// the control plane's small messages. The copy is counted in [`copied_bytes`].
+    pub fn take_copy(&self) -> Result<Option<T>, IpcError> {
+        Ok(self.take()?.map(|received| received.to_owned_copy()))
     }
 
     /// Samples taken so far.
@@ -175,7 +204,7 @@ impl<T: Message> TopicSubscriber<T> {
         &self.service
     }
 
-    /// True if [`try_take`](Self::try_take) would return a sample.
+    /// True if [`take`](Self::take) would return a sample.
     pub(crate) fn has_pending(&self) -> Result<bool, IpcError> {
         self.subscriber
             .has_samples()
@@ -199,6 +228,77 @@ impl<T: Message> TopicSubscriber<T> {
             service: self.service.clone(),
             source: Box::new(e),
         }
+    }
+}
+
+/// A slot loaned from a topic's shared memory ([`TopicPublisher::loan`]): the message,
+/// written in place. Dropped unsent, the slot goes back to the publisher.
+#[derive(Debug)]
+pub struct Loan<T: Message> {
+    sample: SampleMut<Svc, T, ()>,
+}
+
+impl<T: Message> Deref for Loan<T> {
+    type Target = T;
+    fn deref(&self) -> &T {
+        self.sample.payload()
+    }
+}
+
+impl<T: Message> DerefMut for Loan<T> {
+    fn deref_mut(&mut self) -> &mut T {
+        self.sample.payload_mut()
+    }
+}
+
+impl<T: Message> Loan<T> {
+    /// A copy of the message (counted in [`copied_bytes`]); the slot stays loaned.
+    pub fn to_owned_copy(&self) -> T {
+        COPIED_OUT.fetch_add(size_of::<T>() as u64, Ordering::Relaxed);
+        **self
+    }
+}
+
+/// A sample received in place ([`TopicSubscriber::take`]): the message as the publisher
+/// wrote it, in shared memory, until this is dropped.
+#[derive(Debug)]
+pub struct Received<T: Message> {
+    sample: Sample<Svc, T, ()>,
+}
+
+impl<T: Message> Deref for Received<T> {
+    type Target = T;
+    fn deref(&self) -> &T {
+        self.sample.payload()
+    }
+}
+
+impl<T: Message> Received<T> {
+    /// A copy of the message, for a consumer that keeps it (counted in [`copied_bytes`]).
+    pub fn to_owned_copy(&self) -> T {
+        COPIED_OUT.fetch_add(size_of::<T>() as u64, Ordering::Relaxed);
+        **self
+    }
+}
+
+static COPIED_IN: AtomicU64 = AtomicU64::new(0);
+static COPIED_OUT: AtomicU64 = AtomicU64::new(0);
+
+/// Bytes this process copied into shared memory ([`TopicPublisher::send_copy`]) and out of
+/// it (`to_owned_copy`, [`TopicSubscriber::take_copy`]) so far, every topic's ports
+/// together: what zero copy is measured by. Writing a message in place into a
+/// [`Loan`] and reading a [`Received`] in place copy nothing.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct CopiedBytes {
+    pub into_shared_memory: u64,
+    pub out_of_shared_memory: u64,
+}
+
+/// This process's [`CopiedBytes`] so far.
+pub fn copied_bytes() -> CopiedBytes {
+    CopiedBytes {
+        into_shared_memory: COPIED_IN.load(Ordering::Relaxed),
+        out_of_shared_memory: COPIED_OUT.load(Ordering::Relaxed),
     }
 }
 

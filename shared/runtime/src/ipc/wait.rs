@@ -24,8 +24,8 @@
 //! loop {
 //!     match inputs.wait(Duration::from_millis(100))? {
 //!         WaitOutcome::Ready => {
-//!             while let Some(sample) = imu_a.try_take()? { /* … */ }
-//!             while let Some(sample) = imu_b.try_take()? { /* … */ }
+//!             while let Some(sample) = imu_a.take()? { /* … */ }
+//!             while let Some(sample) = imu_b.take()? { /* … */ }
 //!         }
 //!         WaitOutcome::Timeout => { /* no input for 100 ms */ }
 //!         WaitOutcome::Terminate => break,
@@ -59,7 +59,7 @@ pub enum WakeMode {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[must_use]
 pub enum WaitOutcome {
-    /// At least one attached subscriber has a sample: drain them with `try_take`.
+    /// At least one attached subscriber has a sample: drain them with `take`.
     Ready,
     /// The timeout passed without data.
     Timeout,

@@ -388,7 +388,7 @@ impl ProcessContext {
     /// Reads pending control commands.
     pub fn poll_control(&mut self) {
         self.faults.borrow_mut().poll();
-        while let Ok(Some(command)) = self.control.try_take() {
+        while let Ok(Some(command)) = self.control.take_copy() {
             match command.command {
                 control::START => self.start_time_ns = Some(command.start_time_ns),
                 control::SHUTDOWN => self.shutdown_requested = true,
@@ -436,6 +436,17 @@ impl ProcessContext {
     /// Publishes FINISHED and waits (bounded) for the launcher's shutdown, so that nothing
     /// downstream loses samples still in shared memory when this process's ports go away.
     pub fn finish(&mut self, progress: Progress) {
+        let copied = crate::ipc::copied_bytes();
+        let per_sample = |bytes: u64| bytes / progress.samples.max(1);
+        crate::log_line!(
+            "{}: copied {} B into and {} B out of shared memory over {} samples ({} and {} B per sample)",
+            self.name,
+            copied.into_shared_memory,
+            copied.out_of_shared_memory,
+            progress.samples,
+            per_sample(copied.into_shared_memory),
+            per_sample(copied.out_of_shared_memory)
+        );
         self.publish_state(process_state::FINISHED, progress);
         let deadline = monotonic_now_ns() + LINGER.as_nanos() as u64;
         self.wait_for_control(deadline, |_| false);
@@ -451,7 +462,7 @@ impl ProcessContext {
             deadline_misses: p.deadline_misses,
             ..Default::default()
         };
-        if let Err(e) = self.status.publish(status) {
+        if let Err(e) = self.status.send_copy(status) {
             crate::log_line!("{}: warning: status not published: {e}", self.name);
         }
     }

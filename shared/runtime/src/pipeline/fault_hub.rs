@@ -7,7 +7,9 @@ use crate::faults::{
     MonitorConfig, TopicInjector, Transition, wire,
 };
 use crate::graph::{ProcessId, TopicId, control_topic};
-use crate::ipc::{IpcError, IpcNode, TopicPublisher, TopicQos, TopicSubscriber, monotonic_now_ns};
+use crate::ipc::{
+    IpcError, IpcNode, Loan, TopicPublisher, TopicQos, TopicSubscriber, monotonic_now_ns,
+};
 use crate::messages::{FaultCommandMsg, FaultEventMsg, fault_event};
 use dimu_core::scenario::Scenario;
 use dimu_core::timing::SampleTiming;
@@ -84,7 +86,7 @@ impl FaultHub {
 
     /// Reads the launcher's fault commands; a malformed one is reported and skipped.
     pub fn poll(&mut self) {
-        while let Ok(Some(command)) = self.commands.try_take() {
+        while let Ok(Some(command)) = self.commands.take_copy() {
             match wire::from_message(&command) {
                 Ok(spec) => self.accept(command.fault_id, spec),
                 Err(e) => crate::log_line!(
@@ -184,7 +186,7 @@ impl FaultHub {
     fn send(&mut self, mut event: FaultEventMsg) {
         event.process = self.process.code();
         event.at_ns = monotonic_now_ns();
-        if let Err(e) = self.events.publish(event) {
+        if let Err(e) = self.events.send_copy(event) {
             crate::log_line!(
                 "{}: warning: fault event not published: {e}",
                 self.process.name()
@@ -262,9 +264,20 @@ impl<T: FaultPayload> FaultyPublisher<T> {
         }
     }
 
-    /// Publishes `value` through the active faults; returns the publish time of the last
-    /// sample that went out (now, if the faults swallowed it).
-    pub fn publish(&mut self, value: T) -> Result<u64, IpcError> {
+    /// A slot to write the next sample into, in place ([`send`](Self::send) it).
+    pub fn loan(&self) -> Result<Loan<T>, IpcError>
+    where
+        T: Default,
+    {
+        self.inner.loan()
+    }
+
+    /// Sends `sample` through the topic's faults; returns the publish time of the last
+    /// sample that went out (now, if the faults swallowed it). With no fault scheduled on
+    /// the topic the loaned slot goes out as it is; while one is (or holds samples back),
+    /// the sample is copied out of its slot and whatever the faults let through is sent as
+    /// copies: the fault path pays for the faults.
+    pub fn send(&mut self, sample: Loan<T>) -> Result<u64, IpcError> {
         let mut hub = self.hub.borrow_mut();
         while self.taken < hub.received.len() {
             let (id, spec) = &hub.received[self.taken];
@@ -277,11 +290,16 @@ impl<T: FaultPayload> FaultyPublisher<T> {
             }
             self.taken += 1;
         }
+        if self.injector.idle() {
+            return self.inner.send(sample);
+        }
+        let value = sample.to_owned_copy();
+        drop(sample);
         let mut kinds = Vec::new();
         let mut published_ns = None;
         let mut failure = None;
         let inner = &mut self.inner;
-        let mut emit = |m: T| match inner.publish(m) {
+        let mut emit = |m: T| match inner.send_copy(m) {
             Ok(ns) => published_ns = Some(ns),
             Err(e) => failure = Some(e),
         };

@@ -28,9 +28,10 @@ pub trait Stage {
     const INPUT: Topic<Self::Input>;
     const OUTPUT: Topic<Self::Output>;
 
-    /// Answers `input` into `output` (preallocated, holding the previous answer). `checks`
-    /// is what the input checks found on it; the stage decides what an unusable input gets.
-    /// Returns the stage's own findings (reported against no input).
+    /// Answers `input` (read in place, in shared memory) into `output` (a slot loaned in
+    /// shared memory, holding the message's default: write every field the answer has).
+    /// `checks` is what the input checks found on it; the stage decides what an unusable
+    /// input gets. Returns the stage's own findings (reported against no input).
     fn answer(
         &mut self,
         input: &Self::Input,
@@ -68,17 +69,18 @@ pub fn serve_stage<S: Stage>(ctx: &mut ProcessContext, mut stage: S) -> Result<(
     let inputs = ctx.subscriber(S::INPUT)?;
     let mut outputs = ctx.fault_publisher(S::OUTPUT)?;
     let mut monitor = ctx.monitor(true);
-    // Boxed: an output may be large (the estimate is 6 KB), and it is reused.
-    let mut output = Box::<S::Output>::default();
     let mut latency = ctx.stage_latency();
     let mut progress = Progress::default();
     ctx.ready();
     serve(ctx, &[&inputs], |ctx| {
-        while let Some(input) = inputs.try_take()? {
+        // Zero copy: the input is read where the publisher wrote it and the answer written
+        // where its consumers will read it.
+        while let Some(input) = inputs.take()? {
             let receive_ns = monotonic_now_ns();
             let index = input.sample_index();
-            let checks = monitor.observe(&input, receive_ns);
+            let checks = monitor.observe(&*input, receive_ns);
             ctx.report(Some(S::INPUT.id), checks, index);
+            let mut output = outputs.loan()?;
             let own = stage.answer(&input, checks, &mut output);
             ctx.report(None, own, index);
             if !stage.has_output() {
@@ -87,7 +89,7 @@ pub fn serve_stage<S: Stage>(ctx: &mut ProcessContext, mut stage: S) -> Result<(
                 continue;
             }
             let work_done_ns = monotonic_now_ns();
-            let published_ns = outputs.publish(*output)?;
+            let published_ns = outputs.send(output)?;
             let times =
                 StageTimes::for_input(input.header(), receive_ns, work_done_ns, published_ns);
             let next = progress.next(index, inputs.lost_samples());
@@ -111,7 +113,7 @@ pub fn serve_stage<S: Stage>(ctx: &mut ProcessContext, mut stage: S) -> Result<(
 pub trait JoinStage {
     type First: FaultPayload;
     type Second: FaultPayload;
-    type Output: FaultPayload;
+    type Output: FaultPayload + Default;
     const PROCESS: ProcessId;
     const FIRST: Topic<Self::First>;
     const SECOND: Topic<Self::Second>;
@@ -122,8 +124,9 @@ pub trait JoinStage {
     /// Takes one message of the second input; returns the findings to report on it (the
     /// checks', with what the stage itself found).
     fn take_second(&mut self, message: &Self::Second, checks: Findings) -> Findings;
-    /// The next output due at `now_ns` (monotonic ns), if any.
-    fn next_output(&mut self, now_ns: u64) -> Option<Self::Output>;
+    /// Writes the next output due at `now_ns` (monotonic ns) into `output` (a slot loaned
+    /// in shared memory, holding the message's default); false if none is due.
+    fn next_output(&mut self, now_ns: u64, output: &mut Self::Output) -> bool;
     /// Outputs made so far without their second input (counted with the inputs' losses).
     fn degraded(&self) -> u64;
 }
@@ -148,34 +151,40 @@ fn serve_join_stage<S: JoinStage>(ctx: &mut ProcessContext, mut stage: S) -> Res
     let mut progress = Progress::default();
     ctx.ready();
     serve(ctx, &[&first, &second], |ctx| {
-        while let Some(m) = first.try_take()? {
-            let checks = first_monitor.observe(&m, monotonic_now_ns());
+        while let Some(m) = first.take()? {
+            let checks = first_monitor.observe(&*m, monotonic_now_ns());
             ctx.report(Some(S::FIRST.id), checks, m.sample_index());
             stage.take_first(&m, checks);
         }
         // The second input's publish time stands for the outputs' input (the one waited for).
         let mut last_second_publish_ns = 0;
-        while let Some(m) = second.try_take()? {
+        while let Some(m) = second.take()? {
             last_second_publish_ns = m.header().publish_time_ns;
-            let checks = second_monitor.observe(&m, monotonic_now_ns());
+            let checks = second_monitor.observe(&*m, monotonic_now_ns());
             let found = stage.take_second(&m, checks);
             ctx.report(Some(S::SECOND.id), found, m.sample_index());
         }
         let receive_ns = monotonic_now_ns();
-        while let Some(out) = stage.next_output(receive_ns) {
+        loop {
+            let mut out = outputs.loan()?;
+            if !stage.next_output(receive_ns, &mut out) {
+                break;
+            }
             let work_done_ns = monotonic_now_ns();
-            let published_ns = outputs.publish(out)?;
+            let (sample_time_ns, index, out_flags) =
+                (out.header().sample_time_ns, out.sample_index(), out.flags());
+            let published_ns = outputs.send(out)?;
             let times = StageTimes {
                 input_publish_ns: (last_second_publish_ns > 0).then_some(last_second_publish_ns),
                 receive_ns,
                 work_done_ns,
-                sample_time_ns: out.header().sample_time_ns,
+                sample_time_ns,
                 output_publish_ns: published_ns,
             };
             let lost = first.lost_samples() + second.lost_samples() + stage.degraded();
-            let next = progress.next(out.sample_index(), lost);
+            let next = progress.next(index, lost);
             progress = ctx.end_sample(&mut latency, times, next);
-            if out.flags() & flags::END_OF_RUN != 0 {
+            if out_flags & flags::END_OF_RUN != 0 {
                 return Ok(Flow::Finished);
             }
         }
@@ -194,8 +203,8 @@ fn serve_join_stage<S: JoinStage>(ctx: &mut ProcessContext, mut stage: S) -> Res
 /// produces the sample and its reference (the truth).
 pub trait PacedSource {
     type Command: FaultPayload;
-    type Output: FaultPayload;
-    type Reference: Message;
+    type Output: FaultPayload + Default;
+    type Reference: Message + Default;
     const PROCESS: ProcessId;
     const COMMANDS: Topic<Self::Command>;
     const OUTPUT: Topic<Self::Output>;
@@ -212,12 +221,13 @@ pub trait PacedSource {
     fn command_patience_ns(&self, period_ns: u64) -> u64;
     /// The waiting is over (`command_in`: whether the command came).
     fn command_wait_over(&mut self, command_in: bool);
-    /// Produces the next sample (flagged the run's last when `last`), stamped with
-    /// `deadline_ns`; `None` when the source has run out.
-    fn produce(&mut self, deadline_ns: u64, last: bool) -> Option<Self::Output>;
-    /// The reference of the sample just produced; asked for after the sample went out, so
-    /// that it costs the sample's consumers nothing.
-    fn reference(&mut self) -> Self::Reference;
+    /// Writes the next sample (flagged the run's last when `last`), stamped with
+    /// `deadline_ns`, into `output` (a slot loaned in shared memory, holding the message's
+    /// default); false when the source has run out.
+    fn produce(&mut self, deadline_ns: u64, last: bool, output: &mut Self::Output) -> bool;
+    /// Writes the reference of the sample just produced into `reference` (a loaned slot);
+    /// asked for after the sample went out, so that it costs the sample's consumers nothing.
+    fn reference(&mut self, reference: &mut Self::Reference);
     /// Commands that came too late so far (the heartbeat's losses).
     fn late_commands(&self) -> u64;
 }
@@ -257,8 +267,8 @@ fn serve_paced_source<S: PacedSource>(
         let woke_ns = monotonic_now_ns();
         let patience_ns = woke_ns + source.command_patience_ns(period_ns);
         loop {
-            while let Some(c) = commands.try_take()? {
-                let checks = monitor.observe(&c, monotonic_now_ns());
+            while let Some(c) = commands.take()? {
+                let checks = monitor.observe(&*c, monotonic_now_ns());
                 ctx.report(Some(S::COMMANDS.id), checks, index);
                 source.take_command(&c, checks);
             }
@@ -271,12 +281,15 @@ fn serve_paced_source<S: PacedSource>(
             let _ = command_wait.wait(Duration::from_nanos(patience_ns - now_ns))?;
         }
         let work_start_ns = monotonic_now_ns();
-        let Some(output) = source.produce(deadline_ns, index == last_index) else {
+        let mut output = outputs.loan()?;
+        if !source.produce(deadline_ns, index == last_index, &mut output) {
             break;
-        };
+        }
         let work_done_ns = monotonic_now_ns();
-        let published_ns = outputs.publish(output)?;
-        references.publish(source.reference())?;
+        let published_ns = outputs.send(output)?;
+        let mut reference = references.loan()?;
+        source.reference(&mut reference);
+        references.send(reference)?;
         latency.record(StageTimes {
             input_publish_ns: None,
             receive_ns: woke_ns,

@@ -1,15 +1,19 @@
 //! The recorder's subscriptions: one per row of the topic table, behind one type-erased
 //! interface, so that a new topic is recorded without a line here.
 
-use super::record::{LogMessage, Record};
+use super::record::{LogMessage, Record, RecordView};
 use crate::graph::TopicId;
 use crate::ipc::{IpcError, IpcNode, TopicQos, TopicSubscriber, WakeSource};
 
 /// One recorded topic's subscriber.
 pub trait RecordSource {
     fn topic(&self) -> TopicId;
-    /// Takes every queued message and hands each over as a record; returns how many.
+    /// Takes every queued message and hands each over as a record (a copy, to keep);
+    /// returns how many.
     fn take_all(&self, each: &mut dyn FnMut(Record)) -> Result<u64, IpcError>;
+    /// Takes every queued message and shows each where it is, in shared memory (for a
+    /// reader that keeps little of it); returns how many.
+    fn view_all(&self, each: &mut dyn FnMut(RecordView<'_>)) -> Result<u64, IpcError>;
     /// Gaps in the topic's sequence numbers, as the subscriber counts them.
     fn lost_samples(&self) -> u64;
     /// What the recorder's waiter sleeps on.
@@ -23,6 +27,7 @@ struct Source<T: LogMessage> {
 impl<T: LogMessage> RecordSource for Source<T>
 where
     Record: From<T>,
+    for<'a> RecordView<'a>: From<&'a T>,
 {
     fn topic(&self) -> TopicId {
         T::KIND
@@ -30,8 +35,17 @@ where
 
     fn take_all(&self, each: &mut dyn FnMut(Record)) -> Result<u64, IpcError> {
         let mut taken = 0;
-        while let Some(message) = self.subscriber.try_take()? {
-            each(Record::from(message));
+        while let Some(message) = self.subscriber.take()? {
+            each(Record::from(message.to_owned_copy()));
+            taken += 1;
+        }
+        Ok(taken)
+    }
+
+    fn view_all(&self, each: &mut dyn FnMut(RecordView<'_>)) -> Result<u64, IpcError> {
+        let mut taken = 0;
+        while let Some(message) = self.subscriber.take()? {
+            each(RecordView::from(&*message));
             taken += 1;
         }
         Ok(taken)

@@ -42,6 +42,6 @@ pub use inputs::{RecordSource, subscribe_all};
 pub use join::{Row, SampleJoin};
 pub use log::{LogError, LogProblem, LogReader, LogWriter, read_log};
 pub use queue::RecordQueue;
-pub use record::{LogMessage, PerTopic, Record};
+pub use record::{LogMessage, PerTopic, Record, RecordView};
 pub use sink::{RecorderOptions, RunRecorder};
 pub use summary::{InputStats, RunSummary, StopReason, TopicInput};

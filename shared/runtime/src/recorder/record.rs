@@ -76,7 +76,47 @@ macro_rules! declare_records {
             }
         }
 
+        /// A message of any recorded topic, borrowed where it is (in shared memory, for a
+        /// sidecar reading a topic in place, or in a [`Record`]).
+        #[derive(Debug, Clone, Copy, PartialEq)]
+        pub enum RecordView<'a> {
+            $( $(#[$doc])* $id(&'a crate::messages::$msg), )*
+        }
+
+        impl RecordView<'_> {
+            pub fn kind(&self) -> TopicId {
+                match self { $( RecordView::$id(_) => TopicId::$id, )* }
+            }
+
+            pub fn header(&self) -> &Header {
+                match self { $( RecordView::$id(m) => m.header(), )* }
+            }
+
+            /// The message's [`flags`] bits.
+            pub fn flags(&self) -> u32 {
+                match self { $( RecordView::$id(m) => m.flags(), )* }
+            }
+
+            /// The sample the message belongs to (a motor command's `from_sample`).
+            pub fn sample_index(&self) -> u64 {
+                match self { $( RecordView::$id(m) => m.sample_index(), )* }
+            }
+        }
+
+        impl Record {
+            /// The record, borrowed.
+            pub fn view(&self) -> RecordView<'_> {
+                match self { $( Record::$id(m) => RecordView::$id(m), )* }
+            }
+        }
+
         $(
+            impl<'a> From<&'a crate::messages::$msg> for RecordView<'a> {
+                fn from(m: &'a crate::messages::$msg) -> RecordView<'a> {
+                    RecordView::$id(m)
+                }
+            }
+
             impl From<crate::messages::$msg> for Record {
                 fn from(m: crate::messages::$msg) -> Record {
                     Record::$id(Box::new(m))

@@ -9,7 +9,9 @@ use super::view::{
 use crate::graph::TopicId;
 use crate::messages::flags;
 use crate::recorder::join::{DEFAULT_WINDOW, Row, SampleJoin};
-use crate::recorder::record::{PerTopic, Record};
+#[cfg(test)]
+use crate::recorder::record::Record;
+use crate::recorder::record::{PerTopic, RecordView};
 use hdrhistogram::Histogram;
 use serde_json::Value;
 use std::collections::BTreeMap;
@@ -109,23 +111,28 @@ impl ViewStream {
     /// What `record` shows, appended to `out`: its frames (a shown sample's attitude or
     /// truth), the estimate row it completes, the flag episodes it opens or closes, and
     /// the latency seconds it completes.
-    pub fn record(&mut self, record: &Record, out: &mut Vec<ViewMessage>) {
+    pub fn record(&mut self, record: RecordView<'_>, out: &mut Vec<ViewMessage>) {
         let kind = record.kind();
         let index = record.sample_index();
         let t = self.time_ns(index);
         self.last_time_ns = self.last_time_ns.max(t);
-        let shown = self.shows(index, record.is_end_of_run());
+        let shown = self.shows(
+            index,
+            record.flags() & crate::messages::flags::END_OF_RUN != 0,
+        );
         match record {
-            Record::Attitude(m) if shown => {
+            RecordView::Attitude(m) if shown => {
                 self.emit(out, FRAMES_VIEW, t, view::attitude_frames(m, t))
             }
-            Record::Truth(m) if shown => self.emit(out, FRAMES_VIEW, t, view::truth_frames(m, t)),
+            RecordView::Truth(m) if shown => {
+                self.emit(out, FRAMES_VIEW, t, view::truth_frames(m, t))
+            }
             _ => {}
         }
         let row = match record {
-            Record::Truth(m) => self.join.insert_truth(m),
-            Record::Estimate(m) => self.join.insert_estimate(m),
-            Record::Attitude(m) => self.join.insert_attitude(m),
+            RecordView::Truth(m) => self.join.insert_truth(m),
+            RecordView::Estimate(m) => self.join.insert_estimate(m),
+            RecordView::Attitude(m) => self.join.insert_attitude(m),
             _ => None,
         };
         if let Some(row) = row {
@@ -305,7 +312,7 @@ mod tests {
         for i in 0..45 {
             let flags = if i == 44 { flags::END_OF_RUN } else { 0 };
             stream.record(
-                &Record::from(AttitudeMsg {
+                RecordView::from(&AttitudeMsg {
                     sample_index: i,
                     compensated_wxyz: [1.0, 0.0, 0.0, 0.0],
                     raw_wxyz: [1.0, 0.0, 0.0, 0.0],
@@ -324,7 +331,7 @@ mod tests {
         );
         out.clear();
         stream.record(
-            &Record::from(TruthMsg {
+            RecordView::from(&TruthMsg {
                 sample_index: 3,
                 ..Default::default()
             }),
@@ -344,10 +351,10 @@ mod tests {
                 ..Default::default()
             })
         };
-        stream.record(&sample(10, flags::SUSPECT), &mut out);
-        stream.record(&sample(11, flags::SUSPECT), &mut out);
-        stream.record(&sample(12, 0), &mut out);
-        stream.record(&sample(20, flags::SUSPECT), &mut out);
+        stream.record(sample(10, flags::SUSPECT).view(), &mut out);
+        stream.record(sample(11, flags::SUSPECT).view(), &mut out);
+        stream.record(sample(12, 0).view(), &mut out);
+        stream.record(sample(20, flags::SUSPECT).view(), &mut out);
         assert_eq!(topics(&out), [LOG_VIEW.topic; 3]);
         assert_eq!(out[0].value["level"], level::WARNING);
         assert_eq!(
@@ -382,11 +389,11 @@ mod tests {
             })
         };
         for i in 0..100 {
-            stream.record(&sample(i, 10 + i % 2), &mut out);
+            stream.record(sample(i, 10 + i % 2).view(), &mut out);
         }
-        stream.record(&sample(1500, 50), &mut out);
+        stream.record(sample(1500, 50).view(), &mut out);
         assert!(out.is_empty(), "second 0 still open");
-        stream.record(&sample(2000, 50), &mut out);
+        stream.record(sample(2000, 50).view(), &mut out);
         assert_eq!(topics(&out), [LATENCY_VIEW.topic]);
         let s = &out[0].value["from_sample_instant"]["sensor_sample"];
         assert_eq!(

@@ -198,7 +198,7 @@ impl McapRecorder {
         self.scratch = bytes;
         written?;
         self.counts.raw_messages += 1;
-        self.views.record(record, &mut self.pending);
+        self.views.record(record.view(), &mut self.pending);
         self.write_pending()
     }
 
