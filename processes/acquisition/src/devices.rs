@@ -251,6 +251,8 @@ pub fn serve_devices(ctx: &mut ProcessContext) -> Result<(), BoxError> {
                     output_publish_ns: published_ns,
                 };
                 progress = ctx.end_sample(&mut latency, times, progress.next(k, 0));
+                // The master reading this sample waited for has been taken.
+                ctx.grant_credit(k + delay);
                 if end != 0 {
                     break 'run;
                 }

@@ -8,6 +8,7 @@ use dimu_runtime::faults::{Detection, Findings, JumpReference};
 use dimu_runtime::graph::{self, ProcessId};
 use dimu_runtime::messages::{AttitudeMsg, EstimateMsg, SensorSampleMsg, flags};
 use dimu_runtime::pipeline::attitude_task::AttitudeTask;
+use dimu_runtime::pipeline::credits::LOCKSTEP_PATIENCE;
 use dimu_runtime::pipeline::stage::{JoinStage, run_join_stage};
 use std::process::ExitCode;
 
@@ -19,10 +20,15 @@ const ESTIMATE_JUMP_SIGMAS: f64 = 10.0;
 /// The process body; `main` of the `dimu-attitude` binary and of `dimu process attitude`.
 pub fn run() -> ExitCode {
     run_join_stage(|ctx| {
-        Ok(Attitude::new(
-            &ctx.scenario,
-            ctx.timing.wall_periods_ns(ESTIMATE_PATIENCE_PERIODS),
-        ))
+        // In lockstep nothing is dropped and every estimate comes, however loaded the
+        // machine: a sample waits for its own (up to the lockstep's patience), so that the
+        // run never depends on timing.
+        let patience_ns = if ctx.scenario.pipeline.lockstep {
+            LOCKSTEP_PATIENCE.as_nanos() as u64
+        } else {
+            ctx.timing.wall_periods_ns(ESTIMATE_PATIENCE_PERIODS)
+        };
+        Ok(Attitude::new(&ctx.scenario, patience_ns))
     })
 }
 

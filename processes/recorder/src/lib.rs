@@ -3,7 +3,8 @@
 //! `recorder_summary.json`.
 //!
 //! This thread only receives: each message is copied into a bounded queue (a full queue drops
-//! it and counts the drop, it never blocks) and a writer thread owns every file. The run ends
+//! it and counts the drop, it never blocks; in lockstep it waits, so that nothing is lost and
+//! the recorder grants the clock its credits) and a writer thread owns every file. The run ends
 //! when the attitude topic delivered END_OF_RUN and the other topics did too (or 2 s passed),
 //! on SIGINT/SIGTERM, or on the launcher's shutdown; in every case what is queued is written and
 //! the summary completed before the process reports FINISHED.
@@ -11,6 +12,7 @@
 use dimu_runtime::faults::InputMonitor;
 use dimu_runtime::graph::{ProcessId, TopicId};
 use dimu_runtime::ipc::{IpcError, WaitOutcome, Waiter, WakeSource, monotonic_now_ns};
+use dimu_runtime::pipeline::credits::LOCKSTEP_PATIENCE;
 use dimu_runtime::pipeline::{ProcessContext, Progress, lagging_qos, run_process};
 use dimu_runtime::recorder::csv::{ESTIMATE_RATE_HZ, decimation};
 use dimu_runtime::recorder::mcap::RecordingInfo;
@@ -42,6 +44,7 @@ pub fn run() -> ExitCode {
         let mut intake = Intake::new(
             RecordQueue::start(recorder, QUEUE_CAPACITY)?,
             ctx.monitor(true).with_stale_after(RECORDER_STALE_AFTER_NS),
+            ctx.lockstep(),
         );
         // The waiter gets its own handle on the node, so that the context stays free for the
         // heartbeats and control commands while it waits.
@@ -55,6 +58,9 @@ pub fn run() -> ExitCode {
                 WaitOutcome::Terminate => break StopReason::Terminate,
                 WaitOutcome::Ready => _ = inputs.drain(&mut intake, ctx)?,
                 WaitOutcome::Timeout => ctx.poll_control(),
+            }
+            if let Some(index) = intake.taken_by_every_topic() {
+                ctx.grant_credit(index);
             }
             ctx.note_progress(intake.progress(&inputs));
             ctx.check_silence(TopicId::Attitude, &mut intake.attitude_monitor);
@@ -139,11 +145,15 @@ struct Intake {
     last_sample_index: u64,
     /// Per topic, the sequence number of the first message received.
     first_sequence: PerTopic<Option<u64>>,
+    /// Per topic, the highest sample index received.
+    last_index: PerTopic<Option<u64>>,
     attitude_monitor: InputMonitor,
+    /// In lockstep the writer sets the pace: a full queue is waited on, not dropped into.
+    lockstep: bool,
 }
 
 impl Intake {
-    fn new(queue: RecordQueue, attitude_monitor: InputMonitor) -> Intake {
+    fn new(queue: RecordQueue, attitude_monitor: InputMonitor, lockstep: bool) -> Intake {
         Intake {
             queue,
             attitude_monitor,
@@ -151,7 +161,18 @@ impl Intake {
             received: 0,
             last_sample_index: 0,
             first_sequence: PerTopic::default(),
+            last_index: PerTopic::default(),
+            lockstep,
         }
+    }
+
+    /// The sample every topic has been received up to, if every topic has delivered: the
+    /// recorder's lockstep credit.
+    fn taken_by_every_topic(&self) -> Option<u64> {
+        self.last_index
+            .0
+            .iter()
+            .try_fold(u64::MAX, |min, last| last.map(|l| min.min(l)))
     }
 
     fn take(&mut self, record: Record) {
@@ -159,7 +180,13 @@ impl Intake {
         self.received += 1;
         self.last_sample_index = self.last_sample_index.max(record.sample_index());
         self.first_sequence[record.kind()].get_or_insert(record.header().sequence);
-        self.queue.push(record);
+        let last = &mut self.last_index[record.kind()];
+        *last = Some(last.map_or(record.sample_index(), |l| l.max(record.sample_index())));
+        if self.lockstep {
+            self.queue.push_waiting(record, LOCKSTEP_PATIENCE);
+        } else {
+            self.queue.push(record);
+        }
     }
 
     /// Messages published but never received, per topic: the subscriber's sequence gaps, plus

@@ -16,14 +16,11 @@ use dimu_runtime::graph::{self, ProcessId};
 use dimu_runtime::ipc::BoxError;
 use dimu_runtime::messages::{DeviceFrame, MotorCommandMsg, TruthMsg, flags};
 use dimu_runtime::pipeline::convert::{fill_frame, truth_to_message};
+use dimu_runtime::pipeline::credits::LOCKSTEP_PATIENCE;
 use dimu_runtime::pipeline::stage::{PacedSource, run_paced_source};
 use dimu_runtime::recorder::mcap::RecordedInput;
 use std::path::Path;
 use std::process::ExitCode;
-
-/// How long the sim waits for a motor command in `pipeline.lockstep` (below the launcher's
-/// 500 ms heartbeat watchdog).
-const LOCKSTEP_PATIENCE_NS: u64 = 200_000_000;
 
 /// The process body; `main` of the `dimu-sim` binary and of `dimu process sim`.
 pub fn run() -> ExitCode {
@@ -184,10 +181,11 @@ impl PacedSource for Sim {
     /// waited for up to one period (it shows in this stage's latency), then the last one is
     /// held and counted late. After a late one it is not waited for: a silent motor must not
     /// slow the hardware down (a sim that falls behind catches up in a burst that starves
-    /// its core). In lockstep it is waited for as long as the watchdog allows.
+    /// its core). In lockstep it is waited for up to `LOCKSTEP_PATIENCE` (the runner beats
+    /// meanwhile).
     fn command_patience_ns(&self, period_ns: u64) -> u64 {
         if self.lockstep {
-            LOCKSTEP_PATIENCE_NS
+            LOCKSTEP_PATIENCE.as_nanos() as u64
         } else if self.last_was_late {
             0
         } else {

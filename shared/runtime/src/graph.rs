@@ -200,6 +200,8 @@ pub mod control_topic {
     pub const CONTROL: &str = "control";
     /// `status/<process>`: one heartbeat topic per process.
     pub const STATUS: &str = "status";
+    /// `credit/<process>`: in lockstep, the samples a process has taken, for the clock.
+    pub const CREDIT: &str = "credit";
     /// `dimu inject` to the launcher: a fault to inject into the live run.
     pub const FAULT_REQUESTS: &str = "fault_requests";
     /// The launcher to every process: the faults of the run, scheduled and live.

@@ -326,6 +326,16 @@ pub mod fault_event {
     pub const DETECTED: u32 = 3;
 }
 
+/// A lockstep credit: the process has taken every sample up to `sample_index`
+/// ([`crate::pipeline::credits`]).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("dimu_credit_v1")]
+pub struct CreditMsg {
+    pub header: Header,
+    pub sample_index: u64,
+}
+
 /// A process's heartbeat: its state and counters.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
@@ -360,6 +370,7 @@ impl_message!(
     AttitudeMsg,
     ControlMsg,
     StatusMsg,
+    CreditMsg,
     FaultCommandMsg,
     FaultEventMsg
 );

@@ -2,6 +2,7 @@
 //! and the launcher's start and shutdown commands.
 
 use super::ProcessArgs;
+use super::credits::CreditGrant;
 use super::fault_hub::{FaultHub, FaultyPublisher};
 use super::setup::SetupReport;
 use crate::faults::{FaultPayload, Findings, InputMonitor};
@@ -104,6 +105,8 @@ pub struct ProcessContext {
     forensics: HopRing,
     /// When the event loop last woke (the wake-up of the samples taken since), monotonic ns.
     woke_ns: u64,
+    /// In lockstep, where this process grants the clock its credits.
+    credit: Option<CreditGrant>,
 }
 
 /// Runs a process body with its context; any error ends the process with a message naming
@@ -178,6 +181,11 @@ impl ProcessContext {
         let faults = Rc::new(RefCell::new(FaultHub::new(
             &node, process, &scenario, timing,
         )?));
+        let credit = if scenario.pipeline.lockstep && !process.spec().clock {
+            Some(CreditGrant::new(&node, process)?)
+        } else {
+            None
+        };
         Ok(ProcessContext {
             process,
             name,
@@ -195,6 +203,7 @@ impl ProcessContext {
             progress: Progress::default(),
             forensics: HopRing::new(scenario_forensics_samples),
             woke_ns: 0,
+            credit,
         })
     }
 
@@ -358,6 +367,21 @@ impl ProcessContext {
                 self.forensics.missed_dropped()
             );
         }
+    }
+
+    /// In lockstep, tells the clock that every sample up to `sample_index` has been taken
+    /// ([`super::credits`]); nothing otherwise.
+    pub fn grant_credit(&mut self, sample_index: u64) {
+        if let Some(credit) = &mut self.credit
+            && let Err(e) = credit.grant(sample_index)
+        {
+            crate::log_line!("{}: warning: lockstep credit not granted: {e}", self.name);
+        }
+    }
+
+    /// Whether the run is in lockstep (`pipeline.lockstep`).
+    pub fn lockstep(&self) -> bool {
+        self.scenario.pipeline.lockstep
     }
 
     /// Tells the launcher that every port exists: the run may start.

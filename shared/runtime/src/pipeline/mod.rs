@@ -7,6 +7,7 @@ pub mod args;
 pub mod attitude_task;
 pub mod context;
 pub mod convert;
+pub mod credits;
 pub mod fault_hub;
 pub mod footprint;
 pub mod log;

@@ -9,6 +9,7 @@
 //!   sample (the sim, the hardware's stand-in).
 
 use super::context::{Flow, ProcessContext, Progress, run_process, serve};
+use super::credits::{CreditLedger, LOCKSTEP_PATIENCE};
 use crate::faults::{FaultPayload, Findings};
 use crate::forensics::HopRecord;
 use crate::graph::{ProcessId, Topic};
@@ -86,6 +87,7 @@ pub fn serve_stage<S: Stage>(ctx: &mut ProcessContext, mut stage: S) -> Result<(
             if !stage.has_output() {
                 progress = progress.next(index, inputs.lost_samples());
                 ctx.note_progress(progress);
+                ctx.grant_credit(index);
                 continue;
             }
             let work_done_ns = monotonic_now_ns();
@@ -94,6 +96,7 @@ pub fn serve_stage<S: Stage>(ctx: &mut ProcessContext, mut stage: S) -> Result<(
                 StageTimes::for_input(input.header(), receive_ns, work_done_ns, published_ns);
             let next = progress.next(index, inputs.lost_samples());
             progress = ctx.end_sample(&mut latency, times, next);
+            ctx.grant_credit(index);
             if input.flags() & flags::END_OF_RUN != 0 {
                 return Ok(Flow::Finished);
             }
@@ -184,6 +187,7 @@ fn serve_join_stage<S: JoinStage>(ctx: &mut ProcessContext, mut stage: S) -> Res
             let lost = first.lost_samples() + second.lost_samples() + stage.degraded();
             let next = progress.next(index, lost);
             progress = ctx.end_sample(&mut latency, times, next);
+            ctx.grant_credit(index);
             if out_flags & flags::END_OF_RUN != 0 {
                 return Ok(Flow::Finished);
             }
@@ -232,6 +236,40 @@ pub trait PacedSource {
     fn late_commands(&self) -> u64;
 }
 
+/// How long a paced source sleeps at most between heartbeats while it waits.
+const BEAT: Duration = Duration::from_millis(50);
+
+/// In lockstep, waits until every process has taken what sample `index` waits for
+/// ([`CreditLedger::may_produce`]), beating meanwhile; after [`LOCKSTEP_PATIENCE`] without
+/// it, says who is behind and goes on.
+fn wait_for_credits(
+    ctx: &mut ProcessContext,
+    waiter: &Waiter,
+    credits: &CreditLedger,
+    index: u64,
+    progress: Progress,
+) -> Result<(), BoxError> {
+    let give_up_ns = monotonic_now_ns() + LOCKSTEP_PATIENCE.as_nanos() as u64;
+    let attached = waiter.attach(&credits.wake_sources())?;
+    loop {
+        credits.poll()?;
+        if credits.may_produce(index) || ctx.shutdown_requested() {
+            return Ok(());
+        }
+        if monotonic_now_ns() >= give_up_ns {
+            crate::log_line!(
+                "{}: warning: lockstep: sample {index} went out after {} ms without the credits of {} (the run is no longer lockstep)",
+                ctx.name,
+                LOCKSTEP_PATIENCE.as_millis(),
+                credits.behind(index).join(", ")
+            );
+            return Ok(());
+        }
+        let _ = attached.wait(BEAT)?;
+        ctx.note_progress(progress);
+    }
+}
+
 /// Runs a paced source as its process: waits for the launcher's START, then paces the run.
 pub fn run_paced_source<S: PacedSource>(
     make: impl FnOnce(&ProcessContext) -> Result<S, BoxError>,
@@ -254,6 +292,12 @@ fn serve_paced_source<S: PacedSource>(
     let waiter = Waiter::new(&node, WakeMode::Event)?;
     let command_wait = waiter.attach(&[&commands])?;
     let mut latency = ctx.stage_latency();
+    let credits = if ctx.lockstep() {
+        Some(CreditLedger::new(&node)?)
+    } else {
+        None
+    };
+    let credit_waiter = Waiter::new(&node, WakeMode::Event)?;
     ctx.ready();
     let Some(start_ns) = ctx.wait_for_start() else {
         return Ok(());
@@ -264,6 +308,9 @@ fn serve_paced_source<S: PacedSource>(
     for index in 0..=last_index {
         let deadline_ns = start_ns + index * period_ns;
         sleep_until_ns(deadline_ns);
+        if let Some(credits) = &credits {
+            wait_for_credits(ctx, &credit_waiter, credits, index, progress)?;
+        }
         let woke_ns = monotonic_now_ns();
         let patience_ns = woke_ns + source.command_patience_ns(period_ns);
         loop {
@@ -277,8 +324,10 @@ fn serve_paced_source<S: PacedSource>(
                 source.command_wait_over(source.has_due_command());
                 break;
             }
-            // Sleep on the command topic: its publisher may share this core.
-            let _ = command_wait.wait(Duration::from_nanos(patience_ns - now_ns))?;
+            // Sleep on the command topic: its publisher may share this core. Heartbeats go
+            // on meanwhile (a lockstep run may wait for longer than the watchdog's patience).
+            let _ = command_wait.wait(Duration::from_nanos(patience_ns - now_ns).min(BEAT))?;
+            ctx.note_progress(progress);
         }
         let work_start_ns = monotonic_now_ns();
         let mut output = outputs.loan()?;

@@ -6,7 +6,7 @@ use super::error::RecorderError;
 use super::record::{PerTopic, Record};
 use super::sink::RunRecorder;
 use super::summary::{InputStats, RunSummary, StopReason};
-use crossbeam::channel::{self, RecvTimeoutError, Sender, TrySendError};
+use crossbeam::channel::{self, RecvTimeoutError, SendTimeoutError, Sender, TrySendError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -87,6 +87,25 @@ impl RecordQueue {
                 false
             }
             Err(TrySendError::Disconnected(_)) => {
+                self.closed = true;
+                self.dropped[kind] += 1;
+                false
+            }
+        }
+    }
+
+    /// Queues `record`, waiting up to `patience` for room (a lockstep run, where the writer
+    /// sets the pace and nothing may be dropped); false if it was dropped all the same.
+    pub fn push_waiting(&mut self, record: Record, patience: Duration) -> bool {
+        let kind = record.kind();
+        let Some(tx) = &self.tx else { return false };
+        match tx.send_timeout(Item::Record(record), patience) {
+            Ok(()) => true,
+            Err(SendTimeoutError::Timeout(_)) => {
+                self.dropped[kind] += 1;
+                false
+            }
+            Err(SendTimeoutError::Disconnected(_)) => {
                 self.closed = true;
                 self.dropped[kind] += 1;
                 false
