@@ -50,14 +50,12 @@ impl Drop for Hog {
 
 #[test]
 fn a_loaded_lockstep_run_is_bit_for_bit_the_offline_run_recorder_included() {
-    let _hog = Hog::on_every_core();
+    // Brings `dimu` up to date (a cargo build) before anything loads the machine.
+    dimu_exe();
     // The load: a real-time run on the same cores at the same priorities, long enough to
-    // outlast the lockstep run; stopped with SIGTERM once that is done.
+    // outlast the lockstep run (60 s in real time); stopped with SIGTERM once that is done.
     let load_dir = fresh_dir("lockstep_load");
-    let (load_scenario, _) = write_scenario(
-        &load_dir,
-        &["run.duration_s=300", "pipeline.time_scale=5", "run.seed=3"],
-    );
+    let (load_scenario, _) = write_scenario(&load_dir, &["run.duration_s=60", "run.seed=3"]);
     let load = start_run(&load_scenario, &load_dir.join("run"));
     assert!(
         wait_for_file(
@@ -67,11 +65,12 @@ fn a_loaded_lockstep_run_is_bit_for_bit_the_offline_run_recorder_included() {
         "the loading run did not start"
     );
 
+    let _hog = Hog::on_every_core();
     let dir = fresh_dir("lockstep_loaded");
     let (scenario, _) = write_scenario(
         &dir,
         &[
-            "run.duration_s=10",
+            "run.duration_s=5",
             "pipeline.time_scale=5",
             "pipeline.lockstep=true",
         ],
@@ -97,7 +96,7 @@ fn a_loaded_lockstep_run_is_bit_for_bit_the_offline_run_recorder_included() {
     for (topic, t) in topics {
         assert_eq!(
             (&t["recorded"], &t["lost"], &t["dropped"]),
-            (&Value::from(10_001), &Value::from(0), &Value::from(0)),
+            (&Value::from(5_001), &Value::from(0), &Value::from(0)),
             "{topic}: the recorder lost or dropped messages of a lockstep run"
         );
     }

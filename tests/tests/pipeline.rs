@@ -11,8 +11,7 @@ const LIMIT: Duration = Duration::from_secs(120);
 
 /// 10 s of the paper's scenario at 1 kHz, twice as fast as real time (this 2-core machine
 /// sustains about four times with six processes and the recorder, without late commands).
-/// In lockstep the sim waits for each motor command, so no run is spoilt by a command that
-/// came late on this shared machine.
+/// In lockstep the run is paced by completion, so no run is spoilt by this shared machine.
 const SHORT_RUN: [&str; 3] = [
     "run.duration_s=10",
     "pipeline.time_scale=2",
@@ -82,22 +81,9 @@ fn no_leftovers(out: &std::path::Path, summary: &Value) {
 #[test]
 fn short_run_matches_the_offline_run_bit_for_bit() {
     let _one = exclusive();
-    // A motor command that comes late on this shared machine changes the truth, and then
-    // there is nothing to compare; such a run is reported as dropped. Up to five attempts
-    // for a clean one (in practice the first; three dropped runs in a row were seen once in
-    // a noisy stretch of this VM).
-    let mut attempt = 0;
-    let (out, summary, output) = loop {
-        attempt += 1;
-        let run = run_to_end("bitwise", &[]);
-        if run.1["any_sample_dropped"] == false || attempt == 5 {
-            break run;
-        }
-        eprintln!(
-            "attempt {attempt}: {} late motor commands, retrying",
-            run.1["late_motor_commands"]
-        );
-    };
+    // Lockstep is paced by completion: however loaded this shared machine is, nothing is
+    // late or dropped, so one attempt must do.
+    let (out, summary, output) = run_to_end("bitwise", &[]);
     assert!(
         output.status.success(),
         "dimu run failed: {}",
@@ -168,12 +154,8 @@ fn short_run_matches_the_offline_run_bit_for_bit() {
 #[test]
 fn an_asynchronous_run_matches_the_offline_run_bit_for_bit() {
     let _one = exclusive();
-    // As for the default scenario: a loaded machine may spoil a run (a sample the attitude
-    // gave up waiting for, a message the recorder missed), and then there is nothing to
-    // compare; up to three attempts for a complete one.
-    let mut attempt = 0;
-    let (out, summary, scenario) = loop {
-        attempt += 1;
+    // Lockstep: one attempt, however loaded the machine (nothing is dropped or late).
+    let (out, summary, scenario) = {
         let dir = fresh_dir("async_bitwise");
         let (scenario_file, scenario) =
             write_scenario_from(Some(&shipped_scenario("async.toml")), &dir, &SHORT_RUN);
@@ -185,10 +167,7 @@ fn an_asynchronous_run_matches_the_offline_run_bit_for_bit() {
             String::from_utf8_lossy(&output.stderr)
         );
         let summary = read_json(&out.join("summary.json"));
-        if summary["identical_to_offline"] == true || attempt == 3 {
-            break (out, summary, scenario);
-        }
-        eprintln!("attempt {attempt}: not comparable, retrying");
+        (out, summary, scenario)
     };
     assert_eq!(summary["ending"], "completed");
     assert_eq!(

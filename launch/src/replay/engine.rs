@@ -56,7 +56,7 @@ impl Replay {
         // its estimate says what they did.
         let _ = self.filter.answer(sample, checks, &mut self.estimate);
         let checks = self.attitude_samples.observe(sample, arrival_ns);
-        self.attitude.take_first(sample, checks);
+        self.attitude.take_first(sample, checks, arrival_ns);
         let checks = self.attitude_estimates.observe(&*self.estimate, arrival_ns);
         let _ = self.attitude.take_second(&self.estimate, checks);
         let mut out = AttitudeMsg::default();

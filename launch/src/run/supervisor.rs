@@ -176,7 +176,10 @@ pub struct Supervisor<'n> {
     last_sample_index: u64,
     time_scale: f64,
     /// Wall-clock time the run may take before it is declared stuck.
-    run_limit: Duration,
+    /// How long the run may take to end; none in lockstep, which load may slow without
+    /// limit (a hung process is the heartbeat watchdog's, a stuck consumer the sim's
+    /// lockstep patience).
+    run_limit: Option<Duration>,
     sample_rate_hz: f64,
     /// The PWM drives the launcher stops when the motor process dies.
     hardware: dimu_core::devices::hardware::HardwareConfig,
@@ -262,7 +265,8 @@ impl<'n> Supervisor<'n> {
             run_started: None,
             last_sample_index: 0,
             time_scale: scenario.pipeline.time_scale,
-            run_limit: scenario.timing().wall_duration(scenario.run.duration_s) + RUN_MARGIN,
+            run_limit: (!scenario.pipeline.lockstep)
+                .then(|| scenario.timing().wall_duration(scenario.run.duration_s) + RUN_MARGIN),
             sample_rate_hz: scenario.run.sample_rate_hz,
             hardware: scenario.hardware.clone(),
             bar,
@@ -354,11 +358,13 @@ impl<'n> Supervisor<'n> {
         let run_started = Instant::now();
         self.run_started = Some(run_started);
         loop {
-            if run_started.elapsed() > self.run_limit {
+            if let Some(limit) = self.run_limit
+                && run_started.elapsed() > limit
+            {
                 self.bar.finish_and_clear();
                 return Ending::Timeout(format!(
                     "the run did not end within {:.0} s; not finished: {}",
-                    self.run_limit.as_secs_f64(),
+                    limit.as_secs_f64(),
                     self.unfinished().join(", ")
                 ));
             }

@@ -39,6 +39,8 @@ pub struct Attitude {
     accepted: Option<JumpReference>,
     /// How long a sample waits for its estimate, wall-clock ns.
     patience_ns: u64,
+    /// `pipeline.lockstep`: patience counts from each sample's arrival.
+    lockstep: bool,
     degraded: u64,
 }
 
@@ -50,6 +52,7 @@ impl Attitude {
             task: AttitudeTask::new(scenario),
             accepted: None,
             patience_ns,
+            lockstep: scenario.pipeline.lockstep,
             degraded: 0,
         }
     }
@@ -67,8 +70,16 @@ impl JoinStage for Attitude {
     /// Pairing by index over the nominal period: only the values matter here. The task
     /// does not use values the checks found unusable, nor the parts the acquisition flagged
     /// missing (IMU A may then bridge IMU B's, as offline).
-    fn take_first(&mut self, sample: &SensorSampleMsg, checks: Findings) {
-        self.task.on_sample(sample, checks.values_usable());
+    fn take_first(&mut self, sample: &SensorSampleMsg, checks: Findings, received_ns: u64) {
+        // Patience counts from the sample's time, or in lockstep (where the clock may be far
+        // behind its deadlines and only completion paces the run) from its arrival.
+        let waiting_since_ns = if self.lockstep {
+            received_ns
+        } else {
+            sample.header.sample_time_ns
+        };
+        self.task
+            .on_sample(sample, checks.values_usable(), waiting_since_ns);
     }
 
     fn take_second(&mut self, estimate: &EstimateMsg, mut checks: Findings) -> Findings {

@@ -361,6 +361,137 @@ pub const PROCESSES: [ProcessSpec; 6] = [
     },
 ];
 
+/// Whether `process`'s row of [`PROCESSES`] lists `topic` among its inputs; a `const fn`,
+/// so that the runners check a stage's topics against the graph when they are compiled.
+pub const fn reads(process: ProcessId, topic: TopicId) -> bool {
+    lists(PROCESSES[process as usize].inputs, topic)
+}
+
+/// Whether `process`'s row of [`PROCESSES`] lists `topic` among its outputs.
+pub const fn writes(process: ProcessId, topic: TopicId) -> bool {
+    lists(PROCESSES[process as usize].outputs, topic)
+}
+
+const fn lists(topics: &[TopicId], topic: TopicId) -> bool {
+    let mut i = 0;
+    while i < topics.len() {
+        if topics[i] as usize == topic as usize {
+            return true;
+        }
+        i += 1;
+    }
+    false
+}
+
+/// A port a process asked for that its row of the graph does not list.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct NotInGraph {
+    pub process: ProcessId,
+    pub topic: TopicId,
+    /// True for a subscriber, false for a publisher.
+    pub input: bool,
+}
+
+impl std::fmt::Display for NotInGraph {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let (verb, list) = if self.input {
+            ("subscribes to", "inputs")
+        } else {
+            ("publishes", "outputs")
+        };
+        write!(
+            f,
+            "{} {verb} {}, which is not among its {list} in the graph \
+             (dimu_runtime::graph::PROCESSES)",
+            self.process.name(),
+            self.topic.name()
+        )
+    }
+}
+
+impl std::error::Error for NotInGraph {}
+
+/// Ok if `process`'s row lists `topic` as an input (`input`) or an output: what the runners
+/// ask before they make a port.
+pub fn check_port(process: ProcessId, topic: TopicId, input: bool) -> Result<(), NotInGraph> {
+    let listed = if input {
+        reads(process, topic)
+    } else {
+        writes(process, topic)
+    };
+    if listed {
+        Ok(())
+    } else {
+        Err(NotInGraph {
+            process,
+            topic,
+            input,
+        })
+    }
+}
+
+/// A process beside the pipeline that reads its topics (started by the launcher where the
+/// scenario asks for it, never on the real-time path, never waited for).
+#[derive(Debug, Clone, Copy)]
+pub struct SidecarSpec {
+    pub name: &'static str,
+    pub inputs: &'static [TopicId],
+    pub what: &'static str,
+}
+
+/// The sidecars: one row each, as [`PROCESSES`] has for the pipeline.
+pub const SIDECARS: [SidecarSpec; 2] = [
+    SidecarSpec {
+        name: "live_view",
+        inputs: &T::ALL,
+        what: "the Foxglove live view (`dimu-live-view`)",
+    },
+    SidecarSpec {
+        name: "telemetry",
+        inputs: &T::ALL,
+        what: "the ground link over Zenoh (`dimu-telemetry`)",
+    },
+];
+
+/// What the launcher itself reads: the estimate (a restarted filter resumes from the last).
+pub const LAUNCHER_INPUTS: &[TopicId] = &[T::Estimate];
+
+/// Subscribers a process may leave behind on a topic while it is restarted (its dead
+/// predecessor not cleaned up yet), plus one for a diagnostic tool.
+const SUBSCRIBER_HEADROOM: usize = 2;
+
+/// Readers of `topic` in the graph: its processes, its sidecars and the launcher.
+pub const fn readers_of(topic: TopicId) -> usize {
+    let mut n = lists(LAUNCHER_INPUTS, topic) as usize;
+    let mut i = 0;
+    while i < PROCESSES.len() {
+        n += lists(PROCESSES[i].inputs, topic) as usize;
+        i += 1;
+    }
+    let mut i = 0;
+    while i < SIDECARS.len() {
+        n += lists(SIDECARS[i].inputs, topic) as usize;
+        i += 1;
+    }
+    n
+}
+
+/// The subscribers every data topic must allow: the most readers any topic has in the
+/// graph, plus headroom for a restart and a diagnostic tool. Computed, so that a new
+/// sidecar or reader raises it (every participant of a topic must agree on it).
+pub const SUBSCRIBER_BUDGET: usize = {
+    let mut most = 0;
+    let mut i = 0;
+    while i < TopicId::ALL.len() {
+        let n = readers_of(TopicId::ALL[i]);
+        if n > most {
+            most = n;
+        }
+        i += 1;
+    }
+    most + SUBSCRIBER_HEADROOM
+};
+
 impl ProcessId {
     /// Every process, in start order.
     pub const ALL: [ProcessId; PROCESSES.len()] = {
@@ -442,6 +573,18 @@ pub fn markdown_table() -> String {
         ));
     }
     out.push_str(
+        "\n| sidecar | inputs | what |\n\
+         |---|---|---|\n",
+    );
+    for s in &SIDECARS {
+        out.push_str(&format!(
+            "| {} | {} | {} |\n",
+            s.name,
+            topics(s.inputs),
+            s.what
+        ));
+    }
+    out.push_str(
         "\n| topic | message | publisher | faults |\n\
          |---|---|---|---|\n",
     );
@@ -503,6 +646,47 @@ mod tests {
             "README.md does not hold the graph; paste the output of `dimu graph`:\n{}",
             markdown_table()
         );
+    }
+
+    /// The runners ask the graph before they make a port: a stage whose topic is not in its
+    /// process's row is refused at start, naming both.
+    #[test]
+    fn a_port_outside_the_row_is_refused() {
+        assert_eq!(
+            check_port(ProcessId::Filter, TopicId::SensorSample, true),
+            Ok(())
+        );
+        assert_eq!(
+            check_port(ProcessId::Filter, TopicId::Estimate, false),
+            Ok(())
+        );
+        let refused = check_port(ProcessId::Filter, TopicId::Attitude, true).unwrap_err();
+        assert_eq!(
+            refused.to_string(),
+            "filter subscribes to attitude, which is not among its inputs in the graph \
+             (dimu_runtime::graph::PROCESSES)"
+        );
+        assert!(check_port(ProcessId::Filter, TopicId::SensorSample, false).is_err());
+        assert!(check_port(ProcessId::Motor, TopicId::Estimate, true).is_err());
+        for p in &PROCESSES {
+            for t in TopicId::ALL {
+                assert_eq!(check_port(p.id, t, true).is_ok(), p.inputs.contains(&t));
+                assert_eq!(check_port(p.id, t, false).is_ok(), p.outputs.contains(&t));
+            }
+        }
+    }
+
+    /// The budget follows the graph: the sensor sample's readers (filter, attitude, motor,
+    /// recorder, both sidecars) plus the headroom.
+    #[test]
+    fn the_subscriber_budget_is_the_graphs() {
+        assert_eq!(readers_of(TopicId::SensorSample), 6);
+        assert_eq!(
+            readers_of(TopicId::Estimate),
+            5,
+            "attitude, recorder, sidecars, launcher"
+        );
+        assert_eq!(SUBSCRIBER_BUDGET, 6 + SUBSCRIBER_HEADROOM);
     }
 
     #[test]

@@ -39,7 +39,7 @@ impl Default for TopicQos {
     /// Sized for the pipeline: about 8 processes, one publisher per topic and up to 6
     /// subscribers (the sensor sample's: filter, attitude, motor, recorder, the live view
     /// and the telemetry), with headroom for a restarted process whose dead predecessor is not cleaned up
-    /// yet and for diagnostic tools (`pipeline::extra_subscribers` and its test keep count).
+    /// yet and for diagnostic tools (the pipeline sets its own from `graph::SUBSCRIBER_BUDGET`).
     fn default() -> Self {
         Self {
             subscriber_buffer: 64,

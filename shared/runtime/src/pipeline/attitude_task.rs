@@ -32,6 +32,8 @@ struct Pending {
     sample: SensorSampleMsg,
     b_usable: bool,
     a_usable: bool,
+    /// Since when it waits for its estimate, monotonic ns (what patience is counted from).
+    waiting_since_ns: u64,
 }
 
 /// IMU A's parts, as a set of the acquisition's missing devices.
@@ -74,12 +76,18 @@ impl AttitudeTask {
     /// A sample, with whether its values may be used at all (`values_usable`: the input
     /// checks found them finite, in range and fresh); the parts the acquisition flagged
     /// missing are not used either.
-    pub fn on_sample(&mut self, sample: &SensorSampleMsg, values_usable: bool) {
+    pub fn on_sample(
+        &mut self,
+        sample: &SensorSampleMsg,
+        values_usable: bool,
+        waiting_since_ns: u64,
+    ) {
         let needs_b = DeviceSet::ATTITUDE_NEEDS.0 as u32;
         let pending = Pending {
             sample: *sample,
             b_usable: values_usable && sample.missing_devices & needs_b == 0,
             a_usable: values_usable && sample.missing_devices & IMU_A_PARTS == 0,
+            waiting_since_ns,
         };
         self.newest_index = self.newest_index.max(sample.sample_index);
         self.samples[sample.sample_index as usize % RING] = Some(pending);
@@ -119,16 +127,20 @@ impl AttitudeTask {
             .samples
             .iter()
             .flatten()
-            .map(|p| &p.sample)
-            .filter(|s| s.sample_index > self.next)
-            .min_by_key(|s| s.sample_index);
+            .filter(|p| p.sample.sample_index > self.next)
+            .min_by_key(|p| p.sample.sample_index);
         match later {
-            Some(s) if now_ns.saturating_sub(s.header.sample_time_ns) > patience_ns => {
-                self.next = s.sample_index;
+            Some(p) if now_ns.saturating_sub(p.waiting_since_ns) > patience_ns => {
+                self.next = p.sample.sample_index;
                 true
             }
             _ => false,
         }
+    }
+
+    /// Since when the sample waiting for its estimate has waited, if one does (monotonic ns).
+    pub fn waiting_since_ns(&self) -> Option<u64> {
+        self.waiting().map(|p| p.waiting_since_ns)
     }
 
     /// The sample waiting for its estimate, if any.
@@ -258,7 +270,7 @@ mod tests {
             };
             let sample = aligned_to_message(step.aligned, 0, suspect);
             missing += u32::from(sample.missing_devices != 0);
-            task.on_sample(&sample, true);
+            task.on_sample(&sample, true, sample.header.sample_time_ns);
             fill_estimate(&mut estimate, step.filter, &sample, step.report);
             if bridge {
                 estimate.flags |= attitude_flags(step.attitude_from, step.imu_a_in);

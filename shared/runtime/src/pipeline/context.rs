@@ -7,9 +7,9 @@ use super::fault_hub::{FaultHub, FaultyPublisher};
 use super::setup::SetupReport;
 use crate::faults::{FaultPayload, Findings, InputMonitor};
 use crate::forensics::{HopRecord, HopRing, NO_CORE, forensics_dir, records_path, write_records};
-use crate::graph::{ProcessId, Topic, TopicId, control_topic};
+use crate::graph::{ProcessId, Topic, TopicId, check_port, control_topic};
 use crate::ipc::{
-    BoxError, IpcError, IpcNode, Message, ServiceNames, TopicPublisher, TopicQos, TopicSubscriber,
+    BoxError, IpcNode, Message, ServiceNames, TopicPublisher, TopicQos, TopicSubscriber,
     WaitOutcome, Waiter, WakeMode, WakeSource, monotonic_now_ns,
 };
 use crate::latency::{StageLatency, StageTimes};
@@ -32,10 +32,12 @@ const LINGER: Duration = Duration::from_secs(10);
 /// process's queue of 256 samples absorbs a quarter second of stall at 1 kHz before the
 /// oldest are dropped; the recorder, which runs off the real-time priorities, may queue
 /// [`RECORDER_BUFFER`].
+/// Every topic allows the subscribers the graph gives it ([`crate::graph::SUBSCRIBER_BUDGET`]).
 pub fn pipeline_qos() -> TopicQos {
     TopicQos {
         subscriber_buffer: 256,
         max_subscriber_buffer: RECORDER_BUFFER,
+        max_subscribers: crate::graph::SUBSCRIBER_BUDGET,
         ..TopicQos::default()
     }
 }
@@ -51,17 +53,6 @@ pub fn lagging_qos() -> TopicQos {
 /// The recorder's queue per topic: a second at 1 kHz (200 ms at 5x) of being starved by the
 /// real-time processes on its core before it loses anything.
 pub const RECORDER_BUFFER: usize = 1024;
-
-/// Subscribers of a data topic that are no process of the graph: the launcher (it keeps the
-/// last estimate, for a restarted filter to resume from), the live view
-/// (`dimu-live-view`) and the telemetry (`dimu-telemetry`), both of every topic, with
-/// [`lagging_qos`].
-pub fn extra_subscribers(topic: TopicId) -> usize {
-    let launcher = usize::from(topic == TopicId::Estimate);
-    let live_view = 1;
-    let telemetry = 1;
-    launcher + live_view + telemetry
-}
 
 /// What a process's counters report in its heartbeats.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -207,11 +198,12 @@ impl ProcessContext {
         })
     }
 
-    /// A publisher of `topic` that applies the faults the launcher sends for it.
+    /// A publisher of `topic` that applies the faults the launcher sends for it; refused
+    /// if the process's row of the graph does not list `topic` among its outputs.
     pub fn fault_publisher<T: FaultPayload>(
         &self,
         topic: Topic<T>,
-    ) -> Result<FaultyPublisher<T>, IpcError> {
+    ) -> Result<FaultyPublisher<T>, BoxError> {
         let inner = self.publisher(topic)?;
         Ok(FaultyPublisher::new(
             inner,
@@ -238,13 +230,26 @@ impl ProcessContext {
         self.report(Some(input), found, self.progress.last_sample_index);
     }
 
-    /// A plain publisher (no faults are injected there: the truth).
-    pub fn publisher<T: Message>(&self, topic: Topic<T>) -> Result<TopicPublisher<T>, IpcError> {
-        TopicPublisher::new(&self.node, topic.name(), &pipeline_qos())
+    /// A plain publisher (no faults are injected there: the truth); refused if the
+    /// process's row of the graph does not list `topic` among its outputs.
+    pub fn publisher<T: Message>(&self, topic: Topic<T>) -> Result<TopicPublisher<T>, BoxError> {
+        check_port(self.process, topic.id, false)?;
+        Ok(TopicPublisher::new(
+            &self.node,
+            topic.name(),
+            &pipeline_qos(),
+        )?)
     }
 
-    pub fn subscriber<T: Message>(&self, topic: Topic<T>) -> Result<TopicSubscriber<T>, IpcError> {
-        TopicSubscriber::new(&self.node, topic.name(), &pipeline_qos())
+    /// A subscriber of `topic`; refused if the process's row of the graph does not list
+    /// `topic` among its inputs.
+    pub fn subscriber<T: Message>(&self, topic: Topic<T>) -> Result<TopicSubscriber<T>, BoxError> {
+        check_port(self.process, topic.id, true)?;
+        Ok(TopicSubscriber::new(
+            &self.node,
+            topic.name(),
+            &pipeline_qos(),
+        )?)
     }
 
     pub fn wake_mode(&self) -> WakeMode {
@@ -550,28 +555,14 @@ const IDLE_TIMEOUT: Duration = Duration::from_millis(20);
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::graph::PROCESSES;
 
-    /// Every topic's subscribers (its readers in the graph, the launcher, the live view, the
-    /// telemetry),
-    /// plus one restarted reader whose dead predecessor is not cleaned up yet, fit within the
-    /// QoS every participant shares.
+    /// Every topic's readers in the graph (processes, sidecars, the launcher) and a restart
+    /// fit within the QoS every participant shares.
     #[test]
-    fn every_topic_has_room_for_its_subscribers_the_live_view_and_the_telemetry() {
+    fn every_topic_has_room_for_its_readers_and_a_restart() {
         let max = pipeline_qos().max_subscribers;
         for topic in TopicId::ALL {
-            let readers = PROCESSES
-                .iter()
-                .filter(|p| p.inputs.contains(&topic))
-                .count();
-            let wanted = readers + extra_subscribers(topic) + 1;
-            assert!(
-                wanted <= max,
-                "{}: {readers} readers in the graph, {} more and one restart need {wanted} \
-                 subscribers, the QoS allows {max}",
-                topic.name(),
-                extra_subscribers(topic)
-            );
+            assert!(crate::graph::readers_of(topic) < max, "{}", topic.name());
         }
         assert_eq!(
             lagging_qos().max_subscribers,

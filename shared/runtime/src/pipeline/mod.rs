@@ -17,6 +17,5 @@ pub mod stage;
 
 pub use args::ProcessArgs;
 pub use context::{
-    Flow, ProcessContext, Progress, extra_subscribers, lagging_qos, pipeline_qos, run_process,
-    serve, status_topic,
+    Flow, ProcessContext, Progress, lagging_qos, pipeline_qos, run_process, serve, status_topic,
 };

@@ -12,7 +12,7 @@ use super::context::{Flow, ProcessContext, Progress, run_process, serve};
 use super::credits::{CreditLedger, LOCKSTEP_PATIENCE};
 use crate::faults::{FaultPayload, Findings};
 use crate::forensics::HopRecord;
-use crate::graph::{ProcessId, Topic};
+use crate::graph::{self, ProcessId, Topic};
 use crate::ipc::{BoxError, Message, Waiter, WakeMode, monotonic_now_ns};
 use crate::latency::StageTimes;
 use crate::messages::{DataMessage, flags};
@@ -67,6 +67,12 @@ pub fn run_stage<S: Stage>(make: impl FnOnce(&ProcessContext) -> Result<S, BoxEr
 /// Serves `stage` in a process already set up (for a process that chooses its shape from
 /// the scenario).
 pub fn serve_stage<S: Stage>(ctx: &mut ProcessContext, mut stage: S) -> Result<(), BoxError> {
+    const {
+        assert!(
+            graph::reads(S::PROCESS, S::INPUT.id) && graph::writes(S::PROCESS, S::OUTPUT.id),
+            "a stage's input and output must be in its process's row of graph::PROCESSES"
+        )
+    };
     let inputs = ctx.subscriber(S::INPUT)?;
     let mut outputs = ctx.fault_publisher(S::OUTPUT)?;
     let mut monitor = ctx.monitor(true);
@@ -122,8 +128,9 @@ pub trait JoinStage {
     const SECOND: Topic<Self::Second>;
     const OUTPUT: Topic<Self::Output>;
 
-    /// Takes one message of the first input, with what the input checks found on it.
-    fn take_first(&mut self, message: &Self::First, checks: Findings);
+    /// Takes one message of the first input, with what the input checks found on it and
+    /// when it was received (monotonic ns).
+    fn take_first(&mut self, message: &Self::First, checks: Findings, received_ns: u64);
     /// Takes one message of the second input; returns the findings to report on it (the
     /// checks', with what the stage itself found).
     fn take_second(&mut self, message: &Self::Second, checks: Findings) -> Findings;
@@ -145,6 +152,14 @@ pub fn run_join_stage<S: JoinStage>(
 }
 
 fn serve_join_stage<S: JoinStage>(ctx: &mut ProcessContext, mut stage: S) -> Result<(), BoxError> {
+    const {
+        assert!(
+            graph::reads(S::PROCESS, S::FIRST.id)
+                && graph::reads(S::PROCESS, S::SECOND.id)
+                && graph::writes(S::PROCESS, S::OUTPUT.id),
+            "a join stage's inputs and output must be in its process's row of graph::PROCESSES"
+        )
+    };
     let first = ctx.subscriber(S::FIRST)?;
     let second = ctx.subscriber(S::SECOND)?;
     let mut outputs = ctx.fault_publisher(S::OUTPUT)?;
@@ -155,9 +170,10 @@ fn serve_join_stage<S: JoinStage>(ctx: &mut ProcessContext, mut stage: S) -> Res
     ctx.ready();
     serve(ctx, &[&first, &second], |ctx| {
         while let Some(m) = first.take()? {
-            let checks = first_monitor.observe(&*m, monotonic_now_ns());
+            let received_ns = monotonic_now_ns();
+            let checks = first_monitor.observe(&*m, received_ns);
             ctx.report(Some(S::FIRST.id), checks, m.sample_index());
-            stage.take_first(&m, checks);
+            stage.take_first(&m, checks, received_ns);
         }
         // The second input's publish time stands for the outputs' input (the one waited for).
         let mut last_second_publish_ns = 0;
@@ -284,6 +300,14 @@ fn serve_paced_source<S: PacedSource>(
     ctx: &mut ProcessContext,
     mut source: S,
 ) -> Result<(), BoxError> {
+    const {
+        assert!(
+            graph::reads(S::PROCESS, S::COMMANDS.id)
+                && graph::writes(S::PROCESS, S::OUTPUT.id)
+                && graph::writes(S::PROCESS, S::REFERENCE.id),
+            "a paced source's topics must be in its process's row of graph::PROCESSES"
+        )
+    };
     let mut outputs = ctx.fault_publisher(S::OUTPUT)?;
     let mut references = ctx.publisher(S::REFERENCE)?;
     let commands = ctx.subscriber(S::COMMANDS)?;
