@@ -10,7 +10,7 @@ use iceoryx2::prelude::ZeroCopySend;
 /// Ownership of the fields:
 /// * `sample_time_ns` is set by the producer: when the data it describes was sampled.
 /// * `sequence` and `publish_time_ns` are stamped by
-///   [`TopicPublisher::publish`](super::TopicPublisher::publish); whatever the caller put there
+///   [`TopicPublisher::send`](super::TopicPublisher::send); whatever the caller put there
 ///   is overwritten. `sequence` counts up by one per publish on that publisher, so a subscriber
 ///   can detect lost samples from gaps.
 ///
