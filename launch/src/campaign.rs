@@ -13,7 +13,7 @@ use dimu_core::analysis::device_campaign::{
 };
 use dimu_core::devices::faults::DeviceFaultSpec;
 use dimu_core::scenario::{ProcessConfig, RestartPolicy, Scenario};
-use dimu_runtime::assess::FaultOutcome;
+use dimu_recording::assess::FaultOutcome;
 use dimu_runtime::faults::schedule::schedule;
 use dimu_runtime::faults::{FaultKind, FaultSpec};
 use dimu_runtime::graph::ProcessId;

@@ -3,8 +3,8 @@
 
 use anyhow::{Context, Result, bail};
 use dimu_core::scenario::Scenario;
-use dimu_runtime::recorder::mcap::export_log;
-use dimu_runtime::recorder::sink::LOG_FILE;
+use dimu_recording::mcap::export_log;
+use dimu_recording::sink::LOG_FILE;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]

@@ -9,11 +9,11 @@
 use dimu_core::scenario::Scenario;
 use dimu_core::state::STATE_COUNT;
 use dimu_integration_tests::*;
+use dimu_recording::{Record, read_log};
 use dimu_runtime::faults::schedule::schedule;
 use dimu_runtime::faults::{FaultKind, FaultSpec};
 use dimu_runtime::graph::{ProcessId, TopicId};
 use dimu_runtime::messages::{EstimateMsg, flags};
-use dimu_runtime::recorder::{Record, read_log};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, MutexGuard};

@@ -5,7 +5,7 @@
 //! no ground at all, the run is unchanged too.
 
 use dimu_integration_tests::*;
-use dimu_runtime::recorder::csv::decimation;
+use dimu_recording::csv::decimation;
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
 use std::path::Path;

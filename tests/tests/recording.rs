@@ -3,7 +3,7 @@
 //! setting does, and still reads when cut in the middle.
 
 use dimu_integration_tests::*;
-use dimu_runtime::recorder::mcap::{MCAP_FILE, read_recording};
+use dimu_recording::mcap::{MCAP_FILE, read_recording};
 use serde_json::Value;
 use std::path::Path;
 use std::process::Command;

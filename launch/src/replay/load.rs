@@ -6,10 +6,10 @@
 //! `recorder_log.bin` (with the `scenario.toml` beside it).
 
 use anyhow::{Context, Result, bail};
+use dimu_recording::mcap::{MCAP_FILE, scan_recording};
+use dimu_recording::sink::LOG_FILE;
+use dimu_recording::{Record, read_log};
 use dimu_runtime::messages::{AttitudeMsg, EstimateMsg, SensorSampleMsg};
-use dimu_runtime::recorder::mcap::{MCAP_FILE, scan_recording};
-use dimu_runtime::recorder::sink::LOG_FILE;
-use dimu_runtime::recorder::{Record, read_log};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 

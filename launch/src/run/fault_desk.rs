@@ -5,7 +5,7 @@
 
 use anyhow::{Context, Result};
 use dimu_core::timing::SampleTiming;
-use dimu_runtime::assess::{EventRecord, FaultLog, FaultRecord};
+use dimu_recording::assess::{EventRecord, FaultLog, FaultRecord};
 use dimu_runtime::faults::{Detection, FaultKind, FaultSpec, wire};
 use dimu_runtime::graph::{ProcessId, TopicId, control_topic};
 use dimu_runtime::ipc::{IpcNode, TopicPublisher, TopicSubscriber, monotonic_now_ns};

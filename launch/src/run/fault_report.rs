@@ -5,9 +5,9 @@ use super::supervisor::Restart;
 use crate::common::{table, write_file};
 use anyhow::{Context, Result};
 use dimu_core::scenario::Scenario;
-use dimu_runtime::assess::{FaultLog, FaultOutcome, Timeline, assess};
-use dimu_runtime::recorder::log::LogReader;
-use dimu_runtime::recorder::sink::LOG_FILE;
+use dimu_recording::assess::{FaultLog, FaultOutcome, Timeline, assess};
+use dimu_recording::log::LogReader;
+use dimu_recording::sink::LOG_FILE;
 use std::path::Path;
 
 /// The outcome of every fault of the run in `dir`; empty if it had none.

@@ -1,5 +1,5 @@
 //! The command line: a plain function of its inputs. (The run it attaches to and the core it
-//! runs on: [`dimu_runtime::sidecar`], shared with the telemetry.)
+//! runs on: [`dimu_recording::sidecar`], shared with the telemetry.)
 
 use std::path::PathBuf;
 

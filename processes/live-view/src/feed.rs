@@ -2,10 +2,10 @@
 //! messages out, with the recorder's view stream (which joins the samples) (so the live view shows what
 //! `run.mcap` holds, decimated for the wire).
 
-use dimu_runtime::recorder::RecordView;
-use dimu_runtime::recorder::csv::decimation;
-use dimu_runtime::recorder::mcap::view::VIEW_RATE_HZ;
-use dimu_runtime::recorder::mcap::{ViewMessage, ViewStream};
+use dimu_recording::RecordView;
+use dimu_recording::csv::decimation;
+use dimu_recording::mcap::view::VIEW_RATE_HZ;
+use dimu_recording::mcap::{ViewMessage, ViewStream};
 
 /// Frames and estimates are shown every this many samples: [`VIEW_RATE_HZ`] of wall-clock
 /// time, whatever the run's speed (a run at 5x sends 50 estimates a second, each 100
@@ -55,8 +55,8 @@ impl LiveFeed {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use dimu_recording::mcap::view::{ESTIMATE_VIEW, FRAMES_VIEW};
     use dimu_runtime::messages::{AttitudeMsg, EstimateMsg, TruthMsg, flags};
-    use dimu_runtime::recorder::mcap::view::{ESTIMATE_VIEW, FRAMES_VIEW};
 
     fn sample(feed: &mut LiveFeed, i: u64, end: bool) {
         let flags = if end { flags::END_OF_RUN } else { 0 };

@@ -5,7 +5,7 @@
 //! It attaches to the run as one more subscriber of every topic (the prefix from
 //! `<run dir>/ipc.json`, the recorder's long queues, [`dimu_runtime::pipeline::lagging_qos`]), off the real-time
 //! path: at the normal priority, pinned to a core the scenario leaves free or else to the
-//! recorder's ([`dimu_runtime::sidecar::choose_core`]). It never waits on the topics' wake-up
+//! recorder's ([`dimu_recording::sidecar::choose_core`]). It never waits on the topics' wake-up
 //! events: it reads its queues [`VIEW_RATE_HZ`] times a second, so a publisher never wakes it (its notify stays
 //! a flag in shared memory) and a slow or stopped live view only loses the oldest messages of
 //! its own queues. It is its own binary, the only one linking a web server; the launcher
@@ -21,8 +21,8 @@ pub mod feed;
 pub mod server;
 
 use args::LiveViewArgs;
-use dimu_runtime::recorder::mcap::view::{VIEW_RATE_HZ, level};
-use dimu_runtime::sidecar::{attach, read_run, sidecar_main, why_stop, write_atomically};
+use dimu_recording::mcap::view::{VIEW_RATE_HZ, level};
+use dimu_recording::sidecar::{attach, read_run, sidecar_main, why_stop, write_atomically};
 use feed::{LiveFeed, view_every};
 use server::LiveServer;
 use std::process::ExitCode;

@@ -1,8 +1,8 @@
 //! The Foxglove WebSocket server (`foxglove` crate, subprotocol `foxglove.websocket.v1`):
 //! one JSON channel per viewable channel, with its JSON schema.
 
-use dimu_runtime::recorder::mcap::ViewMessage;
-use dimu_runtime::recorder::mcap::view::{JSON_ENCODING, JSON_SCHEMA_ENCODING, VIEW_CHANNELS};
+use dimu_recording::mcap::ViewMessage;
+use dimu_recording::mcap::view::{JSON_ENCODING, JSON_SCHEMA_ENCODING, VIEW_CHANNELS};
 use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
 use std::sync::Arc;
 use std::time::Duration;

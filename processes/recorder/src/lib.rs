@@ -9,17 +9,17 @@
 //! on SIGINT/SIGTERM, or on the launcher's shutdown; in every case what is queued is written and
 //! the summary completed before the process reports FINISHED.
 
+use dimu_recording::csv::{ESTIMATE_RATE_HZ, decimation};
+use dimu_recording::mcap::RecordingInfo;
+use dimu_recording::{
+    EndOfRun, InputStats, PerTopic, Record, RecordQueue, RecordSource, RecorderOptions,
+    RunRecorder, StopReason, TopicInput, subscribe_all,
+};
 use dimu_runtime::faults::InputMonitor;
 use dimu_runtime::graph::{ProcessId, TopicId};
 use dimu_runtime::ipc::{IpcError, WaitOutcome, Waiter, WakeSource, monotonic_now_ns};
 use dimu_runtime::pipeline::credits::LOCKSTEP_PATIENCE;
 use dimu_runtime::pipeline::{ProcessContext, Progress, lagging_qos, run_process};
-use dimu_runtime::recorder::csv::{ESTIMATE_RATE_HZ, decimation};
-use dimu_runtime::recorder::mcap::RecordingInfo;
-use dimu_runtime::recorder::{
-    EndOfRun, InputStats, PerTopic, Record, RecordQueue, RecordSource, RecorderOptions,
-    RunRecorder, StopReason, TopicInput, subscribe_all,
-};
 use std::process::ExitCode;
 use std::rc::Rc;
 use std::time::{Duration, Instant};

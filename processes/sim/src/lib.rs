@@ -11,6 +11,7 @@ use dimu_core::devices::hardware::HardwareConfig;
 use dimu_core::motor::MotorCommand;
 use dimu_core::simulator::{MAX_READINGS_PER_TICK, Simulator, TruthSample};
 use dimu_drivers::feed::{EncoderFeed, GyroFeed};
+use dimu_recording::mcap::RecordedInput;
 use dimu_runtime::faults::Findings;
 use dimu_runtime::graph::{self, ProcessId};
 use dimu_runtime::ipc::BoxError;
@@ -18,7 +19,6 @@ use dimu_runtime::messages::{DeviceFrame, MotorCommandMsg, TruthMsg, flags};
 use dimu_runtime::pipeline::convert::{fill_frame, truth_to_message};
 use dimu_runtime::pipeline::credits::LOCKSTEP_PATIENCE;
 use dimu_runtime::pipeline::stage::{PacedSource, run_paced_source};
-use dimu_runtime::recorder::mcap::RecordedInput;
 use std::path::Path;
 use std::process::ExitCode;
 

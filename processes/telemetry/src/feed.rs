@@ -6,13 +6,13 @@
 
 use dimu_core::scenario::{TelemetryConfig, TelemetryTopic};
 use dimu_core::state::{STATE_COUNT, STATES};
-use dimu_runtime::messages::{AttitudeMsg, EstimateMsg, flags};
 #[cfg(test)]
-use dimu_runtime::recorder::Record;
-use dimu_runtime::recorder::RecordView;
-use dimu_runtime::recorder::csv::decimation;
-use dimu_runtime::recorder::mcap::view::{LATENCY_VIEW, LOG_VIEW};
-use dimu_runtime::recorder::mcap::{ViewMessage, ViewStream};
+use dimu_recording::Record;
+use dimu_recording::RecordView;
+use dimu_recording::csv::decimation;
+use dimu_recording::mcap::view::{LATENCY_VIEW, LOG_VIEW};
+use dimu_recording::mcap::{ViewMessage, ViewStream};
+use dimu_runtime::messages::{AttitudeMsg, EstimateMsg, flags};
 use serde_json::{Value, json};
 
 /// Health goes once per this many wall-clock seconds.
@@ -158,7 +158,7 @@ impl TelemetryFeed {
     pub fn finish(&mut self, last_sample_index: u64, note: &str) {
         self.view.log(
             last_sample_index,
-            dimu_runtime::recorder::mcap::view::level::INFO,
+            dimu_recording::mcap::view::level::INFO,
             "telemetry",
             note,
             &mut self.views,

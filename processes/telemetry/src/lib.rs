@@ -6,7 +6,7 @@
 //!   subscriber of every topic (the recorder's long queues), read [`POLLS_PER_S`] times a
 //!   second without ever waiting on the topics' events, at the normal priority on a core the
 //!   scenario leaves free or else the recorder's
-//!   ([`dimu_runtime::sidecar::leave_the_real_time_path`]; Zenoh's threads are started after
+//!   ([`dimu_recording::sidecar::leave_the_real_time_path`]; Zenoh's threads are started after
 //!   the pinning and inherit it). It publishes [`feed`]'s messages under
 //!   `<key_prefix>/<topic>` with congestion control *drop*: a slow or absent ground loses
 //!   messages, the pipeline never waits (its publishers overwrite the oldest in this
@@ -25,7 +25,7 @@ pub mod link;
 
 use args::TelemetryArgs;
 use dimu_core::scenario::TelemetryTopic;
-use dimu_runtime::sidecar::{attach, read_run, sidecar_main, why_stop, write_atomically};
+use dimu_recording::sidecar::{attach, read_run, sidecar_main, why_stop, write_atomically};
 use feed::TelemetryFeed;
 use std::process::ExitCode;
 use std::time::Duration;

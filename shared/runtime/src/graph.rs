@@ -6,9 +6,9 @@
 //!
 //! Adding a topic: a message type in [`crate::messages`] (the struct, its entries in the
 //! `impl_message!` and `data_message!` lists, its field list for the log in
-//! `recorder/codec.rs`, and a `FaultPayload` only if faults may be injected there), one row
-//! in [`crate::topic_table!`], the topic in its publisher's `outputs` below, and the
-//! README's table from `dimu graph`. Adding a process: its stage, one entry in
+//! `shared/recording/src/codec.rs`, and a `FaultPayload` only if faults may be injected
+//! there), one row in [`crate::topic_table!`], the topic in its publisher's `outputs` below,
+//! and the README's table from `dimu graph`. Adding a process: its stage, one entry in
 //! [`PROCESSES`] (and a variant of [`ProcessId`]) and its binary.
 
 use crate::ipc::registered_type_name;

@@ -10,15 +10,15 @@
 //! * [`graph`]: the pipeline's topics and processes, declared once; [`placement`]: where
 //!   each process runs.
 //! * [`faults`]: fault schedules, their injection at a topic's publisher, the input checks.
-//! * [`recorder`]: the run's log, CSV files and summary; [`health_record`]: the filter's
-//!   health events (the spare logic's), written for the report after the run.
-//! * [`assess`]: after a run, each fault's detection, response and recovery, from the
-//!   launcher's fault log and the recorder's log (above both).
+//! * [`health_record`]: the filter's health events (the spare logic's), written for the
+//!   report after the run.
 //! * [`pipeline`]: what every process shares: its run context and event loop, the stage
 //!   runner, its side of faults ([`pipeline::fault_hub`]).
-//! * [`sidecar`]: what a process beside the pipeline (live view, telemetry) needs to attach
-//!   to a running `dimu run`.
-pub mod assess;
+//!
+//! The recorder (the run's log, CSV files, summary and MCAP files), the fault assessment
+//! after a run and the sidecars' attachment to a run are the crate `dimu-recording`, above
+//! this one, so that the processes that neither record nor replay do not link `mcap` and
+//! `zstd`.
 pub mod faults;
 pub mod forensics;
 pub mod graph;
@@ -31,7 +31,5 @@ pub mod pipeline;
 pub mod placement;
 pub mod platform;
 pub mod probe;
-pub mod recorder;
 pub mod rt;
 pub mod sd_notify;
-pub mod sidecar;

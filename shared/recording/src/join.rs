@@ -7,9 +7,9 @@
 //! part older than the window is counted and dropped. Each sample yields its [`Row`] once, when
 //! its last part arrives; the parts stay in the window afterwards, for look-ups.
 
-use crate::messages::{AttitudeMsg, EstimateMsg, TruthMsg, flags};
 use dimu_core::attitude::attitude_error_rad;
 use dimu_core::state::{STATE_COUNT, STATES};
+use dimu_runtime::messages::{AttitudeMsg, EstimateMsg, TruthMsg, flags};
 use nalgebra::{Quaternion, UnitQuaternion};
 
 /// Slots of the default window: about 4 s at 1 kHz.

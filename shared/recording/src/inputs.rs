@@ -2,8 +2,8 @@
 //! interface, so that a new topic is recorded without a line here.
 
 use super::record::{LogMessage, Record, RecordView};
-use crate::graph::TopicId;
-use crate::ipc::{IpcError, IpcNode, TopicQos, TopicSubscriber, WakeSource};
+use dimu_runtime::graph::TopicId;
+use dimu_runtime::ipc::{IpcError, IpcNode, TopicQos, TopicSubscriber, WakeSource};
 
 /// One recorded topic's subscriber.
 pub trait RecordSource {
@@ -68,11 +68,11 @@ pub fn subscribe_all(
     macro_rules! subscribe {
         ($( $(#[$doc:meta])* $konst:ident, $id:ident, $name:literal, $msg:ident, $publisher:ident, $faultable:literal; )*) => {
             vec![$(
-                Box::new(Source::<crate::messages::$msg> {
+                Box::new(Source::<dimu_runtime::messages::$msg> {
                     subscriber: TopicSubscriber::new(node, TopicId::$id.name(), qos)?,
                 }) as Box<dyn RecordSource>,
             )*]
         };
     }
-    Ok(crate::topic_table!(subscribe))
+    Ok(dimu_runtime::topic_table!(subscribe))
 }

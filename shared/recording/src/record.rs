@@ -1,9 +1,9 @@
 //! One recorded message of any topic, and the kind byte that tags it in the log.
 
 use super::codec::Encoded;
-use crate::graph::TopicId;
-use crate::ipc::{Header, Message};
-use crate::messages::{DataMessage, flags};
+use dimu_runtime::graph::TopicId;
+use dimu_runtime::ipc::{Header, Message};
+use dimu_runtime::messages::{DataMessage, flags};
 
 /// One value per topic, indexed by [`TopicId`].
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -36,7 +36,7 @@ macro_rules! declare_records {
         /// recorder's queue (the estimate is 6 KB); the recorder runs off the real-time path.
         #[derive(Debug, Clone, PartialEq)]
         pub enum Record {
-            $( $(#[$doc])* $id(Box<crate::messages::$msg>), )*
+            $( $(#[$doc])* $id(Box<dimu_runtime::messages::$msg>), )*
         }
 
         impl Record {
@@ -71,7 +71,7 @@ macro_rules! declare_records {
             /// length.
             pub fn decode(kind: TopicId, bytes: &[u8]) -> Option<Record> {
                 match kind {
-                    $( TopicId::$id => crate::messages::$msg::decode(bytes).map(Record::from), )*
+                    $( TopicId::$id => dimu_runtime::messages::$msg::decode(bytes).map(Record::from), )*
                 }
             }
         }
@@ -80,7 +80,7 @@ macro_rules! declare_records {
         /// sidecar reading a topic in place, or in a [`Record`]).
         #[derive(Debug, Clone, Copy, PartialEq)]
         pub enum RecordView<'a> {
-            $( $(#[$doc])* $id(&'a crate::messages::$msg), )*
+            $( $(#[$doc])* $id(&'a dimu_runtime::messages::$msg), )*
         }
 
         impl RecordView<'_> {
@@ -111,26 +111,26 @@ macro_rules! declare_records {
         }
 
         $(
-            impl<'a> From<&'a crate::messages::$msg> for RecordView<'a> {
-                fn from(m: &'a crate::messages::$msg) -> RecordView<'a> {
+            impl<'a> From<&'a dimu_runtime::messages::$msg> for RecordView<'a> {
+                fn from(m: &'a dimu_runtime::messages::$msg) -> RecordView<'a> {
                     RecordView::$id(m)
                 }
             }
 
-            impl From<crate::messages::$msg> for Record {
-                fn from(m: crate::messages::$msg) -> Record {
+            impl From<dimu_runtime::messages::$msg> for Record {
+                fn from(m: dimu_runtime::messages::$msg) -> Record {
                     Record::$id(Box::new(m))
                 }
             }
 
-            impl LogMessage for crate::messages::$msg {
+            impl LogMessage for dimu_runtime::messages::$msg {
                 const KIND: TopicId = TopicId::$id;
             }
         )*
     };
 }
 
-crate::topic_table!(declare_records);
+dimu_runtime::topic_table!(declare_records);
 
 impl Record {
     pub fn is_end_of_run(&self) -> bool {
@@ -141,7 +141,7 @@ impl Record {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::messages::{EstimateMsg, MotorCommandMsg};
+    use dimu_runtime::messages::{EstimateMsg, MotorCommandMsg};
 
     #[test]
     fn codes_index_and_topics_agree() {

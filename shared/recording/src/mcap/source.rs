@@ -3,8 +3,8 @@
 //! real-time path), for the sim to hand over again at the sample clock.
 
 use super::scan_recording;
-use crate::messages::{DeviceFrame, DeviceReadingRecord, FRAME_READINGS, TruthMsg};
-use crate::recorder::record::Record;
+use crate::record::Record;
+use dimu_runtime::messages::{DeviceFrame, DeviceReadingRecord, FRAME_READINGS, TruthMsg};
 use std::ops::Range;
 use std::path::Path;
 

@@ -1,3 +1,7 @@
+//! The recording of the pipeline, on top of [`dimu_runtime`]; a crate of its own so that the
+//! processes that neither record nor replay (acquisition, motor, filter, attitude) do not link
+//! `mcap` and its `zstd`.
+//!
 //! The recorder: every message of the pipeline's data topics into a binary log, the CSV files
 //! of the offline `simulate` command, and a JSON summary of the run.
 //!
@@ -13,6 +17,14 @@
 //! * [`sink`]: [`RunRecorder`], all of the above in one run folder; [`queue`]: [`RecordQueue`],
 //!   the non-blocking hand-over to the writer thread that owns it; [`end_of_run`]: when a run's
 //!   recording is complete.
+//!
+//! Above the recorder:
+//!
+//! * [`assess`]: after a run, each fault's detection, response and recovery, from the
+//!   launcher's fault log and the recorder's log.
+//! * [`sidecar`]: what a process beside the pipeline (live view, telemetry) needs to attach
+//!   to a running `dimu run`.
+pub mod assess;
 pub mod codec;
 pub mod crc;
 pub mod csv;
@@ -24,6 +36,7 @@ pub mod log;
 pub mod mcap;
 pub mod queue;
 pub mod record;
+pub mod sidecar;
 pub mod sink;
 pub mod summary;
 

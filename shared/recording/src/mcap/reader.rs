@@ -3,8 +3,8 @@
 //! everything up to the last complete record and how much was lost after it.
 
 use super::{RUN_METADATA, RecordingInfo};
-use crate::graph::TopicId;
-use crate::recorder::record::Record;
+use crate::record::Record;
+use dimu_runtime::graph::TopicId;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -202,12 +202,12 @@ pub fn parse_recording_with(bytes: &[u8], each: &mut dyn FnMut(Record)) -> Optio
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::messages::{AttitudeMsg, EstimateMsg, SensorSampleMsg, TruthMsg, flags};
-    use crate::recorder::mcap::MCAP_FILE;
-    use crate::recorder::record::PerTopic;
-    use crate::recorder::sink::{RecorderOptions, RunRecorder};
-    use crate::recorder::summary::{InputStats, StopReason};
+    use crate::mcap::MCAP_FILE;
+    use crate::record::PerTopic;
+    use crate::sink::{RecorderOptions, RunRecorder};
+    use crate::summary::{InputStats, StopReason};
     use dimu_core::scenario::Scenario;
+    use dimu_runtime::messages::{AttitudeMsg, EstimateMsg, SensorSampleMsg, TruthMsg, flags};
 
     /// A small run of `samples` samples (every 5th estimate refused) into `dir`.
     fn record_run(dir: &Path, samples: u64) -> Vec<Record> {
@@ -355,11 +355,10 @@ mod tests {
     fn an_older_runs_log_exports_to_the_same_channels() {
         let dir = temp_dir("export");
         let written = record_run(&dir, 300);
-        let log = dir.join(crate::recorder::sink::LOG_FILE);
+        let log = dir.join(crate::sink::LOG_FILE);
         let out = dir.join("exported.mcap");
         let toml = Scenario::default().to_toml_string();
-        let (counts, damage) =
-            crate::recorder::mcap::export_log(&log, &toml, 1000.0, &out).unwrap();
+        let (counts, damage) = crate::mcap::export_log(&log, &toml, 1000.0, &out).unwrap();
         assert!(damage.is_none());
         assert_eq!(counts.raw_messages, written.len() as u64);
         let exported = read_recording(&out).unwrap();

@@ -5,10 +5,10 @@
 //! The inputs are the launcher's `faults.json` ([`FaultLog`]) and the recorder's log, read
 //! into a per-sample [`Timeline`] (what was published, against the truth).
 
-use crate::faults::FaultSpec;
-use crate::messages::{AttitudeMsg, EstimateMsg, TruthMsg, flags};
-use crate::recorder::Record;
+use crate::Record;
 use dimu_core::state::STATE_COUNT;
+use dimu_runtime::faults::FaultSpec;
+use dimu_runtime::messages::{AttitudeMsg, EstimateMsg, TruthMsg, flags};
 use nalgebra::{Quaternion, UnitQuaternion};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
@@ -353,8 +353,8 @@ fn stats(timeline: &Timeline, from: u64, to: u64) -> ErrorStats {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::faults::FaultKind;
-    use crate::graph::TopicId;
+    use dimu_runtime::faults::FaultKind;
+    use dimu_runtime::graph::TopicId;
 
     fn event(event: &str, by: &str, what: &str, time_s: f64, wall_s: f64) -> EventRecord {
         EventRecord {

@@ -3,9 +3,9 @@
 //! frames) and `foxglove.Log` (the log panel) by their schema names; the estimate and latency
 //! channels plot field by field (`/estimate.states.bias_b_x_deg_h.error`).
 
-use crate::messages::{AttitudeMsg, TruthMsg};
-use crate::recorder::join::Row;
+use crate::join::Row;
 use dimu_core::state::STATES;
+use dimu_runtime::messages::{AttitudeMsg, TruthMsg};
 use serde_json::{Value, json};
 
 /// The viewable channels' rate, Hz: a laptop draws 50 Hz of 27 states without strain.

@@ -6,12 +6,12 @@
 //! inside its acquisition and motor loop), and latency (there is no publishing).
 
 use super::{McapRecorder, RecordingInfo};
-use crate::messages::{AttitudeMsg, EstimateMsg, flags};
-use crate::pipeline::convert::{aligned_to_message, fill_estimate, truth_to_message};
-use crate::recorder::error::RecorderError;
-use crate::recorder::mcap::McapCounts;
-use crate::recorder::record::Record;
+use crate::error::RecorderError;
+use crate::mcap::McapCounts;
+use crate::record::Record;
 use dimu_core::offline::StepView;
+use dimu_runtime::messages::{AttitudeMsg, EstimateMsg, flags};
+use dimu_runtime::pipeline::convert::{aligned_to_message, fill_estimate, truth_to_message};
 use nalgebra::UnitQuaternion;
 use std::path::Path;
 

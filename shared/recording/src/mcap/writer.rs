@@ -10,11 +10,11 @@ use super::layout::{LAYOUT_SCHEMA_ENCODING, RAW_MESSAGE_ENCODING, raw_schema_jso
 use super::stream::{ViewMessage, ViewStream};
 use super::view::{self, JSON_ENCODING, JSON_SCHEMA_ENCODING, VIEW_RATE_HZ};
 use super::{RUN_METADATA, RecordingInfo};
-use crate::graph::TopicId;
-use crate::recorder::WRITE_CHUNK_BYTES;
-use crate::recorder::csv::decimation;
-use crate::recorder::error::RecorderError;
-use crate::recorder::record::{PerTopic, Record};
+use crate::WRITE_CHUNK_BYTES;
+use crate::csv::decimation;
+use crate::error::RecorderError;
+use crate::record::{PerTopic, Record};
+use dimu_runtime::graph::TopicId;
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::{BufWriter, Seek, SeekFrom, Write};

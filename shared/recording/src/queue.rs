@@ -162,9 +162,9 @@ impl Drop for RecordQueue {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::graph::TopicId;
-    use crate::messages::{EstimateMsg, TruthMsg};
-    use crate::recorder::sink::{RecorderOptions, SUMMARY_FILE, read_summary};
+    use crate::sink::{RecorderOptions, SUMMARY_FILE, read_summary};
+    use dimu_runtime::graph::TopicId;
+    use dimu_runtime::messages::{EstimateMsg, TruthMsg};
 
     fn temp_dir(name: &str) -> std::path::PathBuf {
         let dir = std::env::temp_dir().join(format!("dimu-recorder-{name}-{}", std::process::id()));

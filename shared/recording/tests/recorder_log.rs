@@ -1,16 +1,14 @@
 //! The recorder's binary log: round trip, and damage (truncation, corruption, random bytes)
 //! that must never panic the reader nor cost a record written before the damage.
 
+use dimu_recording::log::{FORMAT_VERSION, LogContents, LogHeader, LogProblem, read_log_from};
+use dimu_recording::{LogReader, LogWriter, Record, read_log};
 use dimu_runtime::graph::TopicId;
 use dimu_runtime::ipc::Header;
 use dimu_runtime::messages::{
     AttitudeMsg, DeviceFrame, DeviceReadingRecord, EstimateMsg, MotorCommandMsg, SensorSampleMsg,
     TruthMsg, flags,
 };
-use dimu_runtime::recorder::log::{
-    FORMAT_VERSION, LogContents, LogHeader, LogProblem, read_log_from,
-};
-use dimu_runtime::recorder::{LogReader, LogWriter, Record, read_log};
 use proptest::prelude::*;
 use std::path::PathBuf;
 

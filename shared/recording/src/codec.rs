@@ -9,8 +9,8 @@
 //! a big-endian one). The struct literal in `take` makes the compiler reject a list that
 //! forgets or misnames a field; decoding accepts any bit pattern, as every field type does.
 
-use crate::ipc::Header;
-use crate::messages::{
+use dimu_runtime::ipc::Header;
+use dimu_runtime::messages::{
     AttitudeMsg, DeviceFrame, DeviceReadingRecord, EstimateMsg, FRAME_READINGS, MotorCommandMsg,
     SensorSampleMsg, TruthMsg,
 };
@@ -196,8 +196,8 @@ plain_fields!(AttitudeMsg {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ipc::registered_type_name;
-    use crate::recorder::LogMessage;
+    use crate::LogMessage;
+    use dimu_runtime::ipc::registered_type_name;
 
     /// Decoding then encoding again gives the same bytes (NaN payloads included).
     fn round_trip<T: LogMessage>(value: T) {

@@ -25,7 +25,7 @@
 use super::crc::{Crc32, crc32};
 use super::record::LogMessage;
 use super::record::{PerTopic, Record};
-use crate::graph::TopicId;
+use dimu_runtime::graph::TopicId;
 use std::fmt;
 use std::fs::{File, OpenOptions};
 use std::io::{self, BufReader, BufWriter, Read, Seek, SeekFrom, Write};
@@ -757,7 +757,7 @@ fn take_text(input: &mut &[u8]) -> Option<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::messages::{AttitudeMsg, EstimateMsg};
+    use dimu_runtime::messages::{AttitudeMsg, EstimateMsg};
 
     #[test]
     fn header_round_trips_and_lists_every_kind() {

@@ -3,7 +3,7 @@
 
 use super::record::{PerTopic, Record};
 use super::summary::StopReason;
-use crate::graph::TopicId;
+use dimu_runtime::graph::TopicId;
 use std::time::{Duration, Instant};
 
 /// How long the other topics get after the attitude topic's END_OF_RUN.
@@ -64,7 +64,7 @@ impl EndOfRun {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::messages::{AttitudeMsg, flags::END_OF_RUN};
+    use dimu_runtime::messages::{AttitudeMsg, flags::END_OF_RUN};
 
     #[test]
     fn needs_the_attitude_end_then_all_topics_or_the_grace_time() {

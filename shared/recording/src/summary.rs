@@ -5,7 +5,7 @@
 //! * the final estimate (the last [`EstimateMsg`] to arrive) of every state with its sigma and
 //!   its truth (the [`TruthMsg`] of the same `sample_index`), in display units, keyed by
 //!   [`STATES`]`[i].name` (`final_states`, shaped like the `final` object of `simulate --json`);
-//! * the final attitude errors, compensated and raw, in mrad: the newest [`AttitudeMsg`](crate::messages::AttitudeMsg) whose
+//! * the final attitude errors, compensated and raw, in mrad: the newest [`AttitudeMsg`](dimu_runtime::messages::AttitudeMsg) whose
 //!   sample's truth was recorded;
 //! * the estimate fingerprint: [`chain_fingerprint`] over every estimate's state in order of
 //!   arrival from [`FINGERPRINT_SEED`], the number the offline run must reproduce bit for bit;
@@ -13,10 +13,10 @@
 
 use super::join::{EstimatePart, JoinCounts, SampleJoin};
 use super::record::{PerTopic, Record};
-use crate::graph::TopicId;
-use crate::messages::{EstimateMsg, TruthMsg};
 use dimu_core::fingerprint::{FINGERPRINT_SEED, chain_fingerprint};
 use dimu_core::state::STATES;
+use dimu_runtime::graph::TopicId;
+use dimu_runtime::messages::{EstimateMsg, TruthMsg};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -292,8 +292,8 @@ mod nan_as_null {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::messages::{AttitudeMsg, flags};
     use dimu_core::state::{STATE_COUNT, state_index};
+    use dimu_runtime::messages::{AttitudeMsg, flags};
 
     fn estimate(index: u64, value: f64) -> EstimateMsg {
         let mut m = EstimateMsg {

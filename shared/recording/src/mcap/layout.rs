@@ -1,15 +1,15 @@
 //! The schema of every raw channel: the `#[repr(C)]` layout of its message (field names,
 //! types, byte offsets and sizes, and the versioned type name), as JSON. A reader that knows
 //! nothing of this code can decode the exact bytes from it; replay decodes them with
-//! [`Record::decode`](crate::recorder::Record::decode).
+//! [`Record::decode`](crate::Record::decode).
 
-use crate::graph::TopicId;
-use crate::ipc::{Header, registered_type_name};
-use crate::messages::{
+use dimu_core::state::STATE_COUNT;
+use dimu_runtime::graph::TopicId;
+use dimu_runtime::ipc::{Header, registered_type_name};
+use dimu_runtime::messages::{
     AttitudeMsg, DeviceFrame, DeviceReadingRecord, EstimateMsg, FRAME_READINGS, MotorCommandMsg,
     SensorSampleMsg, TruthMsg,
 };
-use dimu_core::state::STATE_COUNT;
 use serde::Serialize;
 
 /// The schema encoding of the raw channels (a custom one: MCAP's registry has none for a

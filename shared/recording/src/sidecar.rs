@@ -1,15 +1,16 @@
 //! What a process beside the pipeline (the live view, the telemetry) needs to attach to a
 //! running `dimu run` from its folder: the run's IPC prefix and launcher (`ipc.json`), its
 //! scenario, and a core off the real-time path. Such a process reads the topics with the
-//! recorder's long queues ([`crate::pipeline::lagging_qos`]) and never waits on their events.
+//! recorder's long queues ([`dimu_runtime::pipeline::lagging_qos`]) and never waits on their
+//! events.
 
-use crate::graph::ProcessId;
-use crate::ipc::{IpcNode, ServiceNames};
-use crate::pipeline::lagging_qos;
-use crate::placement::placement;
-use crate::recorder::{RecordSource, subscribe_all};
-use crate::rt::{RtRequest, apply, current_affinity, leave_real_time};
+use crate::{RecordSource, subscribe_all};
 use dimu_core::scenario::Scenario;
+use dimu_runtime::graph::ProcessId;
+use dimu_runtime::ipc::{IpcNode, ServiceNames};
+use dimu_runtime::pipeline::lagging_qos;
+use dimu_runtime::placement::placement;
+use dimu_runtime::rt::{RtRequest, apply, current_affinity, leave_real_time};
 use std::path::Path;
 use std::process::ExitCode;
 
@@ -23,14 +24,14 @@ pub fn sidecar_main<A>(
     let args = match parse(std::env::args().skip(1)) {
         Ok(args) => args,
         Err(e) => {
-            crate::log_line!("{who}: error: {e}");
+            dimu_runtime::log_line!("{who}: error: {e}");
             return ExitCode::from(2);
         }
     };
     match run(&args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            crate::log_line!("{who}: error: {e}");
+            dimu_runtime::log_line!("{who}: error: {e}");
             ExitCode::FAILURE
         }
     }
@@ -57,8 +58,8 @@ pub fn attach(
     scenario: &Scenario,
 ) -> Result<(IpcNode, Vec<Box<dyn RecordSource>>), String> {
     match leave_the_real_time_path(who, scenario) {
-        Some(c) => crate::log_line!("{who}: normal priority on core {} ({})", c.core, c.why),
-        None => crate::log_line!("{who}: normal priority, not pinned"),
+        Some(c) => dimu_runtime::log_line!("{who}: normal priority on core {} ({})", c.core, c.why),
+        None => dimu_runtime::log_line!("{who}: normal priority, not pinned"),
     }
     let names = ServiceNames::new(&ipc.prefix).map_err(|e| format!("{IPC_FILE}: {e}"))?;
     let node = IpcNode::new(who, names).map_err(|e| e.to_string())?;
@@ -155,7 +156,7 @@ pub fn choose_core(scenario: &Scenario, available: &[usize]) -> Option<CoreChoic
 /// (threads inherit it). `who` names the process in its warnings.
 pub fn leave_the_real_time_path(who: &str, scenario: &Scenario) -> Option<CoreChoice> {
     if let Err(e) = leave_real_time() {
-        crate::log_line!("{who}: warning: could not take the normal scheduler: {e}");
+        dimu_runtime::log_line!("{who}: warning: could not take the normal scheduler: {e}");
     }
     let available = current_affinity().unwrap_or_default();
     let choice = choose_core(scenario, &available)?;
@@ -164,7 +165,7 @@ pub fn leave_the_real_time_path(who: &str, scenario: &Scenario) -> Option<CoreCh
         ..RtRequest::default()
     });
     for warning in &outcome.warnings {
-        crate::log_line!("{who}: warning: {warning}");
+        dimu_runtime::log_line!("{who}: warning: {warning}");
     }
     Some(choice)
 }
@@ -185,8 +186,8 @@ pub fn write_atomically(path: &Path, text: &str) -> Result<(), String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::placement::place;
     use dimu_core::scenario::ProcessConfig;
+    use dimu_runtime::placement::place;
 
     #[test]
     fn the_run_is_read_from_ipc_json() {

@@ -6,12 +6,12 @@
 use super::view::{
     self, ESTIMATE_VIEW, FRAMES_VIEW, LATENCY_VIEW, LOG_VIEW, LatencySummary, ViewChannel, level,
 };
-use crate::graph::TopicId;
-use crate::messages::flags;
-use crate::recorder::join::{DEFAULT_WINDOW, Row, SampleJoin};
+use crate::join::{DEFAULT_WINDOW, Row, SampleJoin};
 #[cfg(test)]
-use crate::recorder::record::Record;
-use crate::recorder::record::{PerTopic, RecordView};
+use crate::record::Record;
+use crate::record::{PerTopic, RecordView};
+use dimu_runtime::graph::TopicId;
+use dimu_runtime::messages::flags;
 use hdrhistogram::Histogram;
 use serde_json::Value;
 use std::collections::BTreeMap;
@@ -118,7 +118,7 @@ impl ViewStream {
         self.last_time_ns = self.last_time_ns.max(t);
         let shown = self.shows(
             index,
-            record.flags() & crate::messages::flags::END_OF_RUN != 0,
+            record.flags() & dimu_runtime::messages::flags::END_OF_RUN != 0,
         );
         match record {
             RecordView::Attitude(m) if shown => {
@@ -298,8 +298,8 @@ impl std::fmt::Debug for ViewStream {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ipc::Header;
-    use crate::messages::{AttitudeMsg, SensorSampleMsg, TruthMsg};
+    use dimu_runtime::ipc::Header;
+    use dimu_runtime::messages::{AttitudeMsg, SensorSampleMsg, TruthMsg};
 
     fn topics(out: &[ViewMessage]) -> Vec<&'static str> {
         out.iter().map(|m| m.channel.topic).collect()

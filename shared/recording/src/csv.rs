@@ -4,8 +4,8 @@
 
 use super::error::RecorderError;
 use super::join::Row;
-use crate::messages::{MotorCommandMsg, SensorSampleMsg};
 use dimu_core::state::STATES;
+use dimu_runtime::messages::{MotorCommandMsg, SensorSampleMsg};
 use std::fmt::Write as _;
 use std::fs::File;
 use std::io::{BufWriter, Write};

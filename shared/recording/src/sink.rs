@@ -198,12 +198,12 @@ fn keep_earlier_files(dir: &Path) -> Result<(), RecorderError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::messages::{
+    use crate::log::read_log;
+    use crate::record::PerTopic;
+    use crate::summary::StopReason;
+    use dimu_runtime::messages::{
         AttitudeMsg, EstimateMsg, MotorCommandMsg, SensorSampleMsg, TruthMsg, flags,
     };
-    use crate::recorder::log::read_log;
-    use crate::recorder::record::PerTopic;
-    use crate::recorder::summary::StopReason;
 
     #[test]
     fn a_restarted_recorder_keeps_what_the_first_one_wrote() {
