@@ -6,7 +6,7 @@ use super::error::RecorderError;
 use super::record::{PerTopic, Record};
 use super::sink::RunRecorder;
 use super::summary::{InputStats, RunSummary, StopReason};
-use crossbeam::channel::{self, RecvTimeoutError, SendTimeoutError, Sender, TrySendError};
+use crossbeam::channel::{self, RecvTimeoutError, SendTimeoutError, Sender};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -78,20 +78,7 @@ impl RecordQueue {
     /// Queues `record` without blocking; false if it was dropped (queue full, or the writer
     /// thread has stopped: see [`is_closed`](Self::is_closed)).
     pub fn push(&mut self, record: Record) -> bool {
-        let kind = record.kind();
-        let Some(tx) = &self.tx else { return false };
-        match tx.try_send(Item::Record(record)) {
-            Ok(()) => true,
-            Err(TrySendError::Full(_)) => {
-                self.dropped[kind] += 1;
-                false
-            }
-            Err(TrySendError::Disconnected(_)) => {
-                self.closed = true;
-                self.dropped[kind] += 1;
-                false
-            }
-        }
+        self.push_waiting(record, Duration::ZERO)
     }
 
     /// Queues `record`, waiting up to `patience` for room (a lockstep run, where the writer
