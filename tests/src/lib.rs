@@ -10,8 +10,13 @@ use std::time::{Duration, Instant};
 
 /// The `dimu` executable of this build profile, brought up to date once per test binary
 /// (cargo does not rebuild another package's binary for these tests: a stale `dimu` from an
-/// earlier build would otherwise be run), with `dimu-live-view` beside it (the launcher
-/// starts it from there when a scenario asks for a live view).
+/// earlier build would otherwise be run), with every other binary of the workspace beside it
+/// (the launcher starts `dimu-live-view` and `dimu-telemetry` from there).
+///
+/// They are built with the feature resolution of `cargo test --workspace` (every member,
+/// its tests and dev-dependencies), so that in the README's test command every library is
+/// compiled once: building only `-p dimu-launch` would unify features differently
+/// (`serde_json`'s, `tokio`'s, ...) and compile the whole pipeline, and Zenoh, a second time.
 pub fn dimu_exe() -> PathBuf {
     static BUILT: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
     BUILT
@@ -24,24 +29,14 @@ pub fn dimu_exe() -> PathBuf {
                 .expect("target/<profile>");
             let release = profile_dir.file_name().is_some_and(|n| n == "release");
             let mut build = Command::new(env!("CARGO"));
-            build.args([
-                "build",
-                "-p",
-                "dimu-launch",
-                "--bin",
-                "dimu",
-                "-p",
-                "dimu-live-view",
-                "--bin",
-                "dimu-live-view",
-            ]);
+            build.args(["build", "--workspace", "--bins", "--tests"]);
             if release {
                 build.arg("--release");
             }
             let status = build.status().expect("running cargo build for dimu");
             assert!(
                 status.success(),
-                "cargo build of dimu and dimu-live-view failed"
+                "cargo build of the workspace's binaries failed"
             );
             profile_dir.join("dimu")
         })
@@ -49,26 +44,9 @@ pub fn dimu_exe() -> PathBuf {
 }
 
 /// `dimu-ground` of this build profile, with `dimu-telemetry` beside `dimu` (the launcher
-/// starts it when a scenario enables `[telemetry]`), brought up to date once per test binary
-/// (only the tests of the ground link build Zenoh this way).
+/// starts it when a scenario enables `[telemetry]`); [`dimu_exe`] builds them.
 pub fn ground_exe() -> PathBuf {
-    static BUILT: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
-    BUILT
-        .get_or_init(|| {
-            let dimu = dimu_exe();
-            let profile_dir = dimu.parent().expect("target/<profile>");
-            let mut build = Command::new(env!("CARGO"));
-            build.args(["build", "-p", "dimu-telemetry", "--bins"]);
-            if profile_dir.file_name().is_some_and(|n| n == "release") {
-                build.arg("--release");
-            }
-            let status = build
-                .status()
-                .expect("running cargo build for dimu-telemetry");
-            assert!(status.success(), "cargo build of dimu-telemetry failed");
-            profile_dir.join("dimu-ground")
-        })
-        .clone()
+    dimu_exe().with_file_name("dimu-ground")
 }
 
 /// A TCP port of the loopback that is free now (the kernel's pick for port 0; another
