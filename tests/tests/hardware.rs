@@ -138,22 +138,19 @@ fn offline_sigmas(path: &Path) -> Vec<f64> {
         .collect()
 }
 
-/// The sample after which the longest pause in publishing came (`sensor_samples.csv`).
-fn longest_publish_gap(csv: &Path) -> u64 {
-    let text = std::fs::read_to_string(csv).expect("sensor_samples.csv");
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().expect("a header").split(',').collect();
-    let column = |name: &str| header.iter().position(|h| *h == name).expect(name);
-    let (index, published) = (column("sample_index"), column("publish_time_ns"));
-    let rows: Vec<(u64, u64)> = lines
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            (f[index].parse().unwrap(), f[published].parse().unwrap())
-        })
-        .collect();
-    rows.windows(2)
-        .max_by_key(|w| w[1].1.saturating_sub(w[0].1))
-        .map_or(0, |w| w[0].0)
+/// Waits until the simulator has written `events` count events into the first fake
+/// counter's char device (a regular file that only grows), or `limit` passes.
+fn wait_for_counter_events(tree: &FakeTree, events: u64, limit: Duration) -> bool {
+    let path = tree.dev_root().join("counter0");
+    let wanted = events * dimu_drivers::counter::CounterEvent::SIZE as u64;
+    let started = Instant::now();
+    while started.elapsed() < limit {
+        if std::fs::metadata(&path).is_ok_and(|m| m.len() >= wanted) {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    false
 }
 
 fn out_dir(dir: &Path) -> PathBuf {
@@ -296,29 +293,36 @@ fn a_stalled_device_is_reported_as_a_silent_input() {
         wait_for_file(&out.join("processes.json"), Duration::from_secs(30)),
         "the run did not start"
     );
-    std::thread::sleep(Duration::from_secs(2));
+    // Stopped well after the start, whose own waits (a cold machine starting six
+    // processes) may be reported as a silence too: the stall must be an episode of its own.
+    assert!(
+        wait_for_counter_events(&rig.tree, 2_000, LIMIT),
+        "the simulator never wrote 2000 encoder events"
+    );
     signal_process(&out, "sim", libc::SIGSTOP);
     std::thread::sleep(Duration::from_millis(300));
     signal_process(&out, "sim", libc::SIGCONT);
     let output = wait_with_limit(child, LIMIT);
+    // The acquisition reported its input silent, and logged how long the stall lasted
+    // when the devices came back: the SIGSTOP's 300 ms, not a loaded machine's hiccups
+    // (which, at 20 ms each, may make the stall part of one long episode of silences).
     let faults = read_json(&out.join("faults.json"));
-    let silences: Vec<_> = faults["events"]
+    let silences = faults["events"]
         .as_array()
         .expect("fault events")
         .iter()
         .filter(|e| e["by"] == "acquisition" && e["what"] == "silence")
-        .collect();
-    // The stall is where the samples stop: the longest gap between two published sensor
-    // samples. Its silence is reported there. (A loaded machine may add silences of its
-    // own, as a lockstep sim waiting on its motor does; they are not what this test is
-    // about.)
-    let stall_index = longest_publish_gap(&out.join("sensor_samples.csv"));
+        .count();
+    assert!(silences > 0, "no silence reported by the acquisition");
+    let log = std::fs::read_to_string(out.join("logs/acquisition.log")).expect("acquisition.log");
+    let longest_ms = log
+        .lines()
+        .filter_map(|l| l.split("delivered again after ").nth(1))
+        .filter_map(|rest| rest.trim_end_matches(" ms").parse::<u64>().ok())
+        .max();
     assert!(
-        silences.iter().any(|e| {
-            let at = e["sample_index"].as_u64().unwrap_or(0);
-            (stall_index.saturating_sub(50)..=stall_index + 50).contains(&at)
-        }),
-        "the stall after sample {stall_index} was not reported: {silences:?} (run: {})",
+        longest_ms.is_some_and(|ms| ms >= 250),
+        "the 300 ms stall was not seen: longest return after silence {longest_ms:?} ms (run: {})",
         String::from_utf8_lossy(&output.stderr)
     );
     // The run goes on after the stall.

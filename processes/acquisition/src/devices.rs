@@ -1,7 +1,7 @@
 //! The acquisition on real Linux devices (`[hardware]`): paced by IMU B's scans instead of
-//! the simulator's frames. Every device's char device is read without blocking; the loop
-//! waits on IMU B's with a timeout, so that heartbeats go on and a device that stops
-//! delivering is reported as a silent input. Timestamps are on the machine's monotonic
+//! the simulator's frames (a [`DevicePacedSource`]). Every device's char device is read
+//! without blocking; the runner waits on IMU B's with a timeout, so that heartbeats go on
+//! and a device that stops delivering is reported as a silent input. Timestamps are on the machine's monotonic
 //! clock; the alignment works in sample time, `(t - start) * time_scale` from the run's
 //! START (1:1 on a real-time run). Encoders are read as their `count0/count` when IMU B's
 //! scan arrives (every counter driver has it), or as timestamped count events.
@@ -11,21 +11,16 @@ use dimu_core::devices::align::Aligner;
 use dimu_core::devices::hardware::CounterRead;
 use dimu_core::devices::{Device, DeviceReading};
 use dimu_core::scenario::Scenario;
-use dimu_drivers::clock::monotonic_now_ns;
 use dimu_drivers::counter::CounterEvent;
 use dimu_drivers::record_stream::Readiness;
 use dimu_drivers::scenario::{EncoderInput, GyroInput, open_encoder, open_gyro};
-use dimu_runtime::faults::{Detection, Findings};
-use dimu_runtime::graph;
+use dimu_runtime::faults::Findings;
+use dimu_runtime::graph::{self, ProcessId};
 use dimu_runtime::ipc::BoxError;
-use dimu_runtime::latency::StageTimes;
-use dimu_runtime::messages::flags;
-use dimu_runtime::pipeline::context::{ProcessContext, Progress};
+use dimu_runtime::messages::{SensorSampleMsg, flags};
 use dimu_runtime::pipeline::convert::aligned_to_message;
+use dimu_runtime::pipeline::device_source::{CompletedSample, DevicePacedSource};
 use std::time::Duration;
-
-/// How long one wait on IMU B lasts before the loop looks after its heartbeat.
-const WAIT: Duration = Duration::from_millis(10);
 
 /// The run's sample clock on the machine's monotonic clock.
 #[derive(Debug, Clone, Copy)]
@@ -100,10 +95,10 @@ impl Inputs {
     fn drain(
         &mut self,
         clock: SampleClock,
+        now: i64,
         masters: &mut Vec<DeviceReading>,
         others: &mut Vec<DeviceReading>,
     ) -> Result<(), BoxError> {
-        let now = monotonic_now_ns()?;
         // IMU B first: whether its scans came decides whether the counts are read.
         for (i, device) in [(1, Device::ImuB), (0, Device::ImuA)] {
             let input = &mut self.gyros[i];
@@ -135,7 +130,7 @@ impl Inputs {
                     && let Ok(count) = input.counter.count(0).and_then(|c| c.read())
                 {
                     // Read when asked, not clocked: numbered in order, placed by its stamp.
-                    let t = clock.sample_ns(monotonic_now_ns()?);
+                    let t = clock.sample_ns(dimu_drivers::clock::monotonic_now_ns()?);
                     let seq = counter.last.map_or(0, |(seq, _)| seq + 1);
                     counter.last = Some((seq, t));
                     others.push(scale.reading(device, seq, count, t));
@@ -155,112 +150,133 @@ impl Inputs {
     }
 }
 
-/// The acquisition's loop on the devices.
-pub fn serve_devices(ctx: &mut ProcessContext) -> Result<(), BoxError> {
-    let scenario = ctx.scenario.clone();
-    let mut inputs = Inputs::open(&scenario)?;
-    let mut outputs = ctx.fault_publisher(graph::SENSOR_SAMPLE)?;
-    let mut latency = ctx.stage_latency();
-    let mut aligner = Aligner::new(&scenario);
-    for (device, read) in [Device::EncoderA, Device::EncoderB]
-        .into_iter()
-        .zip(inputs.read)
-    {
-        if read == CounterRead::Count {
-            aligner.set_stamped(device);
+/// The acquisition on the devices: IMU B's scans pace it; every sample up to the one the
+/// latest scan closes (less the alignment delay) goes out, one the devices missed flagged.
+pub struct DeviceAcquisition {
+    inputs: Inputs,
+    aligner: Aligner,
+    /// Alignment delay, samples.
+    delay: u64,
+    last_sample: u64,
+    wall_period_ns: u64,
+    time_scale: f64,
+    /// Set by START.
+    clock: SampleClock,
+    start_ns: u64,
+    /// IMU B's readings of the last read, taken one by one as samples go out.
+    masters: Vec<DeviceReading>,
+    next_master: usize,
+    /// The sequence number of the last master reading taken.
+    master_seq: Option<u64>,
+    others: Vec<DeviceReading>,
+    /// Sample time of the last read, ns.
+    sample_now: i64,
+    next_sample: u64,
+}
+
+impl DeviceAcquisition {
+    /// Opens the devices `scenario.hardware` names.
+    pub fn open(scenario: &Scenario, wall_period_ns: u64) -> Result<DeviceAcquisition, BoxError> {
+        let inputs = Inputs::open(scenario)?;
+        let mut aligner = Aligner::new(scenario);
+        for (device, read) in [Device::EncoderA, Device::EncoderB]
+            .into_iter()
+            .zip(inputs.read)
+        {
+            if read == CounterRead::Count {
+                aligner.set_stamped(device);
+            }
         }
+        Ok(DeviceAcquisition {
+            inputs,
+            delay: aligner.delay_samples(),
+            aligner,
+            last_sample: scenario.sample_count() as u64,
+            wall_period_ns,
+            time_scale: scenario.pipeline.time_scale,
+            clock: SampleClock {
+                start_ns: 0,
+                time_scale: scenario.pipeline.time_scale,
+            },
+            start_ns: 0,
+            masters: Vec::with_capacity(64),
+            next_master: 0,
+            master_seq: None,
+            others: Vec::with_capacity(256),
+            sample_now: 0,
+            next_sample: 0,
+        })
     }
-    let delay = aligner.delay_samples();
-    let last_sample = scenario.sample_count() as u64;
-    let wall_period_ns = ctx.timing.wall_period_ns;
-    let silence_after_ns = (20 * wall_period_ns).max(20_000_000) as i64;
-    ctx.ready();
-    let Some(start_ns) = ctx.wait_for_start() else {
-        return Ok(());
-    };
-    let clock = SampleClock {
-        start_ns: start_ns as i64,
-        time_scale: scenario.pipeline.time_scale,
-    };
-    let (mut masters, mut others) = (Vec::with_capacity(64), Vec::with_capacity(256));
-    let mut next_sample = 0u64;
-    let mut progress = Progress::default();
-    // Silence is counted from the run's start (which START may set a little ahead).
-    let mut last_master_ns = monotonic_now_ns()?.max(start_ns as i64);
-    let mut silent = false;
-    'run: loop {
-        let readiness = inputs.gyros[1].stream.wait(WAIT)?;
-        masters.clear();
-        others.clear();
-        inputs.drain(clock, &mut masters, &mut others)?;
-        let now_ns = monotonic_now_ns()?;
-        if masters.is_empty() {
-            if !silent && now_ns - last_master_ns > silence_after_ns {
-                silent = true;
-                let mut found = Findings::default();
-                found.insert(Detection::Silence);
-                ctx.report(None, found, next_sample);
-                dimu_runtime::log_line!(
-                    "acquisition: {} delivered nothing for {} ms",
-                    inputs.gyros[1].stream.path().display(),
-                    (now_ns - last_master_ns) / 1_000_000
-                );
-            }
-            ctx.note_progress(progress);
-            if ctx.shutdown_requested() {
-                break;
-            }
-            if readiness == Readiness::Hangup {
-                std::thread::sleep(Duration::from_millis(1));
-            }
-            let refused = aligner.take(clock.sample_ns(now_ns), &others);
-            ctx.report(None, findings_of(refused, None), next_sample);
-            continue;
+}
+
+impl DevicePacedSource for DeviceAcquisition {
+    type Output = SensorSampleMsg;
+    const PROCESS: ProcessId = ProcessId::Acquisition;
+    const OUTPUT: graph::Topic<SensorSampleMsg> = graph::SENSOR_SAMPLE;
+
+    fn start(&mut self, start_ns: u64) {
+        self.start_ns = start_ns;
+        self.clock = SampleClock {
+            start_ns: start_ns as i64,
+            time_scale: self.time_scale,
+        };
+    }
+
+    fn wait(&mut self, timeout: Duration) -> Result<(), BoxError> {
+        if self.inputs.gyros[1].stream.wait(timeout)? == Readiness::Hangup {
+            // A FIFO with no writer is always readable: do not spin on it.
+            std::thread::sleep(Duration::from_millis(1));
         }
-        silent = false;
-        last_master_ns = now_ns;
-        let receive_ns = now_ns as u64;
-        let sample_now = clock.sample_ns(now_ns);
-        let refused = aligner.take(sample_now, &others);
-        ctx.report(None, findings_of(refused, None), next_sample);
-        for master in &masters {
-            aligner.take(sample_now, std::slice::from_ref(master));
-            // Every sample up to this period's goes out: one the devices missed, flagged.
-            while next_sample + delay <= master.seq && next_sample <= last_sample {
-                let k = next_sample;
-                next_sample += 1;
-                let aligned = aligner.sample(k, sample_now);
-                let own = findings_of(Default::default(), Some(&aligned));
-                ctx.report(None, own, k);
-                let end = if k == last_sample {
+        Ok(())
+    }
+
+    fn read(&mut self, now_ns: u64) -> Result<(bool, Findings), BoxError> {
+        self.masters.clear();
+        self.others.clear();
+        self.next_master = 0;
+        let now_ns = now_ns as i64;
+        self.inputs
+            .drain(self.clock, now_ns, &mut self.masters, &mut self.others)?;
+        self.sample_now = self.clock.sample_ns(now_ns);
+        let refused = self.aligner.take(self.sample_now, &self.others);
+        Ok((!self.masters.is_empty(), findings_of(refused, None)))
+    }
+
+    fn next_sample(&mut self, output: &mut SensorSampleMsg) -> Option<CompletedSample> {
+        loop {
+            // Every sample up to the latest master's goes out: one the devices missed, flagged.
+            if let Some(seq) = self.master_seq
+                && self.next_sample + self.delay <= seq
+                && self.next_sample <= self.last_sample
+            {
+                let k = self.next_sample;
+                self.next_sample += 1;
+                let aligned = self.aligner.sample(k, self.sample_now);
+                let end = if k == self.last_sample {
                     flags::END_OF_RUN
                 } else {
                     0
                 };
                 let suspect = if aligned.usable() { 0 } else { flags::SUSPECT };
-                let deadline_ns = start_ns + (k + delay) * wall_period_ns;
-                let mut message = outputs.loan()?;
-                *message = aligned_to_message(&aligned, deadline_ns, end | suspect);
-                let work_done_ns = monotonic_now_ns()? as u64;
-                let published_ns = outputs.send(message)?;
-                let times = StageTimes {
-                    input_publish_ns: None,
-                    receive_ns,
-                    work_done_ns,
-                    sample_time_ns: deadline_ns,
-                    output_publish_ns: published_ns,
-                };
-                progress = ctx.end_sample(&mut latency, times, progress.next(k, 0));
-                // The master reading this sample waited for has been taken.
-                ctx.grant_credit(k + delay);
-                if end != 0 {
-                    break 'run;
-                }
+                let deadline_ns = self.start_ns + (k + self.delay) * self.wall_period_ns;
+                *output = aligned_to_message(&aligned, deadline_ns, end | suspect);
+                return Some(CompletedSample {
+                    index: k,
+                    deadline_ns,
+                    // The master reading this sample waited for has been taken.
+                    credit_index: k + self.delay,
+                    findings: findings_of(Default::default(), Some(&aligned)),
+                });
             }
+            let master = *self.masters.get(self.next_master)?;
+            self.next_master += 1;
+            self.aligner
+                .take(self.sample_now, std::slice::from_ref(&master));
+            self.master_seq = Some(master.seq);
         }
     }
-    ctx.write_latency(&latency);
-    ctx.write_forensics();
-    ctx.finish(progress);
-    Ok(())
+
+    fn pacing_device(&self) -> String {
+        self.inputs.gyros[1].stream.path().display().to_string()
+    }
 }

@@ -14,20 +14,23 @@ use dimu_core::simulator::MAX_READINGS_PER_TICK;
 use dimu_runtime::faults::{Detection, Findings};
 use dimu_runtime::graph::{self, ProcessId};
 use dimu_runtime::messages::{DeviceFrame, SensorSampleMsg, flags};
-use dimu_runtime::pipeline::context::run_process;
 use dimu_runtime::pipeline::convert::{aligned_to_message, record_to_reading};
-use dimu_runtime::pipeline::stage::{Stage, serve_stage};
+use dimu_runtime::pipeline::stage::Stage;
+use dimu_runtime::pipeline::{self, Runner};
 use std::process::ExitCode;
 
-/// The process body; `main` of the `dimu-acquisition` binary and of `dimu process acquisition`.
+/// The process body; `main` of the `dimu-acquisition` binary and of `dimu process acquisition`:
+/// paced by the devices where the scenario has them, else a stage on the simulator's frames.
 pub fn run() -> ExitCode {
-    run_process(ProcessId::Acquisition, |ctx| {
-        if ctx.scenario.hardware.sensors_on_hardware() {
-            devices::serve_devices(ctx)
+    pipeline::run(ProcessId::Acquisition, |setup| {
+        Ok(if setup.scenario.hardware.sensors_on_hardware() {
+            Runner::device_source(devices::DeviceAcquisition::open(
+                setup.scenario,
+                setup.timing.wall_period_ns,
+            )?)
         } else {
-            let stage = Acquisition::new(&ctx.scenario);
-            serve_stage(ctx, stage)
-        }
+            Runner::stage(Acquisition::new(setup.scenario))
+        })
     })
 }
 

@@ -9,7 +9,8 @@ use dimu_runtime::graph::{self, ProcessId};
 use dimu_runtime::messages::{AttitudeMsg, EstimateMsg, SensorSampleMsg, flags};
 use dimu_runtime::pipeline::attitude_task::AttitudeTask;
 use dimu_runtime::pipeline::credits::LOCKSTEP_PATIENCE;
-use dimu_runtime::pipeline::stage::{JoinStage, run_join_stage};
+use dimu_runtime::pipeline::run_join_stage;
+use dimu_runtime::pipeline::stage::JoinStage;
 use std::process::ExitCode;
 
 /// Periods a sample may wait for its estimate before it is integrated degraded.
@@ -19,16 +20,16 @@ const ESTIMATE_JUMP_SIGMAS: f64 = 10.0;
 
 /// The process body; `main` of the `dimu-attitude` binary and of `dimu process attitude`.
 pub fn run() -> ExitCode {
-    run_join_stage(|ctx| {
+    run_join_stage(|setup| {
         // In lockstep nothing is dropped and every estimate comes, however loaded the
         // machine: a sample waits for its own (up to the lockstep's patience), so that the
         // run never depends on timing.
-        let patience_ns = if ctx.scenario.pipeline.lockstep {
+        let patience_ns = if setup.scenario.pipeline.lockstep {
             LOCKSTEP_PATIENCE.as_nanos() as u64
         } else {
-            ctx.timing.wall_periods_ns(ESTIMATE_PATIENCE_PERIODS)
+            setup.timing.wall_periods_ns(ESTIMATE_PATIENCE_PERIODS)
         };
-        Ok(Attitude::new(&ctx.scenario, patience_ns))
+        Ok(Attitude::new(setup.scenario, patience_ns))
     })
 }
 

@@ -17,17 +17,18 @@ use dimu_runtime::health_record::HealthRecord;
 use dimu_runtime::messages::{EstimateMsg, SensorSampleMsg, flags};
 use dimu_runtime::pipeline::convert::{attitude_flags, fill_estimate, message_to_sample};
 use dimu_runtime::pipeline::resume::ResumePoint;
-use dimu_runtime::pipeline::stage::{Stage, run_stage};
+use dimu_runtime::pipeline::run_stage;
+use dimu_runtime::pipeline::stage::Stage;
 use std::path::Path;
 use std::process::ExitCode;
 
 /// The process body; `main` of the `dimu-filter` binary and of `dimu process filter`.
 pub fn run() -> ExitCode {
-    run_stage(|ctx| {
-        let settings = FilterSettings::from_scenario(&ctx.scenario);
+    run_stage(|setup| {
+        let settings = FilterSettings::from_scenario(setup.scenario);
         // A restarted filter resumes from the last published estimate and covariance; its
         // platform angles re-anchor on the next encoder reading.
-        let filter = match &ctx.args.resume {
+        let filter = match &setup.args.resume {
             Some(path) => {
                 let (index, x, p) = ResumePoint::read(path)?;
                 dimu_runtime::log_line!("filter: resuming from the estimate of sample {index}");
@@ -35,7 +36,7 @@ pub fn run() -> ExitCode {
             }
             None => ModulationFilter::new(settings),
         };
-        Ok(Filter::for_scenario(&ctx.scenario, filter))
+        Ok(Filter::for_scenario(setup.scenario, filter))
     })
 }
 

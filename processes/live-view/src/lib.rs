@@ -21,12 +21,14 @@ pub mod feed;
 pub mod server;
 
 use args::LiveViewArgs;
+use dimu_recording::RecordView;
 use dimu_recording::mcap::view::{VIEW_RATE_HZ, level};
-use dimu_recording::sidecar::{attach, read_run, sidecar_main, why_stop, write_atomically};
+use dimu_recording::sidecar::{
+    SidecarFeed, attach, read_run, serve_sidecar, sidecar_main, write_atomically,
+};
 use feed::{LiveFeed, view_every};
 use server::LiveServer;
 use std::process::ExitCode;
-use std::time::Duration;
 
 /// Written into the run folder once the server listens: its address and port (for
 /// `--port 0`, the one it was given).
@@ -51,46 +53,52 @@ pub fn run(args: &LiveViewArgs) -> Result<(), String> {
     );
 
     let sample_rate_hz = scenario.run.sample_rate_hz;
-    let mut feed = LiveFeed::new(
-        sample_rate_hz,
-        view_every(sample_rate_hz, scenario.pipeline.time_scale),
-    );
-    let period = Duration::from_secs_f64(1.0 / VIEW_RATE_HZ);
-    let mut last_index = 0;
-    let mut received = 0u64;
-    let stop = loop {
-        if let Some(why) = why_stop(&node, &ipc) {
-            break why;
-        }
-        for source in &sources {
-            received += source
-                .view_all(&mut |record| {
-                    last_index = last_index.max(record.sample_index());
-                    feed.take(record);
-                })
-                .map_err(|e| format!("reading {}: {e}", source.topic().name()))?;
-        }
-        for m in feed.drain() {
-            server.send(&m);
-        }
-        std::thread::sleep(period);
+    let mut view = LiveView {
+        feed: LiveFeed::new(
+            sample_rate_hz,
+            view_every(sample_rate_hz, scenario.pipeline.time_scale),
+        ),
+        server: &mut server,
     };
-    feed.note(
-        last_index,
-        level::INFO,
-        &format!("live view stopped: {stop}"),
-    );
-    feed.finish();
-    for m in feed.drain() {
-        server.send(&m);
-    }
-    let lost: u64 = sources.iter().map(|s| s.lost_samples()).sum();
+    let end = serve_sidecar(&node, &ipc, &sources, VIEW_RATE_HZ, &mut view)?;
     dimu_runtime::log_line!(
-        "live_view: stopped ({stop}): {received} messages read, {lost} lost in its queues, {} view messages sent, {} with no subscriber, {} clients connected at the end",
+        "live_view: stopped ({}): {} messages read, {} lost in its queues, {} view messages sent, {} with no subscriber, {} clients connected at the end",
+        end.why,
+        end.read,
+        end.lost,
         server.sent,
         server.unsubscribed,
         server.client_count()
     );
     server.stop();
     Ok(())
+}
+
+/// The live view's side of the sidecar loop: records into view messages, sent to every
+/// client.
+struct LiveView<'a> {
+    feed: LiveFeed,
+    server: &'a mut LiveServer,
+}
+
+impl SidecarFeed for LiveView<'_> {
+    fn take(&mut self, record: RecordView<'_>) {
+        self.feed.take(record);
+    }
+
+    fn flush(&mut self, _lost: u64) {
+        for m in self.feed.drain() {
+            self.server.send(&m);
+        }
+    }
+
+    fn finish(&mut self, last_index: u64, why: &str) {
+        self.feed.note(
+            last_index,
+            level::INFO,
+            &format!("live view stopped: {why}"),
+        );
+        self.feed.finish();
+        self.flush(0);
+    }
 }

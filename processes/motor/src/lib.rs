@@ -13,15 +13,16 @@ use dimu_drivers::scenario::open_motor_drives;
 use dimu_runtime::faults::Findings;
 use dimu_runtime::graph::{self, ProcessId};
 use dimu_runtime::messages::{MotorCommandMsg, SensorSampleMsg, flags};
-use dimu_runtime::pipeline::stage::{Stage, run_stage};
+use dimu_runtime::pipeline::run_stage;
+use dimu_runtime::pipeline::stage::Stage;
 use std::process::ExitCode;
 
 /// The process body; `main` of the `dimu-motor` binary and of `dimu process motor`.
 pub fn run() -> ExitCode {
-    run_stage(|ctx| {
+    run_stage(|setup| {
         Ok(Motor {
-            controller: SafeMotorController::from_scenario(&ctx.scenario),
-            drives: open_motor_drives(&ctx.scenario.hardware)?,
+            controller: SafeMotorController::from_scenario(setup.scenario),
+            drives: open_motor_drives(&setup.scenario.hardware)?,
         })
     })
 }

@@ -17,116 +17,44 @@ use dimu_recording::{
 };
 use dimu_runtime::faults::InputMonitor;
 use dimu_runtime::graph::{ProcessId, TopicId};
-use dimu_runtime::ipc::{IpcError, WaitOutcome, Waiter, WakeSource, monotonic_now_ns};
+use dimu_runtime::ipc::{BoxError, WakeSource, monotonic_now_ns};
 use dimu_runtime::pipeline::credits::LOCKSTEP_PATIENCE;
-use dimu_runtime::pipeline::{ProcessContext, Progress, lagging_qos, run_process};
+use dimu_runtime::pipeline::sink::{Report, Sink};
+use dimu_runtime::pipeline::{Progress, StageSetup, lagging_qos, run_sink};
 use std::process::ExitCode;
-use std::rc::Rc;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 /// Records the writer may lag behind (about 11 s of the pipeline's six topics at 1 kHz).
 const QUEUE_CAPACITY: usize = 65_536;
-const WAIT_TIMEOUT: Duration = Duration::from_millis(100);
 /// The recorder runs off the real-time priorities: its own lag of up to this is no fault.
 const RECORDER_STALE_AFTER_NS: u64 = 2_000_000_000;
 
-/// The process body.
 /// The process body; `main` of the `dimu-recorder` binary and of `dimu process recorder`.
 pub fn run() -> ExitCode {
-    run_process(ProcessId::Recorder, |ctx| {
-        let inputs = Inputs::subscribe(ctx)?;
+    run_sink(|setup: &StageSetup| {
+        let node = setup.ports.node_reading(&TopicId::ALL)?;
+        let inputs = Inputs(subscribe_all(node, &lagging_qos())?);
         let options = RecorderOptions {
-            decimation: decimation(ctx.scenario.run.sample_rate_hz, ESTIMATE_RATE_HZ),
+            decimation: decimation(setup.scenario.run.sample_rate_hz, ESTIMATE_RATE_HZ),
             ..Default::default()
         };
-        let recorder = RunRecorder::create(&ctx.args.run_dir, options)?
-            .with_mcap(&RecordingInfo::new("pipeline", &ctx.scenario))?;
-        let mut intake = Intake::new(
+        let recorder = RunRecorder::create(&setup.args.run_dir, options)?
+            .with_mcap(&RecordingInfo::new("pipeline", setup.scenario))?;
+        let intake = Intake::new(
             RecordQueue::start(recorder, QUEUE_CAPACITY)?,
-            ctx.monitor(true).with_stale_after(RECORDER_STALE_AFTER_NS),
-            ctx.lockstep(),
+            setup
+                .input_monitor()
+                .with_stale_after(RECORDER_STALE_AFTER_NS),
+            setup.scenario.pipeline.lockstep,
         );
-        // The waiter gets its own handle on the node, so that the context stays free for the
-        // heartbeats and control commands while it waits.
-        let node = Rc::clone(&ctx.node);
-        let waiter = Waiter::new(&node, ctx.wake_mode())?;
-        let attached = waiter.attach(&inputs.wake_sources())?;
-        ctx.ready();
-
-        let stop = loop {
-            match attached.wait(WAIT_TIMEOUT)? {
-                WaitOutcome::Terminate => break StopReason::Terminate,
-                WaitOutcome::Ready => _ = inputs.drain(&mut intake, ctx)?,
-                WaitOutcome::Timeout => ctx.poll_control(),
-            }
-            if let Some(index) = intake.taken_by_every_topic() {
-                ctx.grant_credit(index);
-            }
-            ctx.note_progress(intake.progress(&inputs));
-            ctx.check_silence(TopicId::Attitude, &mut intake.attitude_monitor);
-            if let Some(stop) = intake.end.complete(Instant::now()) {
-                break stop;
-            }
-            if intake.queue.is_closed() {
-                break StopReason::WriterFailed;
-            }
-            if ctx.shutdown_requested() {
-                break if ctx.node.termination_requested() {
-                    StopReason::Terminate
-                } else {
-                    StopReason::Shutdown
-                };
-            }
-        };
-
-        // Whatever is still in the subscribers' queues, then everything queued for the writer.
-        inputs.drain(&mut intake, ctx)?;
-        let progress = intake.progress(&inputs);
-        let stats = intake.stats(&inputs, stop);
-        let summary = intake.queue.finish(stats)?;
-        dimu_runtime::log_line!(
-            "recorder: {:?}: {} records, {} estimates (fingerprint {}), {} dropped by the recorder",
-            summary.stop_reason,
-            summary.files.log_records,
-            summary.estimates,
-            summary.estimate_fingerprint_hex,
-            summary.dropped_by_recorder
-        );
-        ctx.finish(progress);
-        Ok(())
+        Ok((inputs, intake))
     })
 }
 
 /// The recorded topics: every topic of the graph.
-struct Inputs(Vec<Box<dyn RecordSource>>);
+pub struct Inputs(Vec<Box<dyn RecordSource>>);
 
 impl Inputs {
-    fn subscribe(ctx: &ProcessContext) -> Result<Inputs, IpcError> {
-        Ok(Inputs(subscribe_all(&ctx.node, &lagging_qos())?))
-    }
-
-    fn wake_sources(&self) -> Vec<&dyn WakeSource> {
-        self.0.iter().map(|s| s.wake_source()).collect()
-    }
-
-    /// Takes every queued message of every topic; returns how many. The attitude topic,
-    /// which no flight process reads, is checked here.
-    fn drain(&self, intake: &mut Intake, ctx: &ProcessContext) -> Result<u64, IpcError> {
-        let mut taken = 0;
-        for source in &self.0 {
-            taken += source.take_all(&mut |record| {
-                if let Record::Attitude(attitude) = &record {
-                    let findings = intake
-                        .attitude_monitor
-                        .observe(&**attitude, monotonic_now_ns());
-                    ctx.report(Some(TopicId::Attitude), findings, attitude.sample_index);
-                }
-                intake.take(record);
-            })?;
-        }
-        Ok(taken)
-    }
-
     /// Gaps in each topic's sequence numbers, as the subscribers count them.
     fn sequence_gaps(&self) -> PerTopic<u64> {
         let mut gaps = PerTopic::default();
@@ -137,8 +65,83 @@ impl Inputs {
     }
 }
 
+impl Sink for Intake {
+    const PROCESS: ProcessId = ProcessId::Recorder;
+    type Inputs = Inputs;
+    type Stop = StopReason;
+
+    fn wake_sources(inputs: &Inputs) -> Vec<&dyn WakeSource> {
+        inputs.0.iter().map(|s| s.wake_source()).collect()
+    }
+
+    /// Takes every queued message of every topic. The attitude topic, which no flight
+    /// process reads, is checked here.
+    fn drain(&mut self, inputs: &Inputs, report: Report<'_>) -> Result<(), BoxError> {
+        for source in &inputs.0 {
+            source.take_all(&mut |record| {
+                if let Record::Attitude(attitude) = &record {
+                    let findings = self
+                        .attitude_monitor
+                        .observe(&**attitude, monotonic_now_ns());
+                    report(Some(TopicId::Attitude), findings, attitude.sample_index);
+                }
+                self.take(record);
+            })?;
+        }
+        Ok(())
+    }
+
+    fn check_silence(&mut self, now_ns: u64, report: Report<'_>) {
+        let found = self.attitude_monitor.check_silence(now_ns);
+        report(Some(TopicId::Attitude), found, self.last_sample_index);
+    }
+
+    /// The sample every topic has been received up to, if every topic has delivered.
+    fn taken_up_to(&self) -> Option<u64> {
+        self.last_index
+            .0
+            .iter()
+            .try_fold(u64::MAX, |min, last| last.map(|l| min.min(l)))
+    }
+
+    fn progress(&self, inputs: &Inputs) -> Progress {
+        let dropped: u64 = self.queue.dropped().0.iter().sum();
+        Progress {
+            samples: self.received,
+            last_sample_index: self.last_sample_index,
+            lost: self.lost(inputs).0.iter().sum::<u64>() + dropped,
+            deadline_misses: 0,
+        }
+    }
+
+    /// The attitude topic delivered END_OF_RUN and the others did too (or 2 s passed), or
+    /// the writer failed.
+    fn done(&mut self) -> Option<StopReason> {
+        if let Some(stop) = self.end.complete(Instant::now()) {
+            return Some(stop);
+        }
+        self.queue.is_closed().then_some(StopReason::WriterFailed)
+    }
+
+    /// Everything queued for the writer is written and the summary completed.
+    fn finish(self, inputs: &Inputs, stop: StopReason) -> Result<Progress, BoxError> {
+        let progress = self.progress(inputs);
+        let stats = self.stats(inputs, stop);
+        let summary = self.queue.finish(stats)?;
+        dimu_runtime::log_line!(
+            "recorder: {:?}: {} records, {} estimates (fingerprint {}), {} dropped by the recorder",
+            summary.stop_reason,
+            summary.files.log_records,
+            summary.estimates,
+            summary.estimate_fingerprint_hex,
+            summary.dropped_by_recorder
+        );
+        Ok(progress)
+    }
+}
+
 /// The receiving side: the queue to the writer and what the heartbeat and the stop need.
-struct Intake {
+pub struct Intake {
     queue: RecordQueue,
     end: EndOfRun,
     received: u64,
@@ -164,15 +167,6 @@ impl Intake {
             last_index: PerTopic::default(),
             lockstep,
         }
-    }
-
-    /// The sample every topic has been received up to, if every topic has delivered: the
-    /// recorder's lockstep credit.
-    fn taken_by_every_topic(&self) -> Option<u64> {
-        self.last_index
-            .0
-            .iter()
-            .try_fold(u64::MAX, |min, last| last.map(|l| min.min(l)))
     }
 
     fn take(&mut self, record: Record) {
@@ -213,16 +207,6 @@ impl Intake {
         InputStats {
             stop_reason,
             topics,
-        }
-    }
-
-    fn progress(&self, inputs: &Inputs) -> Progress {
-        let dropped: u64 = self.queue.dropped().0.iter().sum();
-        Progress {
-            samples: self.received,
-            last_sample_index: self.last_sample_index,
-            lost: self.lost(inputs).0.iter().sum::<u64>() + dropped,
-            deadline_misses: 0,
         }
     }
 }

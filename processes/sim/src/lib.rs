@@ -18,15 +18,16 @@ use dimu_runtime::ipc::BoxError;
 use dimu_runtime::messages::{DeviceFrame, MotorCommandMsg, TruthMsg, flags};
 use dimu_runtime::pipeline::convert::{fill_frame, truth_to_message};
 use dimu_runtime::pipeline::credits::LOCKSTEP_PATIENCE;
-use dimu_runtime::pipeline::stage::{PacedSource, run_paced_source};
+use dimu_runtime::pipeline::run_paced_source;
+use dimu_runtime::pipeline::stage::PacedSource;
 use std::path::Path;
 use std::process::ExitCode;
 
 /// The process body; `main` of the `dimu-sim` binary and of `dimu process sim`.
 pub fn run() -> ExitCode {
-    run_paced_source(|ctx| {
-        let sim = Simulator::new(&ctx.scenario);
-        let recorded = match &ctx.scenario.pipeline.replay_from {
+    run_paced_source(|setup| {
+        let sim = Simulator::new(setup.scenario);
+        let recorded = match &setup.scenario.pipeline.replay_from {
             Some(path) => Some(load_recorded(Path::new(path), sim.tick_count())?),
             None => None,
         };
@@ -38,14 +39,14 @@ pub fn run() -> ExitCode {
             sim,
             readings: Vec::with_capacity(MAX_READINGS_PER_TICK),
             feeds: None,
-            hardware: ctx
+            hardware: setup
                 .scenario
                 .hardware
                 .simulator_feeds_devices
-                .then(|| ctx.scenario.hardware.clone()),
-            wall_period_ns: ctx.timing.wall_period_ns,
-            time_scale: ctx.timing.time_scale,
-            lockstep: ctx.scenario.pipeline.lockstep,
+                .then(|| setup.scenario.hardware.clone()),
+            wall_period_ns: setup.timing.wall_period_ns,
+            time_scale: setup.timing.time_scale,
+            lockstep: setup.scenario.pipeline.lockstep,
             last_was_late: false,
             truth: None,
         })

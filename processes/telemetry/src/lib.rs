@@ -25,11 +25,14 @@ pub mod link;
 
 use args::TelemetryArgs;
 use dimu_core::scenario::TelemetryTopic;
-use dimu_recording::sidecar::{attach, read_run, sidecar_main, why_stop, write_atomically};
+use dimu_recording::RecordView;
+use dimu_recording::sidecar::{
+    SidecarFeed, attach, read_run, serve_sidecar, sidecar_main, write_atomically,
+};
 use feed::TelemetryFeed;
 use std::process::ExitCode;
-use std::time::Duration;
 use zenoh::Wait;
+use zenoh::pubsub::Publisher;
 use zenoh::qos::CongestionControl;
 
 /// How often the telemetry reads its queues: at 5x a queue of 1024 holds 200 ms of a 1 kHz
@@ -76,51 +79,23 @@ pub fn run(args: &TelemetryArgs) -> Result<(), String> {
         config.listen
     );
 
-    let mut feed = TelemetryFeed::new(
-        config,
-        scenario.run.sample_rate_hz,
-        scenario.pipeline.time_scale,
-    );
-    let mut counts = Counts::default();
-    let put = |topic: TelemetryTopic, value: &serde_json::Value, counts: &mut Counts| {
-        let Some((_, publisher)) = publishers.iter().find(|(t, _)| *t == topic) else {
-            return;
-        };
-        match publisher.put(value.to_string()).wait() {
-            Ok(()) => counts.sent += 1,
-            Err(_) => counts.failed += 1,
-        }
+    let mut telemetry = Telemetry {
+        feed: TelemetryFeed::new(
+            config,
+            scenario.run.sample_rate_hz,
+            scenario.pipeline.time_scale,
+        ),
+        publishers: &publishers,
+        counts: Counts::default(),
     };
-    let period = Duration::from_secs_f64(1.0 / POLLS_PER_S);
-    let mut last_index = 0;
-    let stop = loop {
-        if let Some(why) = why_stop(&node, &ipc) {
-            break why;
-        }
-        for source in &sources {
-            counts.read += source
-                .view_all(&mut |record| {
-                    last_index = last_index.max(record.sample_index());
-                    feed.take(record);
-                })
-                .map_err(|e| format!("reading {}: {e}", source.topic().name()))?;
-        }
-        feed.set_lost_in_queues(sources.iter().map(|s| s.lost_samples()).sum());
-        for m in feed.drain() {
-            put(m.topic, &m.value, &mut counts);
-        }
-        std::thread::sleep(period);
-    };
-    feed.finish(last_index, &format!("telemetry stopped: {stop}"));
-    for m in feed.drain() {
-        put(m.topic, &m.value, &mut counts);
-    }
-    let lost: u64 = sources.iter().map(|s| s.lost_samples()).sum();
+    let end = serve_sidecar(&node, &ipc, &sources, POLLS_PER_S, &mut telemetry)?;
     dimu_runtime::log_line!(
-        "telemetry: stopped ({stop}): {} messages read, {lost} lost in its queues, {} published, {} refused by Zenoh",
-        counts.read,
-        counts.sent,
-        counts.failed
+        "telemetry: stopped ({}): {} messages read, {} lost in its queues, {} published, {} refused by Zenoh",
+        end.why,
+        end.read,
+        end.lost,
+        telemetry.counts.sent,
+        telemetry.counts.failed
     );
     drop(publishers);
     session
@@ -131,7 +106,44 @@ pub fn run(args: &TelemetryArgs) -> Result<(), String> {
 
 #[derive(Debug, Default)]
 struct Counts {
-    read: u64,
     sent: u64,
     failed: u64,
+}
+
+/// The telemetry's side of the sidecar loop: records into messages, each put on its key.
+struct Telemetry<'a, 'p> {
+    feed: TelemetryFeed,
+    publishers: &'a [(TelemetryTopic, Publisher<'p>)],
+    counts: Counts,
+}
+
+impl Telemetry<'_, '_> {
+    fn send_due(&mut self) {
+        for m in self.feed.drain() {
+            let Some((_, publisher)) = self.publishers.iter().find(|(t, _)| *t == m.topic) else {
+                continue;
+            };
+            match publisher.put(m.value.to_string()).wait() {
+                Ok(()) => self.counts.sent += 1,
+                Err(_) => self.counts.failed += 1,
+            }
+        }
+    }
+}
+
+impl SidecarFeed for Telemetry<'_, '_> {
+    fn take(&mut self, record: RecordView<'_>) {
+        self.feed.take(record);
+    }
+
+    fn flush(&mut self, lost: u64) {
+        self.feed.set_lost_in_queues(lost);
+        self.send_due();
+    }
+
+    fn finish(&mut self, last_index: u64, why: &str) {
+        self.feed
+            .finish(last_index, &format!("telemetry stopped: {why}"));
+        self.send_due();
+    }
 }

@@ -4,7 +4,7 @@
 //! recorder's long queues ([`dimu_runtime::pipeline::lagging_qos`]) and never waits on their
 //! events.
 
-use crate::{RecordSource, subscribe_all};
+use crate::{RecordSource, RecordView, subscribe_all};
 use dimu_core::scenario::Scenario;
 use dimu_runtime::graph::ProcessId;
 use dimu_runtime::ipc::{IpcNode, ServiceNames};
@@ -66,6 +66,65 @@ pub fn attach(
     let sources = subscribe_all(&node, &lagging_qos())
         .map_err(|e| format!("subscribing to the run's topics: {e}"))?;
     Ok((node, sources))
+}
+
+/// What a sidecar does with the run's records; [`serve_sidecar`] owns its loop.
+pub trait SidecarFeed {
+    /// Takes one record, read where it lies in shared memory.
+    fn take(&mut self, record: RecordView<'_>);
+    /// After each read of the queues: sends what is due (`lost`: records lost in the
+    /// sidecar's queues so far).
+    fn flush(&mut self, lost: u64);
+    /// The sidecar stops (`why`) after records up to sample `last_index`: sends its last
+    /// words.
+    fn finish(&mut self, last_index: u64, why: &str);
+}
+
+/// What a sidecar's run came to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SidecarEnd {
+    /// Why it stopped ([`why_stop`]).
+    pub why: &'static str,
+    /// Records read.
+    pub read: u64,
+    /// Records lost in its queues.
+    pub lost: u64,
+}
+
+/// The loop every sidecar shares: `rate_hz` times a second until [`why_stop`] says stop,
+/// every record waiting in `sources` goes to `feed`, then `feed` flushes; at the end it
+/// finishes. It never waits on the topics' events, so no publisher ever wakes it.
+pub fn serve_sidecar(
+    node: &IpcNode,
+    ipc: &RunIpc,
+    sources: &[Box<dyn RecordSource>],
+    rate_hz: f64,
+    feed: &mut impl SidecarFeed,
+) -> Result<SidecarEnd, String> {
+    let period = std::time::Duration::from_secs_f64(1.0 / rate_hz);
+    let lost = || sources.iter().map(|s| s.lost_samples()).sum::<u64>();
+    let (mut read, mut last_index) = (0, 0);
+    let why = loop {
+        if let Some(why) = why_stop(node, ipc) {
+            break why;
+        }
+        for source in sources {
+            read += source
+                .view_all(&mut |record| {
+                    last_index = last_index.max(record.sample_index());
+                    feed.take(record);
+                })
+                .map_err(|e| format!("reading {}: {e}", source.topic().name()))?;
+        }
+        feed.flush(lost());
+        std::thread::sleep(period);
+    };
+    feed.finish(last_index, why);
+    Ok(SidecarEnd {
+        why,
+        read,
+        lost: lost(),
+    })
 }
 
 /// What `<run dir>/ipc.json` says of the run.

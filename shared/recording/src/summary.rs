@@ -39,6 +39,15 @@ pub enum StopReason {
     Aborted,
 }
 
+impl From<dimu_runtime::pipeline::sink::RunEnd> for StopReason {
+    fn from(end: dimu_runtime::pipeline::sink::RunEnd) -> StopReason {
+        match end {
+            dimu_runtime::pipeline::sink::RunEnd::Terminated => StopReason::Terminate,
+            dimu_runtime::pipeline::sink::RunEnd::ShutDown => StopReason::Shutdown,
+        }
+    }
+}
+
 /// What the receiving side knows about one topic.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct TopicInput {

@@ -236,6 +236,11 @@ impl InputMonitor {
         self
     }
 
+    /// How long an input may stay silent before it is reported, ns.
+    pub fn silence_after_ns(&self) -> u64 {
+        self.config.silence_after_ns
+    }
+
     /// Checks one received message (`receive_ns` on `CLOCK_MONOTONIC`).
     pub fn observe<T: FaultPayload>(&mut self, message: &T, receive_ns: u64) -> Findings {
         let mut found = Findings::default();

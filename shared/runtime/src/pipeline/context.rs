@@ -1,5 +1,6 @@
 //! A pipeline process's run context: its scenario, node, real-time setup, status heartbeats,
-//! and the launcher's start and shutdown commands.
+//! and the launcher's start and shutdown commands. Private to the runners: a process sees
+//! only the narrow [`super::runner::StageSetup`].
 
 use super::ProcessArgs;
 use super::credits::CreditGrant;
@@ -75,7 +76,7 @@ impl Progress {
     }
 }
 
-pub struct ProcessContext {
+pub(crate) struct ProcessContext {
     pub process: ProcessId,
     /// The process's name (from the graph), for log lines.
     pub name: &'static str,
@@ -102,7 +103,7 @@ pub struct ProcessContext {
 
 /// Runs a process body with its context; any error ends the process with a message naming
 /// it and exit status 1.
-pub fn run_process(
+pub(crate) fn run_process(
     process: ProcessId,
     body: impl FnOnce(&mut ProcessContext) -> Result<(), BoxError>,
 ) -> ExitCode {
@@ -298,19 +299,16 @@ impl ProcessContext {
         }
     }
 
-    /// The end of one sample's work, in order: this process's slowed-loop faults spend
-    /// their extra time on it, its times go into `latency` (closing the interval when
-    /// due), and [`note_progress`](Self::note_progress) takes `progress` with the deadline
-    /// misses from `latency`. Returns that progress.
+    /// The end of one sample's work, in order: its times go into `latency` (closing the
+    /// interval when due) and its hop record is kept, then the
+    /// [`runner_step`](Self::runner_step) takes `progress` with the deadline misses from
+    /// `latency`. Returns that progress.
     pub fn end_sample(
         &mut self,
         latency: &mut StageLatency,
         times: StageTimes,
         progress: Progress,
     ) -> Progress {
-        self.faults
-            .borrow_mut()
-            .slow_loop(progress.last_sample_index);
         let missed = latency.record(times);
         self.record_hop(HopRecord {
             sample_index: progress.last_sample_index,
@@ -330,8 +328,7 @@ impl ProcessContext {
             deadline_misses: latency.deadline_misses(),
             ..progress
         };
-        self.progress = progress;
-        self.note_progress(progress);
+        self.runner_step(progress);
         progress
     }
 
@@ -340,11 +337,6 @@ impl ProcessContext {
     pub fn record_hop(&mut self, record: HopRecord) {
         let core = self.placement.core.map_or(NO_CORE, |c| c as u64);
         self.forensics.push(HopRecord { core, ..record });
-    }
-
-    /// When the event loop last woke, monotonic ns.
-    pub fn woke_ns(&self) -> u64 {
-        self.woke_ns
     }
 
     /// Writes this process's hop records to `forensics/<process>.bin` (appended: a restarted
@@ -394,13 +386,16 @@ impl ProcessContext {
         self.publish_state(process_state::READY, Progress::default());
     }
 
-    /// Notes `progress`: a sample not seen before spends this process's slowed-loop faults
-    /// (every process comes here once per sample), and when the last heartbeat is older
-    /// than 100 ms a RUNNING heartbeat goes out and control and fault commands are read.
-    /// Cheap to call every sample.
-    pub fn note_progress(&mut self, progress: Progress) {
-        // Every process calls this once per sample: where a slowed loop spends its time.
-        if progress.last_sample_index != self.progress.last_sample_index {
+    /// The runner's step, taken after every sample and every wake-up, in this order: a
+    /// sample not seen before spends this process's slowed-loop faults (the one place they
+    /// are spent), then, when the last heartbeat is older than 100 ms, a RUNNING heartbeat
+    /// with `progress` goes out and the control and fault commands are read. Cheap to take
+    /// every sample.
+    pub fn runner_step(&mut self, progress: Progress) {
+        let new_sample = progress.samples > 0
+            && (self.progress.samples == 0
+                || progress.last_sample_index != self.progress.last_sample_index);
+        if new_sample {
             self.faults
                 .borrow_mut()
                 .slow_loop(progress.last_sample_index);
@@ -514,7 +509,7 @@ pub enum Flow {
 /// busy-polling, as placed), call `on_ready` whenever one has data and after every idle
 /// timeout, read the launcher's control commands when idle, and return on the end of the
 /// run, a shutdown command, or SIGINT/SIGTERM.
-pub fn serve(
+pub(crate) fn serve(
     ctx: &mut ProcessContext,
     inputs: &[&dyn WakeSource],
     mut on_ready: impl FnMut(&mut ProcessContext) -> Result<Flow, BoxError>,
@@ -529,7 +524,7 @@ pub fn serve(
             WaitOutcome::Terminate => return Ok(()),
             WaitOutcome::Timeout => {
                 // Heartbeats go on while the inputs are silent: idle is not hung.
-                ctx.note_progress(ctx.progress);
+                ctx.runner_step(ctx.progress);
                 ctx.poll_control();
                 // Handlers also run when idle, so time-based decisions (a late input) are
                 // taken even when nothing arrives any more.
@@ -542,7 +537,7 @@ pub fn serve(
                     return Ok(());
                 }
                 // Inputs that produce no output (a process waiting out a gap) still beat.
-                ctx.note_progress(ctx.progress);
+                ctx.runner_step(ctx.progress);
             }
         }
     }

@@ -1,14 +1,15 @@
 //! The generic runners of the pipeline's stages, in the spirit of copper-rs's tasks: a stage
 //! holds only its domain decision; its runner owns subscribing, the input checks and their
 //! reports, latency stamps, accounting and heartbeats, the end of the run and the silence
-//! checks. Three shapes:
+//! checks. Three shapes here, two beside ([`super::device_source`], [`super::sink`]); a
+//! process picks one in [`super::runner`]:
 //!
 //! * [`Stage`]: answers each sample of one input with one output (acquisition, motor, filter);
 //! * [`JoinStage`]: joins two inputs and answers when it can (attitude);
 //! * [`PacedSource`]: paced by the sample clock, waits for its command and produces the
 //!   sample (the sim, the hardware's stand-in).
 
-use super::context::{Flow, ProcessContext, Progress, run_process, serve};
+use super::context::{Flow, ProcessContext, Progress, serve};
 use super::credits::{CreditLedger, LOCKSTEP_PATIENCE};
 use crate::faults::{FaultPayload, Findings};
 use crate::forensics::HopRecord;
@@ -17,7 +18,6 @@ use crate::ipc::{BoxError, Message, Waiter, WakeMode, monotonic_now_ns};
 use crate::latency::StageTimes;
 use crate::messages::{DataMessage, flags};
 use crate::rt::sleep_until_ns;
-use std::process::ExitCode;
 use std::time::Duration;
 
 /// A process that answers every input sample with one output sample.
@@ -55,18 +55,11 @@ pub trait Stage {
     }
 }
 
-/// Runs a stage as its process: `make` builds it from the run context (scenario, arguments),
-/// then the runner serves its input until the end of the run.
-pub fn run_stage<S: Stage>(make: impl FnOnce(&ProcessContext) -> Result<S, BoxError>) -> ExitCode {
-    run_process(S::PROCESS, |ctx| {
-        let stage = make(ctx)?;
-        serve_stage(ctx, stage)
-    })
-}
-
-/// Serves `stage` in a process already set up (for a process that chooses its shape from
-/// the scenario).
-pub fn serve_stage<S: Stage>(ctx: &mut ProcessContext, mut stage: S) -> Result<(), BoxError> {
+/// Serves `stage` until the end of the run (its process's runner, [`super::runner::Runner::stage`]).
+pub(crate) fn serve_stage<S: Stage>(
+    ctx: &mut ProcessContext,
+    mut stage: S,
+) -> Result<(), BoxError> {
     const {
         assert!(
             graph::reads(S::PROCESS, S::INPUT.id) && graph::writes(S::PROCESS, S::OUTPUT.id),
@@ -92,7 +85,7 @@ pub fn serve_stage<S: Stage>(ctx: &mut ProcessContext, mut stage: S) -> Result<(
             ctx.report(None, own, index);
             if !stage.has_output() {
                 progress = progress.next(index, inputs.lost_samples());
-                ctx.note_progress(progress);
+                ctx.runner_step(progress);
                 ctx.grant_credit(index);
                 continue;
             }
@@ -141,17 +134,10 @@ pub trait JoinStage {
     fn degraded(&self) -> u64;
 }
 
-/// Runs a join stage as its process, as [`run_stage`] does a [`Stage`].
-pub fn run_join_stage<S: JoinStage>(
-    make: impl FnOnce(&ProcessContext) -> Result<S, BoxError>,
-) -> ExitCode {
-    run_process(S::PROCESS, |ctx| {
-        let stage = make(ctx)?;
-        serve_join_stage(ctx, stage)
-    })
-}
-
-fn serve_join_stage<S: JoinStage>(ctx: &mut ProcessContext, mut stage: S) -> Result<(), BoxError> {
+pub(crate) fn serve_join_stage<S: JoinStage>(
+    ctx: &mut ProcessContext,
+    mut stage: S,
+) -> Result<(), BoxError> {
     const {
         assert!(
             graph::reads(S::PROCESS, S::FIRST.id)
@@ -282,21 +268,11 @@ fn wait_for_credits(
             return Ok(());
         }
         let _ = attached.wait(BEAT)?;
-        ctx.note_progress(progress);
+        ctx.runner_step(progress);
     }
 }
 
-/// Runs a paced source as its process: waits for the launcher's START, then paces the run.
-pub fn run_paced_source<S: PacedSource>(
-    make: impl FnOnce(&ProcessContext) -> Result<S, BoxError>,
-) -> ExitCode {
-    run_process(S::PROCESS, |ctx| {
-        let source = make(ctx)?;
-        serve_paced_source(ctx, source)
-    })
-}
-
-fn serve_paced_source<S: PacedSource>(
+pub(crate) fn serve_paced_source<S: PacedSource>(
     ctx: &mut ProcessContext,
     mut source: S,
 ) -> Result<(), BoxError> {
@@ -351,7 +327,7 @@ fn serve_paced_source<S: PacedSource>(
             // Sleep on the command topic: its publisher may share this core. Heartbeats go
             // on meanwhile (a lockstep run may wait for longer than the watchdog's patience).
             let _ = command_wait.wait(Duration::from_nanos(patience_ns - now_ns).min(BEAT))?;
-            ctx.note_progress(progress);
+            ctx.runner_step(progress);
         }
         let work_start_ns = monotonic_now_ns();
         let mut output = outputs.loan()?;
@@ -388,7 +364,7 @@ fn serve_paced_source<S: PacedSource>(
             lost: source.late_commands(),
             deadline_misses: 0,
         };
-        ctx.note_progress(progress);
+        ctx.runner_step(progress);
         ctx.check_silence(S::COMMANDS.id, &mut monitor);
         if ctx.shutdown_requested() {
             break;
