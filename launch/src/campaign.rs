@@ -14,7 +14,6 @@ use dimu_core::analysis::device_campaign::{
 use dimu_core::devices::faults::DeviceFaultSpec;
 use dimu_core::scenario::{ProcessConfig, RestartPolicy, Scenario};
 use dimu_recording::assess::FaultOutcome;
-use dimu_runtime::faults::schedule::schedule;
 use dimu_runtime::faults::{FaultKind, FaultSpec};
 use dimu_runtime::graph::ProcessId;
 use dimu_runtime::graph::TopicId;
@@ -90,7 +89,7 @@ fn campaign_scenario(base: &Scenario, args: &CampaignArgs, fault: FaultSpec) -> 
         place(&mut s, process, config);
     }
     s.faults.clear();
-    schedule(&mut s, &fault);
+    s.schedule(fault);
     s
 }
 

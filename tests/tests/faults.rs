@@ -10,7 +10,6 @@ use dimu_core::scenario::Scenario;
 use dimu_core::state::STATE_COUNT;
 use dimu_integration_tests::*;
 use dimu_recording::{Record, read_log};
-use dimu_runtime::faults::schedule::schedule;
 use dimu_runtime::faults::{FaultKind, FaultSpec};
 use dimu_runtime::graph::{ProcessId, TopicId};
 use dimu_runtime::messages::{EstimateMsg, flags};
@@ -62,7 +61,7 @@ fn run_with_fault(test: &str, fault: FaultSpec) -> (PathBuf, Value) {
     let dir = fresh_dir(test);
     let overrides: Vec<String> = OVERRIDES.iter().map(|s| s.to_string()).collect();
     let mut scenario = Scenario::load(None, &overrides).expect("valid test scenario");
-    schedule(&mut scenario, &fault);
+    scenario.schedule(fault.clone());
     let path = dir.join("scenario.toml");
     std::fs::write(&path, scenario.to_toml_string()).expect("writing the scenario");
     let out = dir.join("run");

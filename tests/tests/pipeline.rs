@@ -211,15 +211,13 @@ fn an_asynchronous_run_matches_the_offline_run_bit_for_bit() {
 /// `health.json`), with their times and what was found.
 #[test]
 fn the_filter_s_health_events_reach_the_run_report() {
-    use dimu_core::devices::faults::{
-        DeviceFaultKind, DeviceFaultSpec, FaultedPart, schedule_device_fault,
-    };
+    use dimu_core::devices::faults::{DeviceFaultKind, DeviceFaultSpec, FaultedPart};
     let _one = exclusive();
     let dir = fresh_dir("health_events");
     let overrides: Vec<String> = SHORT_RUN.iter().map(|s| s.to_string()).collect();
     let mut scenario = dimu_core::scenario::Scenario::load(None, &overrides).unwrap();
     let stuck = DeviceFaultSpec::new(FaultedPart::ImuB, DeviceFaultKind::Stuck, 3.0, 2.0);
-    schedule_device_fault(&mut scenario, &stuck);
+    scenario.schedule(stuck.clone());
     let path = dir.join("scenario.toml");
     std::fs::write(&path, scenario.to_toml_string()).expect("writing the scenario");
     let out = dir.join("run");

@@ -6,7 +6,7 @@
 use anyhow::{Context, Result};
 use dimu_core::timing::SampleTiming;
 use dimu_recording::assess::{EventRecord, FaultLog, FaultRecord};
-use dimu_runtime::faults::{Detection, FaultKind, FaultSpec, wire};
+use dimu_runtime::faults::{Detection, FaultKind, FaultSpec, applied_by, wire};
 use dimu_runtime::graph::{ProcessId, TopicId, control_topic};
 use dimu_runtime::ipc::{IpcNode, TopicPublisher, TopicSubscriber, monotonic_now_ns};
 use dimu_runtime::messages::{FaultCommandMsg, FaultEventMsg, fault_event};
@@ -101,9 +101,9 @@ impl FaultDesk {
 
     fn add(&mut self, spec: FaultSpec, origin: &'static str) -> Result<()> {
         let id = self.faults.len() as u32;
-        let launcher_applies = spec.applied_by().is_none();
+        let launcher_applies = applied_by(&spec).is_none();
         if launcher_applies {
-            let process = spec.process.context("a process fault names no process")?;
+            let process = *spec.process().context("a process fault names no process")?;
             self.process_faults.push(ProcessFault {
                 id,
                 process,
@@ -233,7 +233,7 @@ impl FaultDesk {
     /// time they began (its predecessor took them along).
     pub fn resend_for(&mut self, process: ProcessId) {
         for f in &self.faults {
-            if f.spec.applied_by() != Some(process) {
+            if applied_by(&f.spec) != Some(process) {
                 continue;
             }
             let events = |what: &str| {

@@ -15,11 +15,14 @@
 //!   offline run and the pipeline alike: [`attitude_stepper`].
 //! * Offline runs and their analysis: [`offline`], [`analysis`], the estimates' [`fingerprint`];
 //!   the run's clock: [`timing`].
+//! * Faults, one vocabulary for a scenario's `[[fault]]` tables and `dimu inject`: the
+//!   hardware's (applied by the simulator, [`devices`]) and the pipeline's: [`faults`].
 //! * The ground link's settings (`[telemetry]`): [`telemetry`].
 pub mod analysis;
 pub mod attitude;
 pub mod attitude_stepper;
 pub mod devices;
+pub mod faults;
 pub mod filter;
 pub mod fingerprint;
 pub mod forensics;

@@ -165,9 +165,7 @@ impl SafeMotorController {
 
 #[cfg(test)]
 mod tests {
-    use crate::devices::faults::{
-        DeviceFaultKind, DeviceFaultSpec, FaultedPart, schedule_device_fault,
-    };
+    use crate::devices::faults::{DeviceFaultKind, DeviceFaultSpec, FaultedPart};
     use crate::motion::ModulationProfile;
     use crate::offline::OfflineRun;
     use crate::scenario::Scenario;
@@ -177,10 +175,12 @@ mod tests {
     /// distance from the profile over the last second).
     fn platform_b_with_encoder_stuck() -> (f64, f64, f64) {
         let mut s = Scenario::load(None, &["run.duration_s=20".into()]).unwrap();
-        schedule_device_fault(
-            &mut s,
-            &DeviceFaultSpec::new(FaultedPart::EncoderB, DeviceFaultKind::Stuck, 8.0, 2.0),
-        );
+        s.schedule(DeviceFaultSpec::new(
+            FaultedPart::EncoderB,
+            DeviceFaultKind::Stuck,
+            8.0,
+            2.0,
+        ));
         let profile = ModulationProfile::from_scenario(&s);
         let mut run = OfflineRun::new(&s);
         let (mut previous, mut at_9s): (Option<(f64, f64)>, Option<f64>) = (None, None);
@@ -223,10 +223,12 @@ mod tests {
     /// second.
     fn platform_b_after_a_stall() -> (f64, f64) {
         let mut s = Scenario::load(None, &["run.duration_s=20".into()]).unwrap();
-        schedule_device_fault(
-            &mut s,
-            &DeviceFaultSpec::new(FaultedPart::MotorB, DeviceFaultKind::Stalled, 8.0, 2.0),
-        );
+        s.schedule(DeviceFaultSpec::new(
+            FaultedPart::MotorB,
+            DeviceFaultKind::Stalled,
+            8.0,
+            2.0,
+        ));
         let profile = ModulationProfile::from_scenario(&s);
         let mut run = OfflineRun::new(&s);
         let mut previous: Option<(f64, f64)> = None;

@@ -6,6 +6,7 @@
 
 pub use crate::devices::config::{AcquisitionConfig, DevicesConfig};
 pub use crate::devices::hardware::HardwareConfig;
+use crate::faults::Fault;
 pub use crate::telemetry::{TelemetryConfig, TelemetryTopic};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -39,12 +40,17 @@ pub struct Scenario {
     /// The ground link (`dimu-telemetry` over Zenoh); omitted, off.
     #[serde(default, skip_serializing_if = "is_default")]
     pub telemetry: TelemetryConfig,
-    /// Faults, the `[[fault]]` tables as written. Those with a `device` key strike one part
-    /// of the hardware, and the simulator applies them (`devices::faults`); the others name
-    /// the pipeline's topics and processes, which the core does not know: the runtime's
-    /// fault schedule (`dimu_runtime::faults::schedule`) reads and checks them.
-    #[serde(default, rename = "fault", skip_serializing_if = "Vec::is_empty")]
-    pub faults: Vec<toml::Table>,
+    /// Faults, the `[[fault]]` tables, each read and checked by the one fault parser
+    /// ([`crate::faults`]): a device fault strikes one part of the hardware, and the
+    /// simulator applies it (`devices::faults`); a pipeline fault names a topic or a
+    /// process, which the runtime's graph resolves (`dimu_runtime::faults::schedule`).
+    #[serde(
+        default,
+        rename = "fault",
+        skip_serializing_if = "Vec::is_empty",
+        deserialize_with = "crate::faults::deserialize_numbered"
+    )]
+    pub faults: Vec<Fault>,
 }
 
 /// The most hop records a flight process may preallocate (`pipeline.forensics_samples`):
@@ -365,6 +371,12 @@ impl Scenario {
         Ok(scenario)
     }
 
+    /// Adds a fault to the scenario's schedule, as a `[[fault]]` table would: a device
+    /// fault, or a pipeline fault by names or by the runtime's ids.
+    pub fn schedule(&mut self, fault: impl Into<Fault>) {
+        self.faults.push(fault.into());
+    }
+
     /// The scenario as TOML, for recording next to results.
     pub fn to_toml_string(&self) -> String {
         toml::to_string(self).expect("a scenario always serialises")
@@ -513,7 +525,7 @@ impl Scenario {
         for (name, p) in &s.pipeline.placements {
             p.validate(name)?;
         }
-        crate::devices::faults::device_faults(s)?;
+        crate::faults::check_scheduled(&s.faults)?;
         s.telemetry.validate()?;
         Ok(())
     }

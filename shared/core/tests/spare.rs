@@ -2,9 +2,7 @@
 //! a 20 s run, default seed) isolated on the right unit, the attitude kept, and a stepped
 //! unit's errors re-estimated.
 
-use dimu_core::devices::faults::{
-    DeviceFaultKind, DeviceFaultSpec, FaultedPart, schedule_device_fault,
-};
+use dimu_core::devices::faults::{DeviceFaultKind, DeviceFaultSpec, FaultedPart};
 use dimu_core::health::Unit;
 use dimu_core::health::spare::{HealthChange, HealthEvent};
 use dimu_core::offline::OfflineRun;
@@ -21,7 +19,7 @@ fn run(fault: Option<DeviceFaultSpec>, redundancy: bool) -> Outcome {
     let mut s = Scenario::load(None, &["run.duration_s=20".into()]).unwrap();
     s.filter.redundancy = redundancy;
     if let Some(f) = &fault {
-        schedule_device_fault(&mut s, f);
+        s.schedule(f.clone());
     }
     let mut run = OfflineRun::new(&s);
     let mut attitude_error_rad = 0.0;
@@ -158,10 +156,12 @@ fn lasting_step(part: FaultedPart, redundancy: bool) -> LastingStep {
         ],
     )
     .unwrap();
-    schedule_device_fault(
-        &mut s,
-        &DeviceFaultSpec::new(part, DeviceFaultKind::BiasStep, 8.0, 100.0),
-    );
+    s.schedule(DeviceFaultSpec::new(
+        part,
+        DeviceFaultKind::BiasStep,
+        8.0,
+        100.0,
+    ));
     let (stepped, healthy) = match part {
         FaultedPart::ImuA => (EPS_A, EPS_B),
         _ => (EPS_B, EPS_A),
@@ -220,7 +220,7 @@ fn no_device_fault_is_blamed_on_the_wrong_unit() {
 fn a_held_platform_s_modulation_is_lost_and_back_once() {
     let fault = DeviceFaultSpec::new(FaultedPart::EncoderB, DeviceFaultKind::Stuck, 8.0, 2.0);
     let mut s = Scenario::load(None, &["run.duration_s=20".into()]).unwrap();
-    schedule_device_fault(&mut s, &fault);
+    s.schedule(fault.clone());
     let mut run = OfflineRun::new(&s);
     while run.next_step().is_some() {}
     let kinds: Vec<&str> = run

@@ -90,9 +90,7 @@ impl HealthRecord {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use dimu_core::devices::faults::{
-        DeviceFaultKind, DeviceFaultSpec, FaultedPart, schedule_device_fault,
-    };
+    use dimu_core::devices::faults::{DeviceFaultKind, DeviceFaultSpec, FaultedPart};
     use dimu_core::offline::OfflineRun;
     use dimu_core::scenario::Scenario;
 
@@ -109,7 +107,7 @@ mod tests {
     fn a_unit_out_and_back_is_written_and_read_back() {
         let mut scenario = Scenario::load(None, &["run.duration_s=4".into()]).unwrap();
         let stuck = DeviceFaultSpec::new(FaultedPart::ImuB, DeviceFaultKind::Stuck, 2.0, 1.0);
-        schedule_device_fault(&mut scenario, &stuck);
+        scenario.schedule(stuck.clone());
         let mut run = OfflineRun::new(&scenario);
         while run.next_step().is_some() {}
         let record = HealthRecord::of(run.spare());

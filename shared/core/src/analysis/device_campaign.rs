@@ -2,7 +2,7 @@
 //! off: who was blamed, how soon, and what the attitude lost (`dimu campaign`'s device
 //! table).
 
-use crate::devices::faults::{DeviceFaultSpec, FaultedPart, schedule_device_fault};
+use crate::devices::faults::{DeviceFaultSpec, FaultedPart};
 use crate::health::Unit;
 use crate::health::spare::{HealthChange, HealthEvent};
 use crate::offline::OfflineRun;
@@ -83,7 +83,7 @@ pub fn run_case(scenario: &Scenario, fault: Option<&DeviceFaultSpec>, spare: boo
     s.filter.redundancy = spare;
     let window = fault.map(|f| (f.start_s, f.start_s + f.duration_s + 1.0));
     if let Some(f) = fault {
-        schedule_device_fault(&mut s, f);
+        s.schedule(f.clone());
     }
     let mut run = OfflineRun::new(&s);
     let (mut during, mut end) = (0.0_f64, 0.0);

@@ -2,7 +2,8 @@
 //! triad's axis (stuck, saturated, a bias or scale-factor step, a noise burst, spikes), an
 //! encoder (missed counts, stuck, noisy) or a platform's motor (stalled, sluggish).
 //!
-//! They are `[[fault]]` tables with a `device` key, in datasheet units:
+//! They are `[[fault]]` tables that name a `device`, in datasheet units (the one fault
+//! vocabulary, its parser and its checks are [`crate::faults`]):
 //!
 //! ```toml
 //! [[fault]]
@@ -20,8 +21,9 @@
 //! simulator reports carries it, so the filter's errors are judged against the new truth.
 
 use crate::devices::Device;
+use crate::faults::FaultTable;
 use crate::frames::Vec3;
-use crate::scenario::{Scenario, ScenarioError};
+use crate::scenario::Scenario;
 use crate::sensors::{Stream, normal, rng};
 use crate::state::GyroErrors;
 use crate::units::{RAD_PER_DEG, arcsec_to_rad, deg_h_to_rad_s, ppm_to_ratio};
@@ -72,7 +74,7 @@ impl FaultedPart {
         }
     }
 
-    fn is_gyro(self) -> bool {
+    pub(crate) fn is_gyro(self) -> bool {
         matches!(self, FaultedPart::ImuA | FaultedPart::ImuB)
     }
 
@@ -140,6 +142,23 @@ pub enum DeviceFaultKind {
 }
 
 impl DeviceFaultKind {
+    pub const ALL: [DeviceFaultKind; 10] = [
+        DeviceFaultKind::Stuck,
+        DeviceFaultKind::Saturated,
+        DeviceFaultKind::BiasStep,
+        DeviceFaultKind::ScaleStep,
+        DeviceFaultKind::NoiseBurst,
+        DeviceFaultKind::Spikes,
+        DeviceFaultKind::MissedCounts,
+        DeviceFaultKind::Noisy,
+        DeviceFaultKind::Stalled,
+        DeviceFaultKind::Sluggish,
+    ];
+
+    pub fn from_name(name: &str) -> Option<DeviceFaultKind> {
+        DeviceFaultKind::ALL.into_iter().find(|k| k.name() == name)
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             DeviceFaultKind::Stuck => "stuck",
@@ -156,54 +175,39 @@ impl DeviceFaultKind {
     }
 }
 
-/// One device fault as written (datasheet units; parameters left out take their default).
+/// One device fault as written (datasheet units; parameters left out take their default):
+/// a [`crate::faults::Fault`], read from and written as its [`FaultTable`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(try_from = "FaultTable", into = "FaultTable")]
 pub struct DeviceFaultSpec {
     pub device: FaultedPart,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub axis: Option<Axis>,
     pub kind: DeviceFaultKind,
     /// Sample time at which the fault begins, s.
     pub start_s: f64,
     /// How long it lasts, s.
-    #[serde(default = "default_duration_s")]
     pub duration_s: f64,
     /// `stuck` gyro: the frozen value, deg/s (default: the first faulted reading).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub value_deg_s: Option<f64>,
     /// `saturated`: the gyro's range, deg/s (default 2000).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub range_deg_s: Option<f64>,
     /// `bias_step`, deg/h (default 200).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bias_deg_h: Option<f64>,
     /// `scale_step`, ppm (default 5000).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scale_ppm: Option<f64>,
     /// `noise_burst`: one sigma per reading, deg/s (default 2).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub noise_deg_s: Option<f64>,
     /// `spikes`: size, deg/s (default 100).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub spike_deg_s: Option<f64>,
     /// `spikes`: one reading in this many (default 50).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub spike_every: Option<u32>,
     /// `missed_counts`: the angle lost, arcsec (default 3600).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub jump_arcsec: Option<f64>,
     /// `noisy` encoder: one sigma per reading, arcsec (default 600).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub noise_arcsec: Option<f64>,
     /// `sluggish`: the fraction of the commanded acceleration the motor still gives
     /// (default 0.2).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub torque_fraction: Option<f64>,
-}
-
-fn default_duration_s() -> f64 {
-    2.0
 }
 
 /// The default range a `saturated` gyro pegs at, deg/s: a common MEMS full scale.
@@ -278,99 +282,6 @@ impl DeviceFaultSpec {
     pub fn active_at(&self, t_s: f64) -> bool {
         t_s >= self.start_s && t_s < self.start_s + self.duration_s
     }
-
-    /// Names what is wrong: the kind for the part, the axis, the times, the parameters.
-    pub fn validate(&self) -> Result<(), String> {
-        if !self.device.kinds().contains(&self.kind) {
-            let kinds: Vec<_> = self.device.kinds().iter().map(|k| k.name()).collect();
-            return Err(format!(
-                "kind `{}` is not a fault of {} (its kinds: {})",
-                self.kind.name(),
-                self.device.name(),
-                kinds.join(", ")
-            ));
-        }
-        if self.axis.is_some() && !self.device.is_gyro() {
-            return Err(format!("axis: {} has no axes", self.device.name()));
-        }
-        if !(self.start_s.is_finite() && self.start_s >= 0.0) {
-            return Err(format!("start_s: must be >= 0 s, got {}", self.start_s));
-        }
-        if !(self.duration_s.is_finite() && self.duration_s > 0.0) {
-            return Err(format!(
-                "duration_s: must be > 0 s, got {}",
-                self.duration_s
-            ));
-        }
-        let finite = [
-            ("value_deg_s", self.value_deg_s),
-            ("bias_deg_h", self.bias_deg_h),
-            ("scale_ppm", self.scale_ppm),
-            ("jump_arcsec", self.jump_arcsec),
-        ];
-        for (field, value) in finite {
-            if let Some(v) = value
-                && !v.is_finite()
-            {
-                return Err(format!("{field}: must be finite, got {v}"));
-            }
-        }
-        let positive = [
-            ("range_deg_s", self.range_deg_s),
-            ("noise_deg_s", self.noise_deg_s),
-            ("spike_deg_s", self.spike_deg_s),
-            ("noise_arcsec", self.noise_arcsec),
-        ];
-        for (field, value) in positive {
-            if let Some(v) = value
-                && !(v.is_finite() && v > 0.0)
-            {
-                return Err(format!("{field}: must be > 0, got {v}"));
-            }
-        }
-        if self.spike_every == Some(0) {
-            return Err("spike_every: must be at least 1".into());
-        }
-        if let Some(f) = self.torque_fraction
-            && !(0.0..=1.0).contains(&f)
-        {
-            return Err(format!("torque_fraction: must be within 0..=1, got {f}"));
-        }
-        Ok(())
-    }
-}
-
-/// Whether a `[[fault]]` table is a device fault (it names a `device`) rather than a
-/// pipeline fault (a `topic` or a `process`).
-pub fn is_device_fault(table: &toml::Table) -> bool {
-    table.contains_key("device")
-}
-
-/// The scenario's device faults, parsed and checked; the error names the table and field.
-pub fn device_faults(scenario: &Scenario) -> Result<Vec<DeviceFaultSpec>, ScenarioError> {
-    scenario
-        .faults
-        .iter()
-        .enumerate()
-        .filter(|(_, table)| is_device_fault(table))
-        .map(|(i, table)| {
-            let invalid = |reason: String| ScenarioError::Invalid {
-                field: "fault",
-                reason: format!("[[fault]] number {}: {reason}", i + 1),
-            };
-            let spec = DeviceFaultSpec::deserialize(toml::Value::Table(table.clone()))
-                .map_err(|e| invalid(e.message().to_string()))?;
-            spec.validate()
-                .map_err(|e| invalid(format!("({}): {e}", spec.label())))?;
-            Ok(spec)
-        })
-        .collect()
-}
-
-/// Adds a device fault to the scenario's `[[fault]]` tables.
-pub fn schedule_device_fault(scenario: &mut Scenario, spec: &DeviceFaultSpec) {
-    let table = toml::Table::try_from(spec).expect("a device fault spec always serialises");
-    scenario.faults.push(table);
 }
 
 /// What a motor fault leaves of a platform's drive.
@@ -411,20 +322,17 @@ pub struct DeviceFaults {
 }
 
 impl DeviceFaults {
-    /// The scenario's device faults. A table that does not parse is left out here:
-    /// [`Scenario::validate`] has reported it before any run starts.
+    /// The scenario's device faults (its pipeline faults are the runtime's).
     pub fn from_scenario(scenario: &Scenario) -> DeviceFaults {
         let specs = scenario
             .faults
             .iter()
-            .filter(|t| is_device_fault(t))
-            .filter_map(|t| DeviceFaultSpec::deserialize(toml::Value::Table(t.clone())).ok())
-            .filter(|s| s.validate().is_ok());
+            .filter_map(crate::faults::Fault::device);
         DeviceFaults {
             scheduled: specs
                 .map(|spec| Scheduled {
                     params: spec.params(),
-                    spec,
+                    spec: spec.clone(),
                     held: [None; 3],
                     readings: 0,
                 })
@@ -551,17 +459,17 @@ impl DeviceFaults {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::faults::Fault;
+    use crate::scenario::ScenarioError;
 
-    fn scenario_with(tables: &str) -> Scenario {
-        let mut s = Scenario::default();
-        let parsed: toml::Table = toml::from_str(tables).unwrap();
-        s.faults = parsed["fault"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|v| v.as_table().unwrap().clone())
-            .collect();
-        s
+    fn scenario_with(tables: &str) -> Result<Scenario, ScenarioError> {
+        let text = format!("{}\n{tables}", crate::scenario::DEFAULT_SCENARIO_TOML);
+        Scenario::from_toml_str(&text, "faults.toml", &[])
+    }
+
+    /// The scenario's device faults, in order.
+    fn device_faults(s: &Scenario) -> Vec<DeviceFaultSpec> {
+        s.faults.iter().filter_map(Fault::device).cloned().collect()
     }
 
     #[test]
@@ -569,8 +477,9 @@ mod tests {
         let s = scenario_with(
             "[[fault]]\ndevice = \"imu_b\"\naxis = \"x\"\nkind = \"bias_step\"\nstart_s = 8\n\
              [[fault]]\ntopic = \"estimate\"\nkind = \"stuck\"\nstart_s = 1\n",
-        );
-        let faults = device_faults(&s).unwrap();
+        )
+        .unwrap();
+        let faults = device_faults(&s);
         assert_eq!(faults.len(), 1, "the topic fault is the runtime's");
         assert_eq!(faults[0].label(), "imu_b x bias_step");
         assert_eq!(faults[0].duration_s, 2.0);
@@ -591,7 +500,7 @@ mod tests {
             ("device = \"imu_a\"\nkind = \"melt\"\nstart_s = 1", "melt"),
             ("device = \"imu_c\"\nkind = \"stuck\"\nstart_s = 1", "imu_c"),
         ] {
-            let e = device_faults(&scenario_with(&format!("[[fault]]\n{table}\n"))).unwrap_err();
+            let e = scenario_with(&format!("[[fault]]\n{table}\n")).unwrap_err();
             assert!(e.to_string().contains(needle), "{e}");
             assert!(e.to_string().contains("number 1"), "{e}");
         }
@@ -599,8 +508,9 @@ mod tests {
 
     fn faults(spec: DeviceFaultSpec) -> DeviceFaults {
         let mut s = Scenario::default();
-        schedule_device_fault(&mut s, &spec);
-        assert_eq!(device_faults(&s).unwrap(), vec![spec]);
+        s.schedule(spec.clone());
+        s.validate().unwrap();
+        assert_eq!(device_faults(&s), vec![spec]);
         DeviceFaults::from_scenario(&s)
     }
 

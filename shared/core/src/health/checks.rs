@@ -243,9 +243,7 @@ impl DeviceChecks {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::devices::faults::{
-        DeviceFaultKind, DeviceFaultSpec, FaultedPart, schedule_device_fault,
-    };
+    use crate::devices::faults::{DeviceFaultKind, DeviceFaultSpec, FaultedPart};
     use crate::offline::OfflineRun;
 
     /// Runs the checks over 3 s with `fault` from 1 s to 2 s and counts the samples each
@@ -253,7 +251,7 @@ mod tests {
     fn flagged(fault: Option<DeviceFaultSpec>) -> [[u32; 3]; 6] {
         let mut s = Scenario::load(None, &["run.duration_s=3".into()]).unwrap();
         if let Some(f) = &fault {
-            schedule_device_fault(&mut s, f);
+            s.schedule(f.clone());
         }
         // The whole chain, so that the motor loop drives the platforms.
         let mut run = OfflineRun::new(&s);

@@ -567,9 +567,7 @@ fn add_signature(m: &mut Regressor, to_body: &Mat3, reading: &Vec3, dt: f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::devices::faults::{
-        Axis, DeviceFaultKind, DeviceFaultSpec, FaultedPart, schedule_device_fault,
-    };
+    use crate::devices::faults::{Axis, DeviceFaultKind, DeviceFaultSpec, FaultedPart};
     use crate::offline::OfflineRun;
     use crate::scenario::Scenario;
 
@@ -577,7 +575,7 @@ mod tests {
     fn verdicts(fault: Option<DeviceFaultSpec>) -> Vec<(f64, ParityVerdict)> {
         let mut s = Scenario::load(None, &["run.duration_s=16".into()]).unwrap();
         if let Some(f) = &fault {
-            schedule_device_fault(&mut s, f);
+            s.schedule(f.clone());
         }
         let mut run = OfflineRun::new(&s);
         let mut monitor = ParityMonitor::new(run.filter().settings(), ParitySettings::default());

@@ -1,4 +1,6 @@
-//! Fault injection and detection: what a fault is ([`spec`]), how it acts on a topic at its
+//! Fault injection and detection: what a fault is ([`spec`], the core's one fault
+//! vocabulary with the graph's topics and processes), the scenario's schedule
+//! ([`schedule`]), a fault as a command message ([`wire`]), how it acts on a topic at its
 //! publisher ([`inject`]), what a message offers faults and checks ([`payload`]), and what
 //! the flight processes check to find faults ([`detect`]).
 pub mod detect;
@@ -13,4 +15,6 @@ pub use detect::{
 };
 pub use inject::{TopicInjector, Transition};
 pub use payload::{DataLimits, DataProblem, FaultPayload};
-pub use spec::{FaultKind, FaultParams, FaultSpec, FaultSpecError, parse_words};
+pub use spec::{
+    FaultError, FaultKind, FaultParams, FaultSpec, FaultTarget, applied_by, parse_words,
+};

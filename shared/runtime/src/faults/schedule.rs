@@ -1,49 +1,23 @@
-//! A scenario's `[[fault]]` tables read as [`FaultSpec`]s: the core carries them as written,
-//! since they name the pipeline's topics and processes; here they are parsed and checked,
-//! and the error names the table and the field.
+//! A scenario's scheduled pipeline faults as [`FaultSpec`]s: the core has read and checked
+//! every `[[fault]]` table ([`dimu_core::faults`]) and keeps a pipeline fault's topic or
+//! process by name; here the names are resolved to the graph's ids, and an error names the
+//! table and the field. (Its device faults are the simulator's.)
 
 use super::FaultSpec;
-use dimu_core::devices::faults::is_device_fault;
+use dimu_core::faults::Fault;
 use dimu_core::scenario::{Scenario, ScenarioError};
-use serde::Deserialize;
 
-/// The scenario's scheduled faults, each parsed and checked (a scheduled fault needs its
-/// start time).
+/// The scenario's scheduled pipeline faults, in order, their topics and processes those of
+/// the graph.
 pub fn scheduled(scenario: &Scenario) -> Result<Vec<FaultSpec>, ScenarioError> {
-    scenario
-        .faults
-        .iter()
-        .enumerate()
-        // A `device` fault is the simulator's (`dimu_core::devices::faults`).
-        .filter(|(_, table)| !is_device_fault(table))
-        .map(|(i, table)| {
-            let invalid = |reason: String| ScenarioError::Invalid {
-                field: "fault",
-                reason: format!("[[fault]] number {}: {reason}", i + 1),
-            };
-            let spec = FaultSpec::deserialize(toml::Value::Table(table.clone()))
-                .map_err(|e| invalid(e.message().to_string()))?;
-            let problem = match spec.validate() {
-                Err(e) => Some(e.to_string()),
-                Ok(()) if spec.start_s.is_none() => {
-                    Some("fault.start_s: a scheduled fault needs its start time".into())
-                }
-                Ok(()) => None,
-            };
-            match problem {
-                Some(reason) => Err(invalid(format!(
-                    "({} {}): {reason}",
-                    spec.target(),
-                    spec.kind.name()
-                ))),
-                None => Ok(spec),
-            }
-        })
-        .collect()
-}
-
-/// Adds `spec` to the scenario's schedule, as a `[[fault]]` table would.
-pub fn schedule(scenario: &mut Scenario, spec: &FaultSpec) {
-    let table = toml::Table::try_from(spec).expect("a fault spec always serialises");
-    scenario.faults.push(table);
+    let mut specs = Vec::new();
+    for (i, fault) in scenario.faults.iter().enumerate() {
+        if let Fault::Pipeline(named) = fault {
+            let spec = named
+                .resolve()
+                .map_err(|e| e.about(named.label()).in_table(i + 1))?;
+            specs.push(spec);
+        }
+    }
+    Ok(specs)
 }

@@ -1,7 +1,7 @@
 //! A [`FaultSpec`] as a fixed-size [`FaultCommandMsg`] and back: optional parameters travel
 //! as NaN when not given.
 
-use super::spec::{FaultKind, FaultSpec, FaultSpecError};
+use super::spec::{FaultError, FaultKind, FaultSpec, FaultTarget};
 use crate::graph::{ProcessId, TopicId};
 use crate::messages::FaultCommandMsg;
 
@@ -24,8 +24,8 @@ pub fn to_message(id: u32, spec: &FaultSpec) -> FaultCommandMsg {
     let opt = |v: Option<f64>| v.unwrap_or(f64::NAN);
     FaultCommandMsg {
         fault_id: id,
-        topic: spec.topic.map_or(NONE, TopicId::fault_code),
-        process: spec.process.map_or(NONE, ProcessId::code),
+        topic: spec.topic().map_or(NONE, |t| t.fault_code()),
+        process: spec.process().map_or(NONE, |p| p.code()),
         kind: spec.kind.code(),
         start_s: opt(spec.start_s),
         duration_s: spec.duration_s,
@@ -44,8 +44,8 @@ pub fn to_message(id: u32, spec: &FaultSpec) -> FaultCommandMsg {
 }
 
 /// The spec a message carries, validated.
-pub fn from_message(m: &FaultCommandMsg) -> Result<FaultSpec, FaultSpecError> {
-    let fail = |field, reason: String| Err(FaultSpecError { field, reason });
+pub fn from_message(m: &FaultCommandMsg) -> Result<FaultSpec, FaultError> {
+    let fail = |field, reason: String| Err(FaultError::new(field, reason));
     let Some(kind) = FaultKind::from_code(m.kind) else {
         return fail("kind", format!("unknown fault kind code {}", m.kind));
     };
@@ -70,8 +70,7 @@ pub fn from_message(m: &FaultCommandMsg) -> Result<FaultSpec, FaultSpecError> {
         Some(v) => return fail("keep_every", format!("must be a whole number, got {v}")),
     };
     let spec = FaultSpec {
-        topic,
-        process,
+        target: FaultTarget::from_options(topic, process)?,
         kind,
         start_s: opt(m.start_s),
         duration_s: m.duration_s,

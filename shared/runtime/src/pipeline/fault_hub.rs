@@ -99,7 +99,7 @@ impl FaultHub {
     }
 
     fn accept(&mut self, id: u32, spec: FaultSpec) {
-        if spec.kind == FaultKind::SlowLoop && spec.process == Some(self.process) {
+        if spec.kind == FaultKind::SlowLoop && spec.process() == Some(&self.process) {
             let p = spec.params();
             self.slow_loops.push(SlowLoop {
                 id,
@@ -113,7 +113,7 @@ impl FaultHub {
                 active: false,
                 done: false,
             });
-        } else if spec.topic.is_some_and(|t| t.publisher() == self.process) {
+        } else if spec.topic().is_some_and(|t| t.publisher() == self.process) {
             self.received.push((id, spec));
         }
     }
@@ -281,7 +281,7 @@ impl<T: FaultPayload> FaultyPublisher<T> {
         let mut hub = self.hub.borrow_mut();
         while self.taken < hub.received.len() {
             let (id, spec) = &hub.received[self.taken];
-            if spec.topic == Some(self.topic) && !self.injector.add(*id, spec) {
+            if spec.topic() == Some(&self.topic) && !self.injector.add(*id, spec) {
                 crate::log_line!(
                     "{}: warning: fault {id} ignored: too many faults on {}",
                     hub.process.name(),
