@@ -4,11 +4,10 @@
 //! supervisor, the recorder, fault injection, the campaign, the report and the README's
 //! table ([`markdown_table`]) all read it; nothing else names a process or a topic.
 //!
-//! Adding a topic: a message type in [`crate::messages`] (the struct, its entries in the
-//! `impl_message!` and `data_message!` lists, its field list for the log in
-//! `shared/recording/src/codec.rs`, and a `FaultPayload` only if faults may be injected
-//! there), one row in [`crate::topic_table!`], the topic in its publisher's `outputs` below,
-//! and the README's table from `dimu graph`. Adding a process: its stage, one entry in
+//! Adding a topic: its message's one `message!` declaration in [`crate::messages`] (and a
+//! `FaultPayload` only if faults may be injected there), one row in [`crate::topic_table!`],
+//! the topic in its publisher's `outputs` below, and the README's table from `dimu graph`
+//! (the list in [`crate::messages`] says what each gives). Adding a process: its stage, one entry in
 //! [`PROCESSES`] (and a variant of [`ProcessId`]) and its binary.
 
 use crate::ipc::registered_type_name;

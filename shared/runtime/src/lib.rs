@@ -1,7 +1,8 @@
 //! Runtime of the dual rotating-IMU pipeline, on top of [`dimu_core`]: everything a process
 //! needs around the math, and nothing of the math itself.
 //!
-//! * [`messages`]: the fixed-size `#[repr(C)]` samples the processes exchange.
+//! * [`messages`]: the fixed-size `#[repr(C)]` samples the processes exchange, each declared
+//!   once; [`plain`]: their little-endian byte encoding and layout, made from the declaration.
 //! * [`ipc`]: iceoryx2 shared memory (nodes, typed publishers and subscribers, waiting).
 //! * [`rt`]: pinning, `SCHED_FIFO`, `mlockall`, absolute-deadline sleeps; [`platform`]: what
 //!   the machine did meanwhile (the hypervisor's steal); [`idle`]: holding
@@ -29,6 +30,7 @@ pub mod latency;
 pub mod messages;
 pub mod pipeline;
 pub mod placement;
+pub mod plain;
 pub mod platform;
 pub mod probe;
 pub mod rt;

@@ -253,9 +253,10 @@ impl InputMonitor {
         if self.last_index.is_none_or(|last| index > last) {
             self.last_index = Some(index);
         }
-        if self.config.check_time {
+        if self.config.check_time
+            && let Some(time_s) = message.time_s()
+        {
             let expected_s = index as f64 * self.config.period_s + self.clock_offset_s;
-            let time_s = message.time_s();
             if time_s.is_finite() {
                 let off_s = time_s - expected_s;
                 if off_s.abs() > 0.5 * self.config.period_s {

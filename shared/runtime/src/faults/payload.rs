@@ -1,5 +1,7 @@
-//! What faults and checks need from a message: its sample index and time, and its data
-//! (the physical values, not the header or counters) to freeze, garble, bias and check.
+//! What faults and checks need from a message: its sample index and time (its
+//! [`DataMessage`] accessors, generated from its declaration in [`crate::messages`]), and
+//! its data (the physical values, not the header or counters) to freeze, garble, bias and
+//! check, which is each message's own fault semantics and written here by hand.
 
 use super::spec::FaultParams;
 use crate::messages::DataMessage;
@@ -53,11 +55,12 @@ pub enum DataProblem {
 
 /// A message that faults can act on and checks can judge.
 pub trait FaultPayload: DataMessage {
-    fn time_s(&self) -> f64;
-    fn set_time_s(&mut self, time_s: f64);
-    /// Moves the sample's timestamp by `dt_s` (a clock fault).
+    /// Moves the sample's timestamp by `dt_s` (a clock fault); a message without a time of
+    /// its own says what its time is.
     fn shift_time(&mut self, dt_s: f64, _period_s: f64) {
-        self.set_time_s(self.time_s() + dt_s);
+        if let Some(time_s) = self.time_s() {
+            self.set_time_s(time_s + dt_s);
+        }
     }
     /// Visits every physical value of the message.
     fn for_each_value(&mut self, visit: &mut dyn FnMut(&mut f64));
@@ -116,7 +119,7 @@ pub trait FaultPayload: DataMessage {
         let mut finite = true;
         let mut copy = *self;
         copy.for_each_value(&mut |v| finite &= v.is_finite());
-        if !finite || !self.time_s().is_finite() {
+        if !finite || !self.time_s().is_none_or(f64::is_finite) {
             Err(DataProblem::NonFinite)
         } else if !self.in_range(limits) {
             Err(DataProblem::OutOfRange)
@@ -124,17 +127,6 @@ pub trait FaultPayload: DataMessage {
             Ok(())
         }
     }
-}
-
-macro_rules! indexed {
-    () => {
-        fn time_s(&self) -> f64 {
-            self.time_s
-        }
-        fn set_time_s(&mut self, time_s: f64) {
-            self.time_s = time_s;
-        }
-    };
 }
 
 fn sensor_in_range(gyros: [&[f64; 3]; 2], encoders: [f64; 2], limits: &DataLimits) -> bool {
@@ -147,7 +139,6 @@ fn sensor_in_range(gyros: [&[f64; 3]; 2], encoders: [f64; 2], limits: &DataLimit
 /// A device frame's values are its readings' counts; a wrong one is IMU A's rate readings
 /// biased (delta-angle readings, whose interval the frame does not know, are left alone).
 impl FaultPayload for DeviceFrame {
-    indexed!();
     /// A clock fault: the frame's time and every reading's timestamp move together.
     fn shift_time(&mut self, dt_s: f64, _period_s: f64) {
         self.time_s += dt_s;
@@ -193,38 +184,28 @@ impl FaultPayload for DeviceFrame {
     }
 }
 
-/// Sensor samples carry the filter's readings in named fields.
-macro_rules! sensor_payload {
-    ($($t:ty),*) => {$(
-        impl FaultPayload for $t {
-            indexed!();
-            fn for_each_value(&mut self, visit: &mut dyn FnMut(&mut f64)) {
-                self.gyro_a_rad_s.iter_mut().for_each(&mut *visit);
-                self.gyro_b_rad_s.iter_mut().for_each(&mut *visit);
-                visit(&mut self.encoder_a_rad);
-                visit(&mut self.encoder_b_rad);
-            }
-            fn make_wrong(&mut self, params: &FaultParams) {
-                self.gyro_a_rad_s
-                    .iter_mut()
-                    .for_each(|w| *w += params.bias_rad_s);
-            }
-            fn in_range(&self, limits: &DataLimits) -> bool {
-                let encoders = [self.encoder_a_rad, self.encoder_b_rad];
-                sensor_in_range([&self.gyro_a_rad_s, &self.gyro_b_rad_s], encoders, limits)
-            }
-        }
-    )*};
+/// Sensor samples carry the filter's readings in named fields (not the encoder variance
+/// scales or the alignment age: they say how the readings were taken).
+impl FaultPayload for SensorSampleMsg {
+    fn for_each_value(&mut self, visit: &mut dyn FnMut(&mut f64)) {
+        self.gyro_a_rad_s.iter_mut().for_each(&mut *visit);
+        self.gyro_b_rad_s.iter_mut().for_each(&mut *visit);
+        visit(&mut self.encoder_a_rad);
+        visit(&mut self.encoder_b_rad);
+    }
+    fn make_wrong(&mut self, params: &FaultParams) {
+        self.gyro_a_rad_s
+            .iter_mut()
+            .for_each(|w| *w += params.bias_rad_s);
+    }
+    fn in_range(&self, limits: &DataLimits) -> bool {
+        let encoders = [self.encoder_a_rad, self.encoder_b_rad];
+        sensor_in_range([&self.gyro_a_rad_s, &self.gyro_b_rad_s], encoders, limits)
+    }
 }
 
-sensor_payload!(SensorSampleMsg);
-
+/// Commands carry no time of their own (their declaration names none).
 impl FaultPayload for MotorCommandMsg {
-    /// Commands carry no time of their own; faults move the header's sample time only.
-    fn time_s(&self) -> f64 {
-        0.0
-    }
-    fn set_time_s(&mut self, _time_s: f64) {}
     /// A command's time is the sample it answers.
     fn shift_time(&mut self, dt_s: f64, period_s: f64) {
         let samples = (dt_s / period_s).round() as i64;
@@ -245,7 +226,6 @@ impl FaultPayload for MotorCommandMsg {
 }
 
 impl FaultPayload for EstimateMsg {
-    indexed!();
     /// The state; the covariance is garbled with it but not hashed (a stuck estimate shows
     /// in its state), and the NIS is NaN by design when a sample was refused.
     fn for_each_value(&mut self, visit: &mut dyn FnMut(&mut f64)) {
@@ -289,7 +269,6 @@ impl FaultPayload for EstimateMsg {
 }
 
 impl FaultPayload for AttitudeMsg {
-    indexed!();
     fn for_each_value(&mut self, visit: &mut dyn FnMut(&mut f64)) {
         self.compensated_wxyz.iter_mut().for_each(&mut *visit);
         self.raw_wxyz.iter_mut().for_each(&mut *visit);

@@ -2,29 +2,31 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
-/// Common first field of every message exchanged between the pipeline processes.
-///
-/// `#[repr(C)]` and [`ZeroCopySend`] make it safe to place in shared memory; every field is a
-/// plain `u64` so the layout has no padding and is identical in every process.
-///
-/// Ownership of the fields:
-/// * `sample_time_ns` is set by the producer: when the data it describes was sampled.
-/// * `sequence` and `publish_time_ns` are stamped by
-///   [`TopicPublisher::send`](super::TopicPublisher::send); whatever the caller put there
-///   is overwritten. `sequence` counts up by one per publish on that publisher, so a subscriber
-///   can detect lost samples from gaps.
-///
-/// All times are nanoseconds of [`monotonic_now_ns`].
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("dimu_header_v1")]
-pub struct Header {
-    /// Per-publisher message counter, starting at 0.
-    pub sequence: u64,
-    /// When the data was sampled (producer's choice), monotonic ns.
-    pub sample_time_ns: u64,
-    /// When the message was handed to iceoryx2, monotonic ns.
-    pub publish_time_ns: u64,
+crate::messages::declare::message! {
+    plain
+    /// Common first field of every message exchanged between the pipeline processes.
+    ///
+    /// `#[repr(C)]` and [`ZeroCopySend`] make it safe to place in shared memory; every field is a
+    /// plain `u64` so the layout has no padding and is identical in every process.
+    ///
+    /// Ownership of the fields:
+    /// * `sample_time_ns` is set by the producer: when the data it describes was sampled.
+    /// * `sequence` and `publish_time_ns` are stamped by
+    ///   [`TopicPublisher::send`](super::TopicPublisher::send); whatever the caller put there
+    ///   is overwritten. `sequence` counts up by one per publish on that publisher, so a subscriber
+    ///   can detect lost samples from gaps.
+    ///
+    /// All times are nanoseconds of [`monotonic_now_ns`].
+    #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+    #[type_name("dimu_header_v1")]
+    pub struct Header {
+        /// Per-publisher message counter, starting at 0.
+        pub sequence: u64,
+        /// When the data was sampled (producer's choice), monotonic ns.
+        pub sample_time_ns: u64,
+        /// When the message was handed to iceoryx2, monotonic ns.
+        pub publish_time_ns: u64,
+    }
 }
 
 /// Nanoseconds of `CLOCK_MONOTONIC`.

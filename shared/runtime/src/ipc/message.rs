@@ -48,6 +48,7 @@ pub trait Message: ZeroCopySend + Copy + Debug + 'static {
 pub fn registered_type_name<T: ZeroCopySend>() -> &'static str {
     // SAFETY: `type_name` has no precondition for its caller: the `unsafe` states the
     // implementer's promise that every definition with this name has the same layout, which the
-    // derive and the `plain_fields!` checks uphold. It only returns a string.
+    // derive and the layout checks of the `message!` declarations uphold. It only returns a
+    // string.
     unsafe { <T as ZeroCopySend>::type_name() }
 }
