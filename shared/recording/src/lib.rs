@@ -6,7 +6,8 @@
 //! of the offline `simulate` command, and a JSON summary of the run.
 //!
 //! * [`log`]: the binary log format, [`LogWriter`] and [`LogReader`] (damage-tolerant).
-//! * [`codec`] and [`record`]: a message's bytes in the log, and [`Record`], one message of any
+//! * [`codec`] and [`record`]: a message's bytes in the log (made by its declaration in
+//!   [`dimu_runtime::messages`]), and [`Record`], one message of any
 //!   recorded topic.
 //! * [`join`]: truth, estimate and attitude of one sample arrive on different topics; the
 //!   bounded [`SampleJoin`] pairs them by `sample_index`.

@@ -3,39 +3,17 @@
 //! nothing of this code can decode the exact bytes from it; replay decodes them with
 //! [`Record::decode`](crate::Record::decode).
 
-use dimu_core::state::STATE_COUNT;
 use dimu_runtime::graph::TopicId;
-use dimu_runtime::ipc::{Header, registered_type_name};
-use dimu_runtime::messages::{
-    AttitudeMsg, DeviceFrame, DeviceReadingRecord, EstimateMsg, FRAME_READINGS, MotorCommandMsg,
-    SensorSampleMsg, TruthMsg,
-};
+use dimu_runtime::plain;
 use serde::Serialize;
+
+pub use dimu_runtime::plain::{FieldLayout as Field, Layout};
 
 /// The schema encoding of the raw channels (a custom one: MCAP's registry has none for a
 /// C struct's bytes).
 pub const LAYOUT_SCHEMA_ENCODING: &str = "dimu.repr_c.layout+json";
 /// The message encoding of the raw channels: the struct's bytes, little-endian.
 pub const RAW_MESSAGE_ENCODING: &str = "dimu.repr_c";
-
-/// One field of a `#[repr(C)]` struct.
-#[derive(Debug, Clone, Serialize, PartialEq, Eq)]
-pub struct Field {
-    pub name: &'static str,
-    /// `f64`, `u64`, `i64`, `u32`, an array `f64[27]`, or another layout's type name.
-    #[serde(rename = "type")]
-    pub type_name: String,
-    pub offset: usize,
-    pub size: usize,
-}
-
-/// A struct's layout.
-#[derive(Debug, Clone, Serialize, PartialEq, Eq)]
-pub struct Layout {
-    pub type_name: &'static str,
-    pub size: usize,
-    pub fields: Vec<Field>,
-}
 
 /// What a raw channel's schema says: its message's layout and the layouts it nests.
 #[derive(Debug, Clone, Serialize)]
@@ -47,126 +25,28 @@ pub struct RawSchema {
     pub nested: Vec<Layout>,
 }
 
-/// The size of the field that `get` borrows (the closure is never called).
-fn field_size<T, F>(_get: fn(&T) -> &F) -> usize {
-    std::mem::size_of::<F>()
-}
-
-macro_rules! layout {
-    ($t:ty { $($field:ident : $ty:expr),* $(,)? }) => {
-        Layout {
-            type_name: registered_type_name::<$t>(),
-            size: std::mem::size_of::<$t>(),
-            fields: vec![$(Field {
-                name: stringify!($field),
-                type_name: $ty.to_string(),
-                offset: std::mem::offset_of!($t, $field),
-                size: field_size(|m: &$t| &m.$field),
-            }),*],
-        }
-    };
-}
-
-fn header() -> Layout {
-    layout!(Header {
-        sequence: "u64",
-        sample_time_ns: "u64",
-        publish_time_ns: "u64",
-    })
-}
-
-fn device_reading() -> Layout {
-    layout!(DeviceReadingRecord {
-        device: "u32",
-        quantity: "u32",
-        seq: "u64",
-        timestamp_ns: "i64",
-        raw: "f64[3]",
-        scale: "f64",
-        offset: "f64",
-    })
+/// The layouts of `topic`'s message and of the structs it nests (the header, a device
+/// frame's readings), the message's first: from its `message!` declaration.
+fn layouts(topic: TopicId) -> Vec<Layout> {
+    macro_rules! by_topic {
+        ($( $(#[$doc:meta])* $konst:ident, $id:ident, $name:literal, $msg:ident, $publisher:ident, $faultable:literal; )*) => {
+            match topic {
+                $( TopicId::$id => plain::layouts::<dimu_runtime::messages::$msg>(), )*
+            }
+        };
+    }
+    dimu_runtime::topic_table!(by_topic)
 }
 
 /// The layout of `topic`'s message.
 pub fn layout(topic: TopicId) -> Layout {
-    let h = registered_type_name::<Header>();
-    let state = format!("f64[{STATE_COUNT}]");
-    match topic {
-        TopicId::DeviceFrame => layout!(DeviceFrame {
-            header: h,
-            sample_index: "u64",
-            time_s: "f64",
-            count: "u32",
-            flags: "u32",
-            readings: format!(
-                "{}[{FRAME_READINGS}]",
-                registered_type_name::<DeviceReadingRecord>()
-            ),
-        }),
-        TopicId::Truth => layout!(TruthMsg {
-            header: h,
-            sample_index: "u64",
-            time_s: "f64",
-            attitude_wxyz: "f64[4]",
-            state: state,
-            late_motor_commands: "u64",
-            flags: "u32",
-            _pad: "u32",
-        }),
-        TopicId::SensorSample => layout!(SensorSampleMsg {
-            header: h,
-            sample_index: "u64",
-            time_s: "f64",
-            gyro_a_rad_s: "f64[3]",
-            gyro_b_rad_s: "f64[3]",
-            encoder_a_rad: "f64",
-            encoder_b_rad: "f64",
-            encoder_variance_scale: "f64[2]",
-            alignment_age_s: "f64",
-            flags: "u32",
-            missing_devices: "u32",
-        }),
-        TopicId::MotorCommand => layout!(MotorCommandMsg {
-            header: h,
-            from_sample: "u64",
-            accel_a_rad_s2: "f64",
-            accel_b_rad_s2: "f64",
-            flags: "u32",
-            _pad: "u32",
-        }),
-        TopicId::Estimate => layout!(EstimateMsg {
-            header: h,
-            sample_index: "u64",
-            time_s: "f64",
-            state: state,
-            covariance: format!("f64[{}]", STATE_COUNT * STATE_COUNT),
-            nis: "f64",
-            outcome: "u32",
-            flags: "u32",
-            updated: "u64",
-            gated: "u64",
-            reanchored: "u64",
-            refused: "u64",
-        }),
-        TopicId::Attitude => layout!(AttitudeMsg {
-            header: h,
-            sample_index: "u64",
-            time_s: "f64",
-            compensated_wxyz: "f64[4]",
-            raw_wxyz: "f64[4]",
-            estimate_index: "u64",
-            flags: "u32",
-            _pad: "u32",
-        }),
-    }
+    layouts(topic).swap_remove(0)
 }
 
 /// The schema of `topic`'s raw channel.
 pub fn raw_schema(topic: TopicId) -> RawSchema {
-    let mut nested = vec![header()];
-    if topic == TopicId::DeviceFrame {
-        nested.push(device_reading());
-    }
+    let mut nested = layouts(topic);
+    let layout = nested.remove(0);
     RawSchema {
         encoding: RAW_MESSAGE_ENCODING,
         endianness: if cfg!(target_endian = "little") {
@@ -174,7 +54,7 @@ pub fn raw_schema(topic: TopicId) -> RawSchema {
         } else {
             "big"
         },
-        layout: layout(topic),
+        layout,
         nested,
     }
 }
@@ -188,8 +68,8 @@ pub fn raw_schema_json(topic: TopicId) -> String {
 mod tests {
     use super::*;
 
-    /// Every byte of every message is in exactly one listed field: a field added to a
-    /// message and not to its layout fails here.
+    /// Every byte of every message is in exactly one field of its published layout (the
+    /// declarations check the same of the struct at compile time).
     fn assert_covers(l: &Layout) {
         let mut at = 0;
         for f in &l.fields {
@@ -218,6 +98,32 @@ mod tests {
                 assert_covers(nested);
             }
         }
+    }
+
+    /// The schemas, made from the `message!` declarations, are the ones the hand-written
+    /// layouts gave before them (FNV-1a digests of the JSON, in topic order): recordings
+    /// and Foxglove layouts made then still read. A layout change bumps its type name, and
+    /// then these.
+    #[test]
+    fn schemas_are_the_ones_recordings_hold() {
+        let fnv1a = |text: String| {
+            text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+                (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
+            })
+        };
+        let digests: Vec<u64> = TopicId::ALL
+            .into_iter()
+            .map(|t| fnv1a(raw_schema_json(t)))
+            .collect();
+        let before = [
+            0x7940ac95dd847a70,
+            0x3d788ff606a2a472,
+            0x74f3489ff982aaea,
+            0xeb46e0bf9333e44b,
+            0xb750d2f3b2ca214d,
+            0x77adb9ff3765a280,
+        ];
+        assert_eq!(digests, before);
     }
 
     #[test]
