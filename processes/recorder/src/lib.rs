@@ -124,10 +124,15 @@ impl Sink for Intake {
     }
 
     /// Everything queued for the writer is written and the summary completed.
-    fn finish(self, inputs: &Inputs, stop: StopReason) -> Result<Progress, BoxError> {
+    fn finish(
+        self,
+        inputs: &Inputs,
+        stop: StopReason,
+        beat: &mut dyn FnMut(),
+    ) -> Result<Progress, BoxError> {
         let progress = self.progress(inputs);
         let stats = self.stats(inputs, stop);
-        let summary = self.queue.finish(stats)?;
+        let summary = self.queue.finish_beating(stats, beat)?;
         dimu_runtime::log_line!(
             "recorder: {:?}: {} records, {} estimates (fingerprint {}), {} dropped by the recorder",
             summary.stop_reason,

@@ -12,6 +12,8 @@ use std::time::{Duration, Instant};
 
 /// The writer flushes its files at least this often, so a crash loses little.
 const FLUSH_PERIOD: Duration = Duration::from_millis(500);
+/// How often [`RecordQueue::finish_beating`] beats while it waits for the writer.
+pub const BEAT_PERIOD: Duration = Duration::from_millis(100);
 
 enum Item {
     Record(Record),
@@ -113,14 +115,32 @@ impl RecordQueue {
 
     /// Lets the writer write everything queued, finish the files and the summary, and waits
     /// for it. The queue's own drop counts go into `input`.
-    pub fn finish(mut self, mut input: InputStats) -> Result<RunSummary, RecorderError> {
+    pub fn finish(self, input: InputStats) -> Result<RunSummary, RecorderError> {
+        self.finish_beating(input, &mut || {})
+    }
+
+    /// [`finish`](Self::finish), calling `beat` every [`BEAT_PERIOD`] while the writer
+    /// catches up: a writer seconds behind (a 5x run's 100 MB) must not look hung.
+    pub fn finish_beating(
+        mut self,
+        mut input: InputStats,
+        beat: &mut dyn FnMut(),
+    ) -> Result<RunSummary, RecorderError> {
         for (topic, dropped) in input.topics.0.iter_mut().zip(self.dropped.0) {
             topic.dropped = dropped;
         }
         if let Some(tx) = self.tx.take() {
-            // Blocks until there is room; fails only if the writer already stopped, and then
-            // joining it below reports why.
-            let _ = tx.send(Item::Finish(input));
+            // Waits for room; fails only if the writer already stopped, and then joining it
+            // below reports why.
+            let mut item = Item::Finish(input);
+            while let Err(SendTimeoutError::Timeout(back)) = tx.send_timeout(item, BEAT_PERIOD) {
+                item = back;
+                beat();
+            }
+        }
+        while self.writer.as_ref().is_some_and(|w| !w.is_finished()) {
+            std::thread::sleep(BEAT_PERIOD);
+            beat();
         }
         self.join()
     }

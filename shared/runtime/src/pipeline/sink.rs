@@ -46,8 +46,14 @@ pub trait Sink {
     /// Whether the sink is done, and why.
     fn done(&mut self) -> Option<Self::Stop>;
     /// The run is over (after a last drain): completes what the sink keeps and returns its
-    /// final counters.
-    fn finish(self, inputs: &Self::Inputs, stop: Self::Stop) -> Result<Progress, BoxError>;
+    /// final counters, calling `beat` at least every 100 ms meanwhile (finishing a
+    /// recording may take seconds: the heartbeats go on, so it is not taken for hung).
+    fn finish(
+        self,
+        inputs: &Self::Inputs,
+        stop: Self::Stop,
+        beat: &mut dyn FnMut(),
+    ) -> Result<Progress, BoxError>;
 }
 
 pub(crate) fn serve_sink<S: Sink>(
@@ -91,7 +97,8 @@ pub(crate) fn serve_sink<S: Sink>(
     sink.drain(&inputs, &mut |input, found, index| {
         ctx.report(input, found, index)
     })?;
-    let progress = sink.finish(&inputs, stop)?;
+    let last = sink.progress(&inputs);
+    let progress = sink.finish(&inputs, stop, &mut || ctx.runner_step(last))?;
     ctx.finish(progress);
     Ok(())
 }
