@@ -4,6 +4,7 @@
 
 use dimu_integration_tests::*;
 use dimu_recording::mcap::{MCAP_FILE, read_recording};
+use dimu_runtime::graph::TopicId;
 use serde_json::Value;
 use std::path::Path;
 use std::process::Command;
@@ -68,8 +69,8 @@ fn a_pipeline_recording_replays_bit_for_bit_and_shows_what_a_changed_gate_does()
     }
     assert_eq!(
         index.channels.len(),
-        10,
-        "six raw and four viewable channels"
+        TopicId::COUNT + 4,
+        "a raw channel per topic and four viewable channels"
     );
     let recorded = &summary["files"]["mcap"];
     assert_eq!(recorded["bytes"].as_u64(), Some(bytes.len() as u64));

@@ -3,15 +3,17 @@
 //! periods late, or is rejected (implausible, stuck, or a jump its covariance forbids), it
 //! goes on with the last good estimate and flags itself degraded.
 
+pub mod task;
+
 use dimu_core::scenario::Scenario;
 use dimu_runtime::faults::{Detection, Findings, JumpReference};
 use dimu_runtime::graph::{self, ProcessId};
 use dimu_runtime::messages::{AttitudeMsg, EstimateMsg, SensorSampleMsg, flags};
-use dimu_runtime::pipeline::attitude_task::AttitudeTask;
 use dimu_runtime::pipeline::credits::LOCKSTEP_PATIENCE;
 use dimu_runtime::pipeline::run_join_stage;
 use dimu_runtime::pipeline::stage::JoinStage;
 use std::process::ExitCode;
+use task::AttitudeTask;
 
 /// Periods a sample may wait for its estimate before it is integrated degraded.
 const ESTIMATE_PATIENCE_PERIODS: u64 = 20;

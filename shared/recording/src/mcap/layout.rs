@@ -123,7 +123,8 @@ mod tests {
             0xb750d2f3b2ca214d,
             0x77adb9ff3765a280,
         ];
-        assert_eq!(digests, before);
+        // The topics recordings were made with; a topic appended later pins its own.
+        assert_eq!(digests[..before.len()], before);
     }
 
     #[test]

@@ -4,7 +4,6 @@
 //! of faults ([`fault_hub`]), and conversions between core types and messages ([`convert`]). The math stays in
 //! `dimu_core`; a process holds only its domain decision.
 pub mod args;
-pub mod attitude_task;
 mod context;
 pub mod convert;
 pub mod credits;

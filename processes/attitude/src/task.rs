@@ -9,8 +9,6 @@
 //! sample whose IMU B values are not used is flagged degraded too; a sample that never comes
 //! is skipped once a later one is overdue.
 
-use crate::messages::{AttitudeMsg, EstimateMsg, SensorSampleMsg, flags};
-use crate::pipeline::convert::{attitude_decision, message_to_sample};
 use dimu_core::attitude_stepper::{AttitudeInput, AttitudeStepper, AttitudeTracks};
 use dimu_core::devices::Device;
 use dimu_core::devices::align::DeviceSet;
@@ -18,6 +16,8 @@ use dimu_core::health::spare::AttitudeSource;
 use dimu_core::scenario::Scenario;
 use dimu_core::state::{GyroErrors, StateVector};
 use dimu_core::units::RAD_PER_DEG;
+use dimu_runtime::messages::{AttitudeMsg, EstimateMsg, SensorSampleMsg, flags};
+use dimu_runtime::pipeline::convert::{attitude_decision, message_to_sample};
 use nalgebra::UnitQuaternion;
 
 const RING: usize = 256;
@@ -234,9 +234,9 @@ impl AttitudeTask {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::pipeline::convert::{aligned_to_message, attitude_flags, fill_estimate};
     use dimu_core::attitude::attitude_error_rad;
     use dimu_core::offline::OfflineRun;
+    use dimu_runtime::pipeline::convert::{aligned_to_message, attitude_flags, fill_estimate};
     use nalgebra::Quaternion;
 
     fn attitude(wxyz: [f64; 4]) -> UnitQuaternion<f64> {
