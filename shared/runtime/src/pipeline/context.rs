@@ -282,7 +282,7 @@ impl ProcessContext {
     /// milliseconds, and at this process's priority it would delay the run's last samples in
     /// the processes below it on the same core (measured: the final frame reached
     /// acquisition 15.7 ms late while the sim wrote its files at FIFO 80).
-    pub fn write_latency(&self, latency: &StageLatency) {
+    fn write_latency(&self, latency: &StageLatency) {
         let stage = self.process.spec().stage.unwrap_or("stage");
         if let Err(e) = crate::rt::leave_real_time() {
             crate::log_line!("{}: warning: still real-time at the end: {e}", self.name);
@@ -339,10 +339,25 @@ impl ProcessContext {
         self.forensics.push(HopRecord { core, ..record });
     }
 
+    /// The end of a run every runner shares, in order: latency files (leaving real time),
+    /// hop records, `after` on the run folder (a stage's own files), then FINISHED and the
+    /// wait for the launcher's shutdown ([`finish`](Self::finish)).
+    pub fn end_run(
+        &mut self,
+        latency: &StageLatency,
+        progress: Progress,
+        after: impl FnOnce(&std::path::Path),
+    ) {
+        self.write_latency(latency);
+        self.write_forensics();
+        after(&self.args.run_dir);
+        self.finish(progress);
+    }
+
     /// Writes this process's hop records to `forensics/<process>.bin` (appended: a restarted
     /// process adds a block); end-of-run work, after [`write_latency`](Self::write_latency)
     /// has left the real-time scheduler.
-    pub fn write_forensics(&self) {
+    fn write_forensics(&self) {
         if !self.forensics.enabled() {
             return;
         }

@@ -132,8 +132,6 @@ pub(crate) fn serve_device_source<S: DevicePacedSource>(
             }
         }
     }
-    ctx.write_latency(&latency);
-    ctx.write_forensics();
-    ctx.finish(progress);
+    ctx.end_run(&latency, progress, |_| {});
     Ok(())
 }

@@ -103,10 +103,7 @@ pub(crate) fn serve_stage<S: Stage>(
         ctx.check_silence(S::INPUT.id, &mut monitor);
         Ok(Flow::Continue)
     })?;
-    ctx.write_latency(&latency);
-    ctx.write_forensics();
-    stage.after_run(&ctx.args.run_dir);
-    ctx.finish(progress);
+    ctx.end_run(&latency, progress, |run_dir| stage.after_run(run_dir));
     Ok(())
 }
 
@@ -198,9 +195,7 @@ pub(crate) fn serve_join_stage<S: JoinStage>(
         ctx.check_silence(S::SECOND.id, &mut second_monitor);
         Ok(Flow::Continue)
     })?;
-    ctx.write_latency(&latency);
-    ctx.write_forensics();
-    ctx.finish(progress);
+    ctx.end_run(&latency, progress, |_| {});
     Ok(())
 }
 
@@ -370,8 +365,6 @@ pub(crate) fn serve_paced_source<S: PacedSource>(
             break;
         }
     }
-    ctx.write_latency(&latency);
-    ctx.write_forensics();
-    ctx.finish(progress);
+    ctx.end_run(&latency, progress, |_| {});
     Ok(())
 }
