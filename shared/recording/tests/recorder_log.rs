@@ -4,11 +4,7 @@
 use dimu_recording::log::{FORMAT_VERSION, LogContents, LogHeader, LogProblem, read_log_from};
 use dimu_recording::{LogReader, LogWriter, Record, read_log};
 use dimu_runtime::graph::TopicId;
-use dimu_runtime::ipc::Header;
-use dimu_runtime::messages::{
-    AttitudeMsg, DeviceFrame, DeviceReadingRecord, EstimateMsg, MotorCommandMsg, SensorSampleMsg,
-    TruthMsg, flags,
-};
+use dimu_runtime::messages::{AttitudeMsg, EstimateMsg, TruthMsg, flags};
 use proptest::prelude::*;
 use std::path::PathBuf;
 
@@ -20,86 +16,31 @@ fn temp_path(name: &str) -> PathBuf {
     dir.join(name)
 }
 
-/// A message of `kind` whose fields are filled from `seed` and `value`.
+/// A message of `kind` whose bytes are filled from `seed` and `value`: every aligned 8-byte
+/// word alternates `value`'s bits (NaN payloads and signed zeros included) with a
+/// pseudo-random word. Made from the kind's size alone, so that a topic appended to the graph
+/// is covered here without a line of its own.
 fn record(kind: TopicId, seed: u64, value: f64) -> Record {
-    let header = Header {
-        sequence: seed,
-        sample_time_ns: seed.wrapping_mul(1_000_003),
-        publish_time_ns: !seed,
-    };
-    let flags = (seed % 8) as u32;
-    match kind {
-        TopicId::DeviceFrame => {
-            let mut frame = DeviceFrame {
-                header,
-                sample_index: seed,
-                time_s: value,
-                count: (seed % 5) as u32,
-                flags,
-                ..Default::default()
-            };
-            frame.readings[(seed % 32) as usize] = DeviceReadingRecord {
-                device: (seed % 4) as u32,
-                seq: seed,
-                timestamp_ns: -(seed as i64),
-                raw: [value, -value, 1.0],
-                ..Default::default()
-            };
-            frame.into()
-        }
-        TopicId::Truth => TruthMsg {
-            header,
-            sample_index: seed,
-            attitude_wxyz: [1.0, 0.0, value, 0.0],
-            state: [value; 27],
-            late_motor_commands: seed / 3,
-            flags,
-            ..Default::default()
-        }
-        .into(),
-        TopicId::SensorSample => SensorSampleMsg {
-            header,
-            sample_index: seed,
-            gyro_b_rad_s: [value; 3],
-            encoder_a_rad: -value,
-            flags,
-            ..Default::default()
-        }
-        .into(),
-        TopicId::MotorCommand => MotorCommandMsg {
-            header,
-            from_sample: seed,
-            accel_a_rad_s2: value,
-            accel_b_rad_s2: 2.0 * value,
-            flags,
-            _pad: 0,
-        }
-        .into(),
-        TopicId::Estimate => {
-            let mut m = EstimateMsg {
-                header,
-                sample_index: seed,
-                nis: value,
-                outcome: 1,
-                updated: seed,
-                flags,
-                ..Default::default()
-            };
-            m.state[(seed % 27) as usize] = value;
-            m.covariance[(seed % 729) as usize] = value;
-            m.into()
-        }
-        TopicId::Attitude => AttitudeMsg {
-            header,
-            sample_index: seed,
-            compensated_wxyz: [value; 4],
-            raw_wxyz: [0.5; 4],
-            estimate_index: seed,
-            flags,
-            ..Default::default()
-        }
-        .into(),
+    let mut state = seed ^ 0x9e37_79b9_7f4a_7c15;
+    let mut bytes = Vec::with_capacity(kind.size());
+    for word in 0..kind.size().div_ceil(8) {
+        let w = if word % 2 == 1 {
+            value.to_bits()
+        } else {
+            splitmix64(&mut state)
+        };
+        bytes.extend_from_slice(&w.to_le_bytes());
     }
+    bytes.truncate(kind.size());
+    Record::decode(kind, &bytes).expect("a message of its kind's size decodes")
+}
+
+fn splitmix64(state: &mut u64) -> u64 {
+    *state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    let mut z = *state;
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
 }
 
 /// One record of every kind, then a few more.

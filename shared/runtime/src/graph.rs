@@ -5,8 +5,9 @@
 //! table ([`markdown_table`]) all read it; nothing else names a process or a topic.
 //!
 //! Adding a topic: its message's one `message!` declaration in [`crate::messages`] (and a
-//! `FaultPayload` only if faults may be injected there), one row in [`crate::topic_table!`],
-//! the topic in its publisher's `outputs` below, and the README's table from `dimu graph`
+//! `FaultPayload` only if faults may be injected there), one row in [`crate::topic_table!`]
+//! (which names its publisher: a process's outputs are not listed twice), its subscribers'
+//! `inputs` below, and the README's table from `dimu graph`
 //! (the list in [`crate::messages`] says what each gives). Adding a process: its stage, one entry in
 //! [`PROCESSES`] (and a variant of [`ProcessId`]) and its binary.
 
@@ -235,8 +236,9 @@ pub struct DefaultPlacement {
 pub struct ProcessSpec {
     pub id: ProcessId,
     pub name: &'static str,
+    /// The topics it subscribes to. Its outputs are the topics whose row in
+    /// [`crate::topic_table!`] names it as publisher ([`ProcessId::outputs`]).
     pub inputs: &'static [TopicId],
-    pub outputs: &'static [TopicId],
     /// Its latency stage's name in the run's files (`latency/<process>_<stage>_...`);
     /// `None`: it keeps no latency histograms.
     pub stage: Option<&'static str>,
@@ -277,7 +279,6 @@ const FLIGHT: ProcessSpec = ProcessSpec {
     id: ProcessId::Recorder,
     name: "",
     inputs: &[],
-    outputs: &[],
     stage: None,
     has_deadline: false,
     flight: true,
@@ -313,7 +314,6 @@ pub const PROCESSES: [ProcessSpec; 6] = [
         id: ProcessId::Attitude,
         name: "attitude",
         inputs: &[T::SensorSample, T::Estimate],
-        outputs: &[T::Attitude],
         stage: Some("attitude"),
         default_placement: on(1, 65),
         ..FLIGHT
@@ -322,7 +322,6 @@ pub const PROCESSES: [ProcessSpec; 6] = [
         id: ProcessId::Filter,
         name: "filter",
         inputs: &[T::SensorSample],
-        outputs: &[T::Estimate],
         stage: Some("estimate"),
         has_deadline: true,
         resumes: true,
@@ -333,7 +332,6 @@ pub const PROCESSES: [ProcessSpec; 6] = [
         id: ProcessId::Motor,
         name: "motor",
         inputs: &[T::SensorSample],
-        outputs: &[T::MotorCommand],
         stage: Some("command"),
         default_placement: on(0, 70),
         ..FLIGHT
@@ -342,7 +340,6 @@ pub const PROCESSES: [ProcessSpec; 6] = [
         id: ProcessId::Acquisition,
         name: "acquisition",
         inputs: &[T::DeviceFrame],
-        outputs: &[T::SensorSample],
         stage: Some("sample"),
         default_placement: on(0, 75),
         ..FLIGHT
@@ -351,7 +348,6 @@ pub const PROCESSES: [ProcessSpec; 6] = [
         id: ProcessId::Sim,
         name: "sim",
         inputs: &[T::MotorCommand],
-        outputs: &[T::DeviceFrame, T::Truth],
         stage: Some("frame"),
         clock: true,
         restartable: false,
@@ -366,9 +362,10 @@ pub const fn reads(process: ProcessId, topic: TopicId) -> bool {
     lists(PROCESSES[process as usize].inputs, topic)
 }
 
-/// Whether `process`'s row of [`PROCESSES`] lists `topic` among its outputs.
+/// Whether `process` publishes `topic`: the topic's row in [`crate::topic_table!`] names it
+/// (each topic has exactly one publisher, declared once, there).
 pub const fn writes(process: ProcessId, topic: TopicId) -> bool {
-    lists(PROCESSES[process as usize].outputs, topic)
+    TOPICS[topic as usize].publisher as usize == process as usize
 }
 
 const fn lists(topics: &[TopicId], topic: TopicId) -> bool {
@@ -393,18 +390,21 @@ pub struct NotInGraph {
 
 impl std::fmt::Display for NotInGraph {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let (verb, list) = if self.input {
-            ("subscribes to", "inputs")
+        let (process, topic) = (self.process.name(), self.topic.name());
+        if self.input {
+            write!(
+                f,
+                "{process} subscribes to {topic}, which is not among its inputs in the graph \
+                 (dimu_runtime::graph::PROCESSES)"
+            )
         } else {
-            ("publishes", "outputs")
-        };
-        write!(
-            f,
-            "{} {verb} {}, which is not among its {list} in the graph \
-             (dimu_runtime::graph::PROCESSES)",
-            self.process.name(),
-            self.topic.name()
-        )
+            write!(
+                f,
+                "{process} publishes {topic}, whose publisher in the graph is {} \
+                 (dimu_runtime::topic_table!)",
+                self.topic.publisher().name()
+            )
+        }
     }
 }
 
@@ -524,6 +524,15 @@ impl ProcessId {
         ProcessId::ALL.get(code as usize).copied()
     }
 
+    /// The topics it publishes, in table order (from the publisher column of the topic
+    /// table).
+    pub fn outputs(self) -> Vec<TopicId> {
+        TopicId::ALL
+            .into_iter()
+            .filter(|&t| writes(self, t))
+            .collect()
+    }
+
     /// Its latency files' stem, `<process>_<stage>`, where it keeps latency.
     pub fn stage_key(self) -> Option<String> {
         self.spec()
@@ -558,7 +567,7 @@ pub fn markdown_table() -> String {
             "| {} | {} | {} | {} | {} | {} | {} ms | {}, {} |\n",
             p.name,
             topics(p.inputs),
-            topics(p.outputs),
+            topics(&p.id.outputs()),
             if p.has_deadline { "1 period" } else { "-" },
             if p.restartable {
                 "by policy"
@@ -620,17 +629,30 @@ mod tests {
     }
 
     #[test]
-    fn every_topic_has_its_publisher_and_every_input_a_publisher() {
+    fn every_topic_has_one_publisher_and_every_process_a_port() {
         for t in TopicId::ALL {
-            let publisher = t.publisher().spec();
-            assert!(
-                publisher.outputs.contains(&t),
-                "{} publishes {}",
-                publisher.name,
+            let publishers: Vec<_> = ProcessId::ALL
+                .into_iter()
+                .filter(|p| p.outputs().contains(&t))
+                .collect();
+            assert_eq!(
+                publishers,
+                vec![t.publisher()],
+                "{} has one publisher",
                 t.name()
             );
-            let publishers = PROCESSES.iter().filter(|p| p.outputs.contains(&t)).count();
-            assert_eq!(publishers, 1, "{} has one publisher", t.name());
+        }
+        assert_eq!(
+            ProcessId::Sim.outputs(),
+            vec![TopicId::DeviceFrame, TopicId::Truth]
+        );
+        assert!(ProcessId::Recorder.outputs().is_empty());
+        for p in &PROCESSES {
+            assert!(
+                !p.inputs.is_empty() || !p.id.outputs().is_empty(),
+                "{} has no port",
+                p.name
+            );
         }
     }
 
@@ -670,7 +692,10 @@ mod tests {
         for p in &PROCESSES {
             for t in TopicId::ALL {
                 assert_eq!(check_port(p.id, t, true).is_ok(), p.inputs.contains(&t));
-                assert_eq!(check_port(p.id, t, false).is_ok(), p.outputs.contains(&t));
+                assert_eq!(
+                    check_port(p.id, t, false).is_ok(),
+                    p.id.outputs().contains(&t)
+                );
             }
         }
     }

@@ -1,6 +1,7 @@
 //! What every pipeline process shares: its command line ([`args`]), how it is run
 //! ([`runner`]: a process builds one shape from a narrow setup, and the runner of that shape,
-//! in [`stage`], [`device_source`] or [`sink`], owns its loop and its run context), its side
+//! in [`stage`], [`device_source`] or [`sink`], owns its loop and its run context; a
+//! stage's further topics are [`SideOutput`]s), its side
 //! of faults ([`fault_hub`]), and conversions between core types and messages ([`convert`]). The math stays in
 //! `dimu_core`; a process holds only its domain decision.
 pub mod args;
@@ -14,6 +15,7 @@ pub mod log;
 pub mod resume;
 pub mod runner;
 pub mod setup;
+pub mod side_output;
 pub mod sink;
 pub mod stage;
 
@@ -22,3 +24,4 @@ pub use context::{Progress, RECORDER_BUFFER, lagging_qos, pipeline_qos, status_t
 pub use runner::{
     Ports, Runner, StageSetup, run, run_join_stage, run_paced_source, run_sink, run_stage,
 };
+pub use side_output::SideOutput;

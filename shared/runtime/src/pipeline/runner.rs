@@ -3,15 +3,16 @@
 //! shape owns the loop, the run context and everything around the domain decision.
 
 use super::ProcessArgs;
-use super::context::{ProcessContext, run_process};
+use super::context::{ProcessContext, pipeline_qos, run_process};
 use super::device_source::{DevicePacedSource, serve_device_source};
+use super::side_output::SideOutput;
 use super::sink::{Sink, serve_sink};
 use super::stage::{
     JoinStage, PacedSource, Stage, serve_join_stage, serve_paced_source, serve_stage,
 };
 use crate::faults::{DataLimits, InputMonitor, MonitorConfig};
 use crate::graph::{ProcessId, Topic, TopicId, check_port};
-use crate::ipc::{BoxError, IpcNode, Message, TopicQos, TopicSubscriber};
+use crate::ipc::{BoxError, IpcNode, Message, TopicPublisher, TopicQos, TopicSubscriber};
 use dimu_core::scenario::Scenario;
 use dimu_core::timing::SampleTiming;
 use std::process::ExitCode;
@@ -54,6 +55,17 @@ impl Ports<'_> {
     ) -> Result<TopicSubscriber<T>, BoxError> {
         check_port(self.process, topic.id, true)?;
         Ok(TopicSubscriber::new(self.node, topic.name(), qos)?)
+    }
+
+    /// A publisher of `topic` for the stage to own ([`SideOutput`]), beside its shape's
+    /// output; refused unless the graph names the process the topic's publisher.
+    pub fn side_output<T: Message + Default>(
+        &self,
+        topic: Topic<T>,
+    ) -> Result<SideOutput<T>, BoxError> {
+        check_port(self.process, topic.id, false)?;
+        let publisher = TopicPublisher::new(self.node, topic.name(), &pipeline_qos())?;
+        Ok(SideOutput::new(topic.id, publisher))
     }
 
     /// The node, for subscribing to `topics` in one go (the recorder, to every topic);
@@ -179,4 +191,47 @@ where
     run(S::PROCESS, |setup| {
         make(setup).map(|(inputs, sink)| Runner::sink(inputs, sink))
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::graph;
+    use crate::ipc::{RunFiles, ServiceNames};
+
+    /// A process's ports come from its row of the graph: a side output of a topic another
+    /// process publishes is refused at start, naming both; one the process publishes goes
+    /// out in place and is taken by a subscriber.
+    #[test]
+    fn ports_follow_the_graph() {
+        let names = ServiceNames::unique("ports").unwrap();
+        let _files = RunFiles::new(&names);
+        let node = IpcNode::new("ports", names).unwrap();
+        let motor = Ports {
+            process: ProcessId::Motor,
+            node: &node,
+        };
+        let refused = motor.side_output(graph::ESTIMATE).err().unwrap();
+        assert_eq!(
+            refused.to_string(),
+            "motor publishes estimate, whose publisher in the graph is filter \
+             (dimu_runtime::topic_table!)"
+        );
+        assert!(motor.subscriber(graph::ESTIMATE, &pipeline_qos()).is_err());
+        let subscriber = motor
+            .subscriber(graph::SENSOR_SAMPLE, &pipeline_qos())
+            .unwrap();
+        let acquisition = Ports {
+            process: ProcessId::Acquisition,
+            node: &node,
+        };
+        let mut side = acquisition.side_output(graph::SENSOR_SAMPLE).unwrap();
+        side.publish(|m| m.sample_index = 7);
+        assert_eq!((side.published(), side.failures()), (1, 0));
+        let taken = subscriber
+            .take()
+            .unwrap()
+            .expect("the side output's message");
+        assert_eq!(taken.sample_index, 7);
+    }
 }
