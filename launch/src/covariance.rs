@@ -32,6 +32,7 @@ pub fn run(args: &CovarianceArgs) -> Result<()> {
         }
     }
     let scenario = args.scenario.load()?;
+    scenario.require_end("`dimu covariance`")?;
     let dir = args.scenario.output_dir("covariance", &scenario)?;
     let (arw, enc) = (&args.arw_deg_sqrt_h, &args.encoder_noise_arcsec);
     let bar = progress(

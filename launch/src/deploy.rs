@@ -203,8 +203,10 @@ pub fn unit_text(spec: &UnitSpec) -> String {
          Restart=on-failure\n\
          RestartSec=2s\n\
          TimeoutStartSec=60s\n\
-         # SIGTERM to the launcher only: it shuts its processes down and removes the run's\n\
-         # shared memory; whatever is left after TimeoutStopSec is killed.\n\
+         # SIGTERM to the launcher only: the run ends on its next sample as a timed run ends\n\
+         # (a run until stopped counts that a success), the launcher writes the report,\n\
+         # shuts its processes down and removes the run's shared memory; whatever is left\n\
+         # after TimeoutStopSec is killed.\n\
          KillMode=mixed\n\
          TimeoutStopSec=30s\n\
          # systemd otherwise removes the shared memory of the service's user when it stops.\n\
@@ -243,6 +245,15 @@ pub fn systemd(args: &SystemdArgs) -> Result<PathBuf> {
         None => std::env::current_exe().context("finding this dimu executable")?,
     };
     let spec = UnitSpec::new(args, &scenario, &scenario_path, &exe)?;
+    if !scenario.run.until_stopped() {
+        println!(
+            "Note: {} ends its run after {} s (run.duration_s) and the service then ends (a \
+             clean end is not restarted); a flight runs until it is stopped: \
+             --set run.duration_s=until_stopped (as shared/scenarios/onboard.toml does).",
+            scenario_path.display(),
+            scenario.run.duration_s
+        );
+    }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let path = args.out.join(&spec.name);
@@ -274,7 +285,7 @@ mod tests {
     fn args(out: &Path, scenario: &Path) -> SystemdArgs {
         SystemdArgs {
             scenario: scenario.to_path_buf(),
-            overrides: vec!["run.duration_s=3600".into()],
+            overrides: vec!["run.seed=7".into()],
             out: out.to_path_buf(),
             exe: None,
             working_dir: PathBuf::from("/var/lib/dimu"),
@@ -303,7 +314,7 @@ mod tests {
         let exe = std::env::current_exe().unwrap();
         let lines: Vec<&str> = text.lines().collect();
         let expected_exec = format!(
-            "ExecStart={} run {} --set run.duration_s=3600",
+            "ExecStart={} run {} --set run.seed=7",
             exe.display(),
             scenario.display()
         );

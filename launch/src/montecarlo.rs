@@ -32,6 +32,7 @@ pub fn run(args: &MonteCarloArgs) -> Result<()> {
         );
     }
     let scenario = args.scenario.load()?;
+    scenario.require_end("`dimu montecarlo`")?;
     let dir = args.scenario.output_dir("montecarlo", &scenario)?;
     let bar = progress(args.runs as u64, "montecarlo", args.scenario.json);
     let started = Instant::now();

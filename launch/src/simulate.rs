@@ -30,6 +30,7 @@ pub struct SimulateArgs {
 pub fn run(simulate: &SimulateArgs) -> Result<()> {
     let args = &simulate.scenario;
     let scenario = args.load()?;
+    scenario.require_end("`dimu simulate`")?;
     let dir = args.output_dir("simulate", &scenario)?;
     let every = ((scenario.run.sample_rate_hz / RECORD_RATE_HZ).round() as usize).max(1);
     let mut run = OfflineRun::new(&scenario);

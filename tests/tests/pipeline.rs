@@ -41,8 +41,13 @@ fn run_to_end(test: &str, extra: &[&str]) -> (std::path::PathBuf, Value, std::pr
 
 /// Starts a 50 s run at five times real time and returns once it has run for 2 s.
 fn start_long_run(test: &str) -> (std::process::Child, std::path::PathBuf) {
+    start_run_with(test, &["run.duration_s=50", "pipeline.time_scale=5"])
+}
+
+/// Starts a run of `overrides` and returns once it has run for 2 s.
+fn start_run_with(test: &str, overrides: &[&str]) -> (std::process::Child, std::path::PathBuf) {
     let dir = fresh_dir(test);
-    let (scenario, _) = write_scenario(&dir, &["run.duration_s=50", "pipeline.time_scale=5"]);
+    let (scenario, _) = write_scenario(&dir, overrides);
     let out = dir.join("run");
     let child = start_run(&scenario, &out);
     assert!(
@@ -269,6 +274,61 @@ fn sigterm_mid_run_shuts_down_cleanly_and_keeps_the_record() {
         "the recorder kept only {recorded} estimates"
     );
     assert!(out.join("recorder_log.bin").exists());
+    assert_every_topic_ended(&summary);
+    no_leftovers(&out, &summary);
+}
+
+/// Every topic's last message, flagged the end of the run, reached the recorder, and every
+/// topic has as many messages as the estimates: the run ended on one sample.
+fn assert_every_topic_ended(summary: &Value) {
+    let topics = summary["recorder"]["topics"].as_object().expect("topics");
+    let estimates = &topics["estimate"]["recorded"];
+    for (name, t) in topics {
+        assert_eq!(t["end_of_run"], true, "{name}: {t}");
+        assert_eq!(&t["recorded"], estimates, "{name}: {t}");
+    }
+}
+
+/// A run with no end of its own (a flight) runs until SIGTERM, then ends on its next sample
+/// as a timed run does: exit 0, success, the whole report, every topic's end recorded, and
+/// in lockstep bit for bit the offline run over the samples it made.
+#[test]
+fn a_run_until_stopped_ends_well_on_sigterm() {
+    let _one = exclusive();
+    let (child, out) = start_run_with(
+        "until-stopped",
+        &[
+            "run.duration_s=until_stopped",
+            "pipeline.lockstep=true",
+            "pipeline.time_scale=5",
+        ],
+    );
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+    let output = wait_with_limit(child, Duration::from_secs(60));
+    let summary = read_json(&out.join("summary.json"));
+    assert!(
+        output.status.success(),
+        "a run until stopped, stopped, succeeds: {}",
+        summary["ending"]
+    );
+    assert_eq!(summary["success"], true);
+    assert!(
+        summary["ending"]
+            .as_str()
+            .is_some_and(|e| e.starts_with("stopped at sample")),
+        "{}",
+        summary["ending"]
+    );
+    assert_eq!(summary["scenario"]["duration_s"], "until_stopped");
+    let recorded = summary["recorder"]["estimates"].as_u64().unwrap_or(0);
+    assert!(recorded > 1000, "only {recorded} estimates before the stop");
+    assert_every_topic_ended(&summary);
+    assert_eq!(
+        summary["identical_to_offline"], true,
+        "{}",
+        summary["offline_fingerprint"]
+    );
     no_leftovers(&out, &summary);
 }
 

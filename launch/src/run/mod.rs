@@ -41,8 +41,13 @@ pub enum Ending {
         name: &'static str,
         detail: String,
     },
-    /// Ctrl-C or SIGTERM.
+    /// Ctrl-C or SIGTERM before the run's set end (or before it started).
     Interrupted,
+    /// A run until stopped was stopped (Ctrl-C, SIGTERM, systemd's stop) and ended on its
+    /// last sample as a timed run ends; the signal came at about `at_sample`.
+    Stopped {
+        at_sample: u64,
+    },
     /// A process did not become ready or finish in time.
     Timeout(String),
 }

@@ -80,8 +80,8 @@ fn doctor_findings(doctor: &Value) -> Vec<String> {
 pub fn report(inputs: &Inputs) -> Result<bool> {
     let stages = read_stages(&inputs.dir.join("latency"));
     let recorder = read_recorder_summary(inputs.dir);
-    let offline = offline_fingerprint(inputs.scenario);
-    let success = *inputs.ending == Ending::Completed && inputs.leftovers.is_empty();
+    let ended_well = matches!(inputs.ending, Ending::Completed | Ending::Stopped { .. });
+    let success = ended_well && inputs.leftovers.is_empty();
     let latency_svg = plot_latency(inputs.dir, &stages)?;
     let estimates_svg = inputs.dir.join("estimate_errors.svg");
     let csv = inputs.dir.join("estimates.csv");
@@ -99,6 +99,11 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
             format!("stopped: process {name} {detail} before the end of the run")
         }
         Ending::Interrupted => "interrupted (Ctrl-C or SIGTERM)".to_string(),
+        Ending::Stopped { at_sample } => {
+            format!(
+                "stopped at sample {at_sample} (Ctrl-C or SIGTERM), as a run until stopped ends"
+            )
+        }
         Ending::Timeout(what) => format!("stopped: {what}"),
     };
     let deadline_keys: Vec<String> = ProcessId::ALL
@@ -128,6 +133,13 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         .and_then(|r| r.get("estimates"))
         .and_then(Value::as_u64)
         .unwrap_or(0);
+    // A stopped run is compared over the samples it made (the offline run's first ones: a
+    // sample depends only on those before it); a completed one over the whole run.
+    let compared_steps = match inputs.ending {
+        Ending::Completed if !inputs.scenario.run.until_stopped() => None,
+        _ => Some(estimates_recorded),
+    };
+    let offline = offline_fingerprint(inputs.scenario, compared_steps);
     // Flight-side losses change what the filter saw; the recorder's own are reported apart.
     let flight_lost: u64 = inputs
         .exits
@@ -150,7 +162,7 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         "faults": faults,
         "ending": ending,
         "success": success,
-        "scenario": {"duration_s": inputs.scenario.run.duration_s, "sample_rate_hz": inputs.scenario.run.sample_rate_hz, "seed": inputs.scenario.run.seed, "time_scale": inputs.scenario.pipeline.time_scale},
+        "scenario": {"duration_s": duration_json(&inputs.scenario.run), "sample_rate_hz": inputs.scenario.run.sample_rate_hz, "seed": inputs.scenario.run.seed, "time_scale": inputs.scenario.pipeline.time_scale},
         "filter_deadline_ns": stages.iter().find(|(n, _)| n == "filter_estimate").and_then(|(_, s)| s.deadline_ns),
         "filter_deadline_misses": filter_misses,
         "misses_by_cause": forensics.to_json(),
@@ -360,12 +372,25 @@ fn recorder_losses(r: &Value) -> u64 {
         .map_or(0, |t| t.values().map(topic).sum())
 }
 
-/// The fingerprint and count of the offline run's estimates (one per sample).
-fn offline_fingerprint(scenario: &Scenario) -> (u64, u64) {
+/// `run.duration_s` as the scenario writes it: seconds, or `"until_stopped"`.
+fn duration_json(run: &dimu_core::scenario::RunConfig) -> Value {
+    if run.until_stopped() {
+        Value::from(dimu_core::scenario::RunConfig::UNTIL_STOPPED)
+    } else {
+        Value::from(run.duration_s)
+    }
+}
+
+/// The fingerprint and count of the offline run's estimates (one per sample), over its
+/// first `steps` samples if given (a run until stopped: always given).
+fn offline_fingerprint(scenario: &Scenario, steps: Option<u64>) -> (u64, u64) {
+    let steps = steps.unwrap_or(u64::MAX);
     let mut run = OfflineRun::new(scenario);
     let mut fingerprint = FINGERPRINT_SEED;
     let mut count = 0;
-    while let Some(step) = run.next_step() {
+    while count < steps
+        && let Some(step) = run.next_step()
+    {
         fingerprint = chain_fingerprint(fingerprint, step.filter.state().as_slice());
         count += 1;
     }

@@ -26,6 +26,10 @@ const EXIT_TIMEOUT: Duration = Duration::from_secs(5);
 const START_LEAD: Duration = Duration::from_millis(50);
 /// Beyond the scenario's wall-clock length, how long a run may take to end.
 const RUN_MARGIN: Duration = Duration::from_secs(30);
+/// How long a stopped run (SIGTERM, SIGINT) may take to end on its last sample once the
+/// clock was told ([`control::END_RUN`]); after that it is cut short (well inside the
+/// 30 s `TimeoutStopSec` of the unit `dimu deploy systemd` writes).
+const STOP_GRACE: Duration = Duration::from_secs(10);
 /// How a process ended, with its last heartbeat.
 #[derive(Debug, Clone)]
 pub struct ProcessEnd {
@@ -180,6 +184,10 @@ pub struct Supervisor<'n> {
     /// limit (a hung process is the heartbeat watchdog's, a stuck consumer the sim's
     /// lockstep patience).
     run_limit: Option<Duration>,
+    /// The scenario's run has no end of its own (`duration_s = "until_stopped"`).
+    until_stopped: bool,
+    /// When the run was told to end (a signal came while it ran), and at which sample.
+    stopping: Option<(Instant, u64)>,
     sample_rate_hz: f64,
     /// The PWM drives the launcher stops when the motor process dies.
     hardware: dimu_core::devices::hardware::HardwareConfig,
@@ -245,11 +253,18 @@ impl<'n> Supervisor<'n> {
         let estimates = TopicSubscriber::new(node, graph::ESTIMATE.name(), &qos)?;
         let bar = if quiet {
             ProgressBar::hidden()
+        } else if scenario.run.until_stopped() {
+            ProgressBar::no_length()
         } else {
             ProgressBar::new(scenario.sample_count() as u64)
         };
+        let template = if scenario.run.until_stopped() {
+            "{msg} {pos} samples ({elapsed}, until stopped: Ctrl-C or SIGTERM)"
+        } else {
+            "{msg} [{bar:30}] {pos}/{len} samples ({elapsed})"
+        };
         bar.set_style(
-            ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} samples ({elapsed})")
+            ProgressStyle::with_template(template)
                 .expect("valid template")
                 .progress_chars("=> "),
         );
@@ -265,8 +280,10 @@ impl<'n> Supervisor<'n> {
             run_started: None,
             last_sample_index: 0,
             time_scale: scenario.pipeline.time_scale,
-            run_limit: (!scenario.pipeline.lockstep)
+            run_limit: (!scenario.pipeline.lockstep && !scenario.run.until_stopped())
                 .then(|| scenario.timing().wall_duration(scenario.run.duration_s) + RUN_MARGIN),
+            stopping: None,
+            until_stopped: scenario.run.until_stopped(),
             sample_rate_hz: scenario.run.sample_rate_hz,
             hardware: scenario.hardware.clone(),
             bar,
@@ -345,10 +362,14 @@ impl<'n> Supervisor<'n> {
         self.bar
             .set_message(format!("running at {}x", self.time_scale));
         // Every process is up: the service is ready (a Type=notify unit's start ends here).
+        let samples = if self.until_stopped {
+            "until stopped".to_string()
+        } else {
+            format!("{} samples", self.bar.length().unwrap_or(0))
+        };
         tell_systemd(&format!(
-            "READY=1\nSTATUS=running {} processes, {} samples at {} Hz",
+            "READY=1\nSTATUS=running {} processes, {samples} at {} Hz",
             self.processes.len(),
-            self.bar.length().unwrap_or(0),
             self.sample_rate_hz
         ));
         let misses = self.deadline_misses();
@@ -368,6 +389,10 @@ impl<'n> Supervisor<'n> {
                     self.unfinished().join(", ")
                 ));
             }
+            if let Some(ending) = self.stop_on_signal() {
+                self.bar.finish_and_clear();
+                return ending;
+            }
             if let Some(ending) = self.poll() {
                 self.bar.finish_and_clear();
                 return ending;
@@ -382,7 +407,11 @@ impl<'n> Supervisor<'n> {
                 .all(|p| p.last.state == process_state::FINISHED);
             if recorder_done || all_done {
                 self.bar.finish_and_clear();
-                return Ending::Completed;
+                return match self.stopping {
+                    None => Ending::Completed,
+                    Some((_, at_sample)) if self.until_stopped => Ending::Stopped { at_sample },
+                    Some(_) => Ending::Interrupted,
+                };
             }
             self.feed_watchdog(true);
             self.bar.set_position(self.last_sample_index);
@@ -394,6 +423,38 @@ impl<'n> Supervisor<'n> {
         }
     }
 
+    /// A signal while the run goes on ends it as a timed run ends: the clock is told to flag
+    /// its next sample the last ([`control::END_RUN`]) and every process finishes on it, so
+    /// that the report and the recording are whole. None while that is under way; the
+    /// ending if it did not come within [`STOP_GRACE`].
+    fn stop_on_signal(&mut self) -> Option<Ending> {
+        match self.stopping {
+            None if self.node.termination_requested() => {
+                let at_sample = self.last_sample_index;
+                dimu_runtime::log_line!(
+                    "launcher: stopping: the run ends on its next sample (about sample {at_sample})"
+                );
+                if self.watchdog.is_some() {
+                    tell_systemd("STOPPING=1");
+                }
+                if let Err(e) = self.control.send_copy(ControlMsg {
+                    command: control::END_RUN,
+                    ..Default::default()
+                }) {
+                    dimu_runtime::log_line!("launcher: warning: could not send END_RUN: {e}");
+                }
+                self.stopping = Some((Instant::now(), at_sample));
+                None
+            }
+            Some((since, _)) if since.elapsed() > STOP_GRACE => Some(Ending::Timeout(format!(
+                "stopped, the run did not end within {} s of the stop; not finished: {}",
+                STOP_GRACE.as_secs(),
+                self.unfinished().join(", ")
+            ))),
+            _ => None,
+        }
+    }
+
     fn unfinished(&self) -> Vec<&'static str> {
         let open = |p: &&Supervised| p.last.state != process_state::FINISHED;
         self.processes.iter().filter(open).map(|p| p.name).collect()
@@ -401,7 +462,11 @@ impl<'n> Supervisor<'n> {
 
     /// Reads statuses and child exits; Some(ending) if the run cannot go on.
     fn poll(&mut self) -> Option<Ending> {
-        if self.node.termination_requested() {
+        // A signal while the run goes on is `stop_on_signal`'s: it ends the run on a sample.
+        if self.stopping.is_none()
+            && self.run_started.is_none()
+            && self.node.termination_requested()
+        {
             return Some(Ending::Interrupted);
         }
         // Only the newest is kept (a restarted filter resumes from it): one copy per poll.

@@ -191,12 +191,80 @@ impl Default for PipelineConfig {
     }
 }
 
+/// The sample count of a run until stopped: a quarter of the range (2^62 on a 64-bit
+/// target, 1.46 million years at the highest rate a scenario may ask, 100 kHz), so that the
+/// tick arithmetic built on it cannot overflow.
+pub const UNTIL_STOPPED_SAMPLES: usize = usize::MAX / 4;
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RunConfig {
+    /// The run's length in seconds of sample time, or, written `"until_stopped"`, no end:
+    /// the pipeline runs until it is stopped (SIGTERM, SIGINT, systemd's stop) and then ends
+    /// as a timed run does. Held as `f64::INFINITY` ([`RunConfig::until_stopped`]); the
+    /// offline commands need a length.
+    #[serde(with = "run_length")]
     pub duration_s: f64,
     pub sample_rate_hz: f64,
     pub seed: u64,
+}
+
+impl RunConfig {
+    /// How a scenario writes a run with no end.
+    pub const UNTIL_STOPPED: &'static str = "until_stopped";
+
+    /// Whether the run has no end of its own (`duration_s = "until_stopped"`).
+    pub fn until_stopped(&self) -> bool {
+        self.duration_s == f64::INFINITY
+    }
+}
+
+/// `run.duration_s`: seconds, or `"until_stopped"` (infinity) both ways.
+mod run_length {
+    use super::RunConfig;
+    use serde::de::{self, Deserializer, Visitor};
+    use serde::ser::Serializer;
+    use std::fmt;
+
+    pub fn serialize<S: Serializer>(duration_s: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if *duration_s == f64::INFINITY {
+            s.serialize_str(RunConfig::UNTIL_STOPPED)
+        } else {
+            s.serialize_f64(*duration_s)
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        struct Length;
+        impl Visitor<'_> for Length {
+            type Value = f64;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                write!(f, "a number of seconds or \"{}\"", RunConfig::UNTIL_STOPPED)
+            }
+            fn visit_f64<E: de::Error>(self, v: f64) -> Result<f64, E> {
+                // A run with no end is spelled out, not `inf`.
+                if v.is_finite() {
+                    Ok(v)
+                } else {
+                    Err(E::invalid_value(de::Unexpected::Float(v), &self))
+                }
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<f64, E> {
+                Ok(v as f64)
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<f64, E> {
+                Ok(v as f64)
+            }
+            fn visit_str<E: de::Error>(self, v: &str) -> Result<f64, E> {
+                if v == RunConfig::UNTIL_STOPPED {
+                    Ok(f64::INFINITY)
+                } else {
+                    Err(E::invalid_value(de::Unexpected::Str(v), &self))
+                }
+            }
+        }
+        d.deserialize_any(Length)
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -382,9 +450,28 @@ impl Scenario {
         toml::to_string(self).expect("a scenario always serialises")
     }
 
-    /// Number of IMU samples in the run.
+    /// Number of IMU samples in the run; a run until stopped counts [`UNTIL_STOPPED_SAMPLES`]
+    /// (an end no run reaches, with room for the ticks after it).
     pub fn sample_count(&self) -> usize {
+        if self.run.until_stopped() {
+            return UNTIL_STOPPED_SAMPLES;
+        }
         (self.run.duration_s * self.run.sample_rate_hz).round() as usize
+    }
+
+    /// Refuses a run with no end where `what` needs one (an offline run, a replay, a
+    /// campaign): the error names the field and how to give a length.
+    pub fn require_end(&self, what: &str) -> Result<(), ScenarioError> {
+        if self.run.until_stopped() {
+            return invalid(
+                "run.duration_s",
+                format!(
+                    "\"{}\" has no end, and {what} needs one: give a length, e.g. --set run.duration_s=50",
+                    RunConfig::UNTIL_STOPPED
+                ),
+            );
+        }
+        Ok(())
     }
 
     pub fn sample_period_s(&self) -> f64 {
@@ -406,7 +493,9 @@ impl Scenario {
     /// Checks every value's range; the error names the field.
     pub fn validate(&self) -> Result<(), ScenarioError> {
         let s = self;
-        positive("run.duration_s", s.run.duration_s)?;
+        if !s.run.until_stopped() {
+            positive("run.duration_s", s.run.duration_s)?;
+        }
         positive("run.sample_rate_hz", s.run.sample_rate_hz)?;
         at_most("run.sample_rate_hz", s.run.sample_rate_hz, 100_000.0)?;
         if s.sample_count() < 2 {
@@ -620,6 +709,35 @@ mod tests {
         assert_eq!(s.platform.period_s, 15.0);
     }
 
+    /// A run with no end is written `"until_stopped"`, survives the round trip through the
+    /// run folder's `scenario.toml`, and is refused by what needs a length; any other word
+    /// is refused naming what is expected.
+    #[test]
+    fn a_run_until_stopped_is_spelled_once() {
+        let s = Scenario::load(None, &["run.duration_s=until_stopped".into()]).unwrap();
+        assert!(s.run.until_stopped());
+        assert_eq!(s.sample_count(), UNTIL_STOPPED_SAMPLES);
+        let toml = s.to_toml_string();
+        assert!(toml.contains("duration_s = \"until_stopped\""), "{toml}");
+        assert_eq!(Scenario::from_toml_str(&toml, "run.toml", &[]).unwrap(), s);
+        let refused = s.require_end("`dimu simulate`").unwrap_err().to_string();
+        assert!(
+            refused.contains("run.duration_s") && refused.contains("`dimu simulate` needs one"),
+            "{refused}"
+        );
+        assert!(Scenario::default().require_end("x").is_ok());
+        assert!(!Scenario::default().run.until_stopped());
+        let err = Scenario::load(None, &["run.duration_s=forever".into()])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("until_stopped") && err.contains("forever"),
+            "{err}"
+        );
+        let err = Scenario::load(None, &["run.duration_s=inf".into()]).unwrap_err();
+        assert!(err.to_string().contains("run.duration_s"), "{err}");
+    }
+
     #[test]
     fn override_changes_a_value() {
         let s = Scenario::load(
@@ -695,6 +813,7 @@ mod tests {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/onboard.toml");
         let onboard = Scenario::load(Some(Path::new(path)), &[]).unwrap();
         assert!(onboard.pipeline.hold_cpu_dma_latency);
+        assert!(onboard.run.until_stopped(), "a flight runs until stopped");
         assert!(Scenario::load(None, &["pipeline.hold_cpu_dma_latency=3".into()]).is_err());
     }
 

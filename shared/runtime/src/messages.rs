@@ -276,8 +276,14 @@ message! {
 
 /// Control commands.
 pub mod control {
+    /// The run starts: sample 0 is at `start_time_ns`.
     pub const START: u32 = 1;
+    /// Leave now (after the run's end, or when the run cannot go on).
     pub const SHUTDOWN: u32 = 2;
+    /// End the run as a timed run ends: the clock (the sim, or the device-paced
+    /// acquisition) flags its next sample the run's last, and every process finishes on it.
+    /// What the launcher sends when a run is stopped (SIGTERM, SIGINT).
+    pub const END_RUN: u32 = 3;
 }
 
 message! {

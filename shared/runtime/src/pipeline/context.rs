@@ -90,6 +90,8 @@ pub(crate) struct ProcessContext {
     last_heartbeat_ns: u64,
     start_time_ns: Option<u64>,
     shutdown_requested: bool,
+    /// The launcher's END_RUN came: the clock's next sample is the run's last.
+    end_requested: bool,
     faults: Rc<RefCell<FaultHub>>,
     /// The last progress accounted, for heartbeats while idle.
     progress: Progress,
@@ -191,6 +193,7 @@ impl ProcessContext {
             last_heartbeat_ns: 0,
             start_time_ns: None,
             shutdown_requested: false,
+            end_requested: false,
             faults,
             progress: Progress::default(),
             forensics: HopRing::new(scenario_forensics_samples),
@@ -431,9 +434,16 @@ impl ProcessContext {
             match command.command {
                 control::START => self.start_time_ns = Some(command.start_time_ns),
                 control::SHUTDOWN => self.shutdown_requested = true,
+                control::END_RUN => self.end_requested = true,
                 _ => {}
             }
         }
+    }
+
+    /// Whether the launcher asked for the run to end at the next sample ([`control::END_RUN`]):
+    /// for the clock, which then flags that sample the run's last.
+    pub fn end_requested(&self) -> bool {
+        self.end_requested
     }
 
     pub fn shutdown_requested(&self) -> bool {

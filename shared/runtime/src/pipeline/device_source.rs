@@ -115,6 +115,11 @@ pub(crate) fn serve_device_source<S: DevicePacedSource>(
             };
             next_index = done.index + 1;
             ctx.report(None, done.findings, done.index);
+            // A run is stopped (END_RUN) as it ends by itself: on a sample flagged its last.
+            if ctx.end_requested() {
+                let ended = message.flags() | flags::END_OF_RUN;
+                message.set_flags(ended);
+            }
             let end = message.flags() & flags::END_OF_RUN != 0;
             let work_done_ns = monotonic_now_ns();
             let published_ns = outputs.send(message)?;

@@ -326,7 +326,9 @@ pub(crate) fn serve_paced_source<S: PacedSource>(
         }
         let work_start_ns = monotonic_now_ns();
         let mut output = outputs.loan()?;
-        if !source.produce(deadline_ns, index == last_index, &mut output) {
+        // A run is stopped (END_RUN) as it ends by itself: on a sample flagged its last.
+        let last = index == last_index || ctx.end_requested();
+        if !source.produce(deadline_ns, last, &mut output) {
             break;
         }
         let work_done_ns = monotonic_now_ns();
@@ -361,7 +363,7 @@ pub(crate) fn serve_paced_source<S: PacedSource>(
         };
         ctx.runner_step(progress);
         ctx.check_silence(S::COMMANDS.id, &mut monitor);
-        if ctx.shutdown_requested() {
+        if last || ctx.shutdown_requested() {
             break;
         }
     }
