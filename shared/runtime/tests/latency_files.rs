@@ -442,7 +442,7 @@ fn files_are_written_and_read_back() {
 #[test]
 fn empty_stage_writes_valid_files() {
     let dir = TempDir::new("latency-empty");
-    let lat = StageLatency::new(None, Duration::from_secs(1));
+    let mut lat = StageLatency::new(None, Duration::from_secs(1));
     let files = lat.write_files(&dir.0, "sim", "truth").unwrap();
     assert_eq!(files.len(), 7);
     let hgrm = parse_hgrm(&dir.0.join("sim_truth_work.hgrm"));
@@ -458,7 +458,7 @@ fn empty_stage_writes_valid_files() {
 #[test]
 fn bad_names_and_bad_summaries_are_reported() {
     let dir = TempDir::new("latency-errors");
-    let lat = StageLatency::new(None, Duration::from_secs(1));
+    let mut lat = StageLatency::new(None, Duration::from_secs(1));
     for (process, stage) in [("", "x"), ("a/b", "x"), ("a", "")] {
         let err = lat.write_files(&dir.0, process, stage).unwrap_err();
         assert_eq!(err.kind(), std::io::ErrorKind::InvalidInput);
@@ -507,4 +507,65 @@ fn interval_being_encoded_is_written_whole() {
             .intervals,
         1
     );
+}
+
+/// Written as the run goes, the interval logs hold every interval, however many (the kept
+/// history stops at its capacity and counts the rest as dropped), and the same histograms
+/// as the kept ones; the open interval is finished at the end.
+#[test]
+fn streamed_interval_logs_keep_every_interval() {
+    let dir = TempDir::new("latency-stream");
+    let (streamed_dir, kept_dir) = (dir.0.join("streamed"), dir.0.join("kept"));
+    let mut streamed = StageLatency::with_max_intervals(None, Duration::from_secs(3600), 5);
+    streamed
+        .stream_intervals_to(&streamed_dir, "filter", "estimate")
+        .unwrap();
+    let mut kept = StageLatency::with_max_intervals(None, Duration::from_secs(3600), 5);
+    let t0 = monotonic_now_ns();
+    for interval in 0..12_u64 {
+        for k in 1..=(interval + 1) {
+            for lat in [&mut streamed, &mut kept] {
+                lat.record(times(k, 2 * k, 1_000 * interval + k));
+            }
+        }
+        for lat in [&mut streamed, &mut kept] {
+            lat.end_interval(t0 + (interval + 1) * 1_000_000);
+            // Three calls encode the closed interval, one metric each.
+            for _ in 0..3 {
+                assert!(!lat.end_interval_if_due(t0 + (interval + 1) * 1_000_000 + 1));
+            }
+        }
+    }
+    for lat in [&mut streamed, &mut kept] {
+        lat.record(times(1, 1, 1));
+    }
+    streamed
+        .write_files(&streamed_dir, "filter", "estimate")
+        .unwrap();
+    kept.write_files(&kept_dir, "filter", "estimate").unwrap();
+    let summary = |d: &Path| read_summary(d.join("filter_estimate.json")).unwrap();
+    let (s, k) = (summary(&streamed_dir), summary(&kept_dir));
+    assert_eq!((s.intervals, s.intervals_dropped), (13, 0));
+    assert_eq!((k.intervals, k.intervals_dropped), (5, 7));
+    for metric in Metric::ALL {
+        let name = format!("filter_estimate_{metric}.hlog");
+        let (s, k) = (
+            read_hlog(&streamed_dir.join(&name)),
+            read_hlog(&kept_dir.join(&name)),
+        );
+        let counts = |log: &Hlog| log.intervals.iter().map(|i| i.3.len()).collect::<Vec<_>>();
+        assert_eq!(
+            counts(&s),
+            [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 1],
+            "{metric}"
+        );
+        assert_eq!(
+            counts(&k),
+            [1, 2, 3, 4, 5, 1],
+            "the kept history's first five and the open one"
+        );
+        for (a, b) in s.intervals.iter().zip(&k.intervals).take(5) {
+            assert_eq!(a.3, b.3, "{metric}: the same histograms");
+        }
+    }
 }

@@ -270,14 +270,24 @@ impl ProcessContext {
     }
 
     /// The latency recorder of this process's stage, with 1 s intervals and, where the
-    /// graph gives the stage a deadline, one sample period of wall-clock time.
+    /// graph gives the stage a deadline, one sample period of wall-clock time. Its interval
+    /// logs are written as the run goes (memory flat over a run of any length); if their
+    /// files cannot be made, it keeps the intervals instead (the first hour) and says why.
     pub fn stage_latency(&self) -> StageLatency {
         let deadline_ns = self
             .process
             .spec()
             .has_deadline
             .then(|| self.timing.deadline_ns());
-        StageLatency::new(deadline_ns, Duration::from_secs(1))
+        let mut latency = StageLatency::new(deadline_ns, Duration::from_secs(1));
+        let stage = self.process.spec().stage.unwrap_or("stage");
+        if let Err(e) = latency.stream_intervals_to(&self.latency_dir(), self.name, stage) {
+            crate::log_line!(
+                "{}: warning: interval logs not written as the run goes ({e}); kept in memory",
+                self.name
+            );
+        }
+        latency
     }
 
     /// Writes a stage's histograms (`.hgrm`, interval `.hlog`, `.json`) into the run folder,
@@ -285,7 +295,7 @@ impl ProcessContext {
     /// milliseconds, and at this process's priority it would delay the run's last samples in
     /// the processes below it on the same core (measured: the final frame reached
     /// acquisition 15.7 ms late while the sim wrote its files at FIFO 80).
-    fn write_latency(&self, latency: &StageLatency) {
+    fn write_latency(&self, mut latency: StageLatency) {
         let stage = self.process.spec().stage.unwrap_or("stage");
         if let Err(e) = crate::rt::leave_real_time() {
             crate::log_line!("{}: warning: still real-time at the end: {e}", self.name);
@@ -347,7 +357,7 @@ impl ProcessContext {
     /// wait for the launcher's shutdown ([`finish`](Self::finish)).
     pub fn end_run(
         &mut self,
-        latency: &StageLatency,
+        latency: StageLatency,
         progress: Progress,
         after: impl FnOnce(&std::path::Path),
     ) {

@@ -137,6 +137,6 @@ pub(crate) fn serve_device_source<S: DevicePacedSource>(
             }
         }
     }
-    ctx.end_run(&latency, progress, |_| {});
+    ctx.end_run(latency, progress, |_| {});
     Ok(())
 }

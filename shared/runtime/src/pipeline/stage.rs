@@ -103,7 +103,7 @@ pub(crate) fn serve_stage<S: Stage>(
         ctx.check_silence(S::INPUT.id, &mut monitor);
         Ok(Flow::Continue)
     })?;
-    ctx.end_run(&latency, progress, |run_dir| stage.after_run(run_dir));
+    ctx.end_run(latency, progress, |run_dir| stage.after_run(run_dir));
     Ok(())
 }
 
@@ -195,7 +195,7 @@ pub(crate) fn serve_join_stage<S: JoinStage>(
         ctx.check_silence(S::SECOND.id, &mut second_monitor);
         Ok(Flow::Continue)
     })?;
-    ctx.end_run(&latency, progress, |_| {});
+    ctx.end_run(latency, progress, |_| {});
     Ok(())
 }
 
@@ -367,6 +367,6 @@ pub(crate) fn serve_paced_source<S: PacedSource>(
             break;
         }
     }
-    ctx.end_run(&latency, progress, |_| {});
+    ctx.end_run(latency, progress, |_| {});
     Ok(())
 }

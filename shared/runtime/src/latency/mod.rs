@@ -52,11 +52,13 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime};
 
 use hdrhistogram::Histogram;
-use hdrhistogram::serialization::interval_log::IntervalLogWriterBuilder;
-use hdrhistogram::serialization::{Deserializer, Serializer, V2DeflateSerializer, V2Serializer};
+use hdrhistogram::serialization::{Serializer, V2DeflateSerializer, V2Serializer};
 use serde::{Deserialize, Serialize};
 
 use crate::ipc::monotonic_now_ns;
+
+mod stream;
+pub use stream::{IntervalStream, STREAM_QUEUE_INTERVALS};
 
 /// Lowest value the histograms distinguish from 0: 1 ns.
 pub const LOWEST_DISCERNIBLE_NS: u64 = 1;
@@ -298,6 +300,12 @@ pub struct StageLatency {
     pending: Option<PendingInterval>,
     max_intervals: usize,
     intervals_dropped: u64,
+    /// Where closed intervals go when the logs are written as the run goes
+    /// ([`StageLatency::stream_intervals_to`]); none: they are kept (up to `max_intervals`).
+    stream: Option<IntervalStream>,
+    intervals_streamed: u64,
+    /// At the end of the run: hand the last intervals over waiting, not dropping.
+    ending: bool,
     serializer: V2Serializer,
     scratch: Vec<u8>,
 }
@@ -365,6 +373,9 @@ impl StageLatency {
             pending: None,
             max_intervals,
             intervals_dropped: 0,
+            stream: None,
+            intervals_streamed: 0,
+            ending: false,
             serializer,
             scratch,
         }
@@ -422,7 +433,7 @@ impl StageLatency {
         while self.encode_step() {}
         let start = self.interval_start_ns;
         let now_ns = now_ns.max(start);
-        let store = self.intervals.len() < self.max_intervals;
+        let store = self.stream.is_some() || self.intervals.len() < self.max_intervals;
         if !store {
             self.intervals_dropped += 1;
         }
@@ -463,9 +474,69 @@ impl StageLatency {
             && let Some(done) = self.pending.take()
             && done.store
         {
-            self.intervals.push(done.record);
+            self.keep(done.record);
         }
         true
+    }
+
+    /// A finished interval: to the stream if there is one (counted as dropped if it has no
+    /// room), else into the history.
+    fn keep(&mut self, record: IntervalRecord) {
+        match &self.stream {
+            Some(stream) => {
+                let taken = if self.ending {
+                    stream.send(record)
+                } else {
+                    stream.offer(record)
+                };
+                if taken {
+                    self.intervals_streamed += 1;
+                } else {
+                    self.intervals_dropped += 1;
+                }
+            }
+            None => self.intervals.push(record),
+        }
+    }
+
+    /// From now on, writes each closed interval to `dir/<process>_<stage>_<metric>.hlog` as
+    /// the run goes ([`IntervalStream`]) instead of keeping it: memory stays flat over a run
+    /// of any length and no interval is lost to a full history. Creates the files (errors
+    /// name them); [`write_files`](Self::write_files) then finishes them.
+    pub fn stream_intervals_to(
+        &mut self,
+        dir: &Path,
+        process: &str,
+        stage: &str,
+    ) -> io::Result<()> {
+        check_name("process", process)?;
+        check_name("stage", stage)?;
+        self.stream = Some(IntervalStream::start(
+            dir,
+            process,
+            stage,
+            self.interval_ns,
+            self.start_wall,
+        )?);
+        Ok(())
+    }
+
+    /// Hands the stream the intervals still in hand (the one being encoded, and the open one
+    /// if it has samples) and waits for the writer; the error names the file.
+    fn finish_stream(&mut self, now_ns: u64) -> io::Result<()> {
+        if self.stream.is_none() {
+            return Ok(());
+        }
+        self.ending = true;
+        while self.encode_step() {}
+        if !self.metrics[Metric::EndToEnd.index()].interval.is_empty() {
+            self.end_interval(now_ns);
+            while self.encode_step() {}
+        }
+        match &mut self.stream {
+            Some(stream) => stream.finish().map(|_| ()),
+            None => Ok(()),
+        }
     }
 
     /// Whole-run histogram of `metric` (values in ns).
@@ -496,7 +567,9 @@ impl StageLatency {
     /// Closed intervals kept for the interval log so far (including one still being
     /// encoded).
     pub fn intervals(&self) -> usize {
-        self.intervals.len() + usize::from(self.pending.as_ref().is_some_and(|p| p.store))
+        self.intervals.len()
+            + self.intervals_streamed as usize
+            + usize::from(self.pending.as_ref().is_some_and(|p| p.store))
     }
 
     /// Percentiles and counts of the whole run so far.
@@ -521,13 +594,20 @@ impl StageLatency {
     /// formats.
     ///
     /// The interval logs hold every finished interval plus the current one if it has samples
-    /// (ending now). `process` and `stage` must be non-empty and must not contain `/`, `\` or
-    /// NUL. Errors name the file.
-    pub fn write_files(&self, dir: &Path, process: &str, stage: &str) -> io::Result<Vec<PathBuf>> {
+    /// (ending now); where they were written as the run went ([`Self::stream_intervals_to`])
+    /// they are finished, not rewritten. `process` and `stage` must be non-empty and must not
+    /// contain `/`, `\` or NUL. Errors name the file.
+    pub fn write_files(
+        &mut self,
+        dir: &Path,
+        process: &str,
+        stage: &str,
+    ) -> io::Result<Vec<PathBuf>> {
         check_name("process", process)?;
         check_name("stage", stage)?;
         fs::create_dir_all(dir).map_err(|e| with_path(e, dir))?;
         let now_ns = monotonic_now_ns();
+        self.finish_stream(now_ns)?;
         let mut written = Vec::with_capacity(2 * Metric::ALL.len() + 1);
         for metric in Metric::ALL {
             let base = format!("{process}_{stage}_{}", metric.name());
@@ -543,11 +623,16 @@ impl StageLatency {
             })?;
             written.push(hgrm);
 
-            let hlog = dir.join(format!("{base}.hlog"));
-            write_file(&hlog, |w| {
-                self.write_interval_log(w, metric, process, stage, now_ns)
-            })?;
-            written.push(hlog);
+            match &self.stream {
+                Some(stream) => written.push(stream.paths()[metric.index()].clone()),
+                None => {
+                    let hlog = dir.join(format!("{base}.hlog"));
+                    write_file(&hlog, |w| {
+                        self.write_interval_log(w, metric, process, stage, now_ns)
+                    })?;
+                    written.push(hlog);
+                }
+            }
         }
         let json = dir.join(format!("{process}_{stage}.json"));
         write_file(&json, |w| {
@@ -566,62 +651,32 @@ impl StageLatency {
         stage: &str,
         now_ns: u64,
     ) -> io::Result<()> {
+        stream::write_header(w, metric, process, stage, self.interval_ns, self.start_wall)?;
         let mut serializer = V2DeflateSerializer::new();
-        // Header as Java's HistogramLogWriter writes it: format version, StartTime, BaseTime,
-        // legend. (The crate's builder has no legend, hence two builders.)
-        IntervalLogWriterBuilder::new()
-            .add_comment("[Histogram log format version 1.3]")
-            .add_comment(&format!(
-                "[dual-imu latency: process={process} stage={stage} metric={metric}, \
-                 values in ns, interval {} ns]",
-                self.interval_ns
-            ))
-            .with_start_time(self.start_wall)
-            .with_base_time(self.start_wall)
-            .begin_log_with(w, &mut serializer)?;
-        writeln!(
-            w,
-            "\"StartTimestamp\",\"Interval_Length\",\"Interval_Max\",\"Interval_Compressed_Histogram\""
-        )?;
-        let mut log = IntervalLogWriterBuilder::new()
-            .with_max_value_divisor(HLOG_MAX_VALUE_DIVISOR)
-            .begin_log_with(w, &mut serializer)?;
-
         let index = metric.index();
-        let decode = |encoded: &[u8]| -> io::Result<Histogram<u64>> {
-            Deserializer::new()
-                .deserialize(&mut &encoded[..])
-                .map_err(|e| io::Error::new(io::ErrorKind::InvalidData, e))
+        let mut write = |h: &Histogram<u64>, start: u64, duration: u64| {
+            stream::write_interval(w, &mut serializer, h, start, duration)
         };
         for record in &self.intervals {
-            log.write_histogram(
-                &decode(&record.encoded[index])?,
-                Duration::from_nanos(record.start_offset_ns),
-                Duration::from_nanos(record.duration_ns),
-                None,
-            )
-            .map_err(io::Error::other)?;
+            let h = stream::decode(&record.encoded[index])?;
+            write(&h, record.start_offset_ns, record.duration_ns)?;
         }
         if let Some(pending) = self.pending.as_ref().filter(|p| p.store) {
-            let start = Duration::from_nanos(pending.record.start_offset_ns);
-            let duration = Duration::from_nanos(pending.record.duration_ns);
+            let (start, duration) = (pending.record.start_offset_ns, pending.record.duration_ns);
             if index < pending.next {
-                let h = decode(&pending.record.encoded[index])?;
-                log.write_histogram(&h, start, duration, None)
+                let h = stream::decode(&pending.record.encoded[index])?;
+                write(&h, start, duration)?;
             } else {
-                log.write_histogram(&self.metrics[index].closed, start, duration, None)
+                write(&self.metrics[index].closed, start, duration)?;
             }
-            .map_err(io::Error::other)?;
         }
         let open = &self.metrics[index].interval;
         if !open.is_empty() {
-            log.write_histogram(
+            write(
                 open,
-                Duration::from_nanos(self.interval_start_ns - self.start_ns),
-                Duration::from_nanos(now_ns.saturating_sub(self.interval_start_ns)),
-                None,
-            )
-            .map_err(io::Error::other)?;
+                self.interval_start_ns - self.start_ns,
+                now_ns.saturating_sub(self.interval_start_ns),
+            )?;
         }
         Ok(())
     }
@@ -934,9 +989,7 @@ mod tests {
         assert_eq!((s.intervals, s.intervals_dropped), (2, 1));
         let first = &lat.intervals[0];
         assert_eq!(first.duration_ns, 10_000_000);
-        let h: Histogram<u64> = Deserializer::new()
-            .deserialize(&mut &first.encoded[Metric::Work.index()][..])
-            .unwrap();
+        let h: Histogram<u64> = stream::decode(&first.encoded[Metric::Work.index()]).unwrap();
         assert_eq!(h.len(), 1);
         assert!(h.equivalent(h.max(), 1_000));
     }
