@@ -897,13 +897,25 @@ pub fn deserialize_numbered<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<Fault
 
 /// Checks a scenario's faults: each by the one set of rules, and each with its start time
 /// (a scheduled fault needs one); the error names the table's number and the field.
-pub fn check_scheduled(faults: &[Fault]) -> Result<(), FaultError> {
+pub fn check_scheduled(faults: &[Fault], run_duration_s: f64) -> Result<(), FaultError> {
     for (i, fault) in faults.iter().enumerate() {
         fault.validate().map_err(|e| e.in_table(i + 1))?;
-        if fault.start_s().is_none() {
+        let Some(start_s) = fault.start_s() else {
             return Err(FaultError::new(
                 "start_s",
                 "a scheduled fault needs its start time".into(),
+            )
+            .about(fault.label())
+            .in_table(i + 1));
+        };
+        // A fault that can never happen is a mistake in the scenario, not a quiet no-op.
+        if start_s >= run_duration_s {
+            return Err(FaultError::new(
+                "start_s",
+                format!(
+                    "{start_s} s is not before the run's end ({run_duration_s} s): the fault \
+                     would never happen"
+                ),
             )
             .about(fault.label())
             .in_table(i + 1));

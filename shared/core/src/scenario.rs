@@ -416,7 +416,10 @@ impl Scenario {
         }
     }
 
-    /// Parses TOML text, applies overrides, and validates the result.
+    /// Parses TOML text laid over the embedded default (a file gives only what it changes:
+    /// a table is merged key by key, any other value, `[[fault]]` lists included, replaces
+    /// the default's; every key is still checked), applies overrides, and validates the
+    /// result.
     pub fn from_toml_str(
         text: &str,
         source_name: &str,
@@ -426,9 +429,13 @@ impl Scenario {
             source_name: source_name.to_string(),
             reason,
         };
-        let mut table: toml::Table = text
+        let given: toml::Table = text
             .parse()
             .map_err(|e: toml::de::Error| parse_error(e.to_string()))?;
+        let mut table: toml::Table = DEFAULT_SCENARIO_TOML
+            .parse()
+            .expect("the embedded default scenario is valid TOML");
+        lay_over(&mut table, given);
         for assignment in overrides {
             apply_override(&mut table, assignment)?;
         }
@@ -614,7 +621,7 @@ impl Scenario {
         for (name, p) in &s.pipeline.placements {
             p.validate(name)?;
         }
-        crate::faults::check_scheduled(&s.faults)?;
+        crate::faults::check_scheduled(&s.faults, s.run.duration_s)?;
         s.telemetry.validate()?;
         Ok(())
     }
@@ -664,6 +671,19 @@ fn at_most(field: &'static str, v: f64, max: f64) -> Result<(), ScenarioError> {
 
 /// Applies `a.b.c=value` to a TOML table. The value is parsed as a TOML value (number,
 /// boolean, array, quoted string); a bare word is taken as a string.
+/// Lays `over` onto `base`: a table merges key by key (recursively); any other value,
+/// arrays of tables included, replaces the base's.
+fn lay_over(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => lay_over(b, o),
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
+}
+
 pub fn apply_override(table: &mut toml::Table, assignment: &str) -> Result<(), ScenarioError> {
     let fail = |reason: String| ScenarioError::Override {
         assignment: assignment.to_string(),
@@ -736,6 +756,54 @@ mod tests {
         );
         let err = Scenario::load(None, &["run.duration_s=inf".into()]).unwrap_err();
         assert!(err.to_string().contains("run.duration_s"), "{err}");
+    }
+
+    /// A file gives only what it changes: it is laid over the embedded default, table by
+    /// table, and every key is still checked. A fault that could never happen is refused,
+    /// naming it.
+    #[test]
+    fn a_file_extends_the_default() {
+        let only_a_fault = "[[fault]]\ndevice = \"imu_b\"\naxis = \"x\"\nkind = \"bias_step\"\n\
+                            start_s = 3.0\nduration_s = 1.0\nbias_deg_h = 200.0\n";
+        let s = Scenario::from_toml_str(only_a_fault, "fault.toml", &[]).unwrap();
+        assert_eq!(s.faults.len(), 1);
+        assert_eq!(
+            Scenario {
+                faults: Vec::new(),
+                ..s.clone()
+            },
+            Scenario::default(),
+            "the rest is the default"
+        );
+        let partial_run = Scenario::from_toml_str("[run]\nseed = 7\n", "seed.toml", &[]).unwrap();
+        assert_eq!(partial_run.run.seed, 7);
+        assert_eq!(partial_run.run.duration_s, 50.0);
+        assert_eq!(partial_run.gyro, Scenario::default().gyro);
+        let unknown = Scenario::from_toml_str("[run]\nseeds = 7\n", "typo.toml", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(unknown.contains("seeds"), "{unknown}");
+        let never = Scenario::from_toml_str(
+            &only_a_fault.replace("start_s = 3.0", "start_s = 100.0"),
+            "late.toml",
+            &["run.duration_s=5".into()],
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            never.contains("[[fault]] number 1 (imu_b x bias_step)")
+                && never.contains("never happen"),
+            "{never}"
+        );
+        // With no end, any start is within the run.
+        assert!(
+            Scenario::from_toml_str(
+                &only_a_fault.replace("start_s = 3.0", "start_s = 100.0"),
+                "flight.toml",
+                &["run.duration_s=until_stopped".into()],
+            )
+            .is_ok()
+        );
     }
 
     #[test]
