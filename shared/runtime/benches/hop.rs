@@ -1,5 +1,6 @@
 //! One hop: one-way latency of the pipeline's `SensorSampleMsg` between two OS processes, over
-//! our iceoryx2 topic (busy-poll and event-driven), plain iceoryx2 (the "iceoryx2 alone"
+//! our iceoryx2 topic (busy-poll and event-driven; copied in and out, and, as the pipeline
+//! does, written and read in place, also with the 6 KB `EstimateMsg`), plain iceoryx2 (the "iceoryx2 alone"
 //! reference, and the same with a futex in place of iceoryx2's socket as the wake-up), a Unix
 //! domain socket and a pipe, plus a crossbeam channel between two threads as the in-process
 //! baseline; each with both ends on one core and on two cores.
@@ -58,7 +59,9 @@ usage: hop [--samples N] [--warmup N] [--period-us US] [--rounds R] [--fifo-prio
   --same-core C      core of the same-core placement (default 0)
   --cores TX,RX      cores of the cross-core placement (default 0,1)
   --only KEYS        transports to run: iox-raw-busy, iox-hop-busy, iox-raw-event,
-                     iox-hop-event, iox-raw-sem, uds, pipe, crossbeam (default all)
+                     iox-hop-event, iox-hop-event-inplace, iox-hop-event-6k,
+                     iox-hop-event-6k-inplace, iox-raw-sem, uds, pipe, crossbeam
+                     (default all)
   --json             print one JSON object instead of the table";
 
 const BUSY_SAME_CORE_REASON: &str = "not run: a busy-polling receiver never blocks, so with both \
@@ -691,6 +694,16 @@ impl Report<'_> {
                 Transport::Pipe,
             ),
             (
+                "in place against copied, 136 B sample",
+                Transport::HopEventInPlace,
+                Transport::HopEvent,
+            ),
+            (
+                "in place against copied, 6 KB estimate",
+                Transport::HopEventEstimateInPlace,
+                Transport::HopEventEstimate,
+            ),
+            (
                 "futex wake-up against unix socket",
                 Transport::RawSemaphoreEvent,
                 Transport::Uds,
@@ -783,6 +796,7 @@ impl Report<'_> {
             "bench": "hop",
             "message": "SensorSampleMsg",
             "message_bytes": size_of::<SensorSampleMsg>(),
+            "estimate_bytes": size_of::<dimu_runtime::messages::EstimateMsg>(),
             "samples": self.opts.samples,
             "warmup": self.opts.warmup,
             "period_us": self.opts.period_us,
@@ -807,10 +821,12 @@ impl Report<'_> {
     fn print_table(&self) {
         let o = self.opts;
         println!(
-            "One hop: {} B SensorSampleMsg, one-way latency in us (sender's monotonic_now_ns \
-             before the send call to the receiver's after the copy), {} samples per case in {} \
-             rounds (+{} warm-up each), one every {} us",
+            "One hop: {} B SensorSampleMsg (the 6 KB cases: {} B EstimateMsg), one-way latency \
+             in us (sender's monotonic_now_ns before the send call to the receiver's once it \
+             holds the message), {} samples per case in {} rounds (+{} warm-up each), one every \
+             {} us",
             size_of::<SensorSampleMsg>(),
+            size_of::<dimu_runtime::messages::EstimateMsg>(),
             o.samples,
             o.rounds,
             o.warmup,
@@ -893,8 +909,9 @@ impl Report<'_> {
              listener blocking in timed_wait) with the services set up as dimu_runtime::ipc does, \
              without its wrapper; semaphore event: the same with the listener woken through \
              a futex in shared memory (sem_wait) instead of iceoryx2's Unix datagram socket. \
-             \"our hop\": TopicPublisher::publish -> Waiter::wait + \
-             TopicSubscriber::try_take. unix socket / pipe: write(2) of the message's bytes -> \
+             \"our hop\": TopicPublisher::send_copy -> Waiter::wait + \
+             TopicSubscriber::take_copy (copied in and out); in place: loan, fill, send -> \
+             Waiter::wait + take (read where it lies). unix socket / pipe: write(2) of the message's bytes -> \
              blocking read(2). n: measured messages; lost: measured messages that never arrived."
         );
         println!();

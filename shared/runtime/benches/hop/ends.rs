@@ -13,10 +13,10 @@ use std::os::fd::RawFd;
 use std::time::{Duration, Instant};
 
 use dimu_runtime::ipc::{
-    IpcNode, ServiceNames, TopicPublisher, TopicQos, TopicSubscriber, WaitOutcome, Waiter,
+    IpcNode, Message, ServiceNames, TopicPublisher, TopicQos, TopicSubscriber, WaitOutcome, Waiter,
     WakeMode, monotonic_now_ns,
 };
-use dimu_runtime::messages::{SensorSampleMsg, flags};
+use dimu_runtime::messages::{EstimateMsg, SensorSampleMsg, flags};
 use dimu_runtime::rt::{self, RtOutcome, RtRequest};
 use hdrhistogram::Histogram;
 use iceoryx2::prelude::{BackpressureStrategy, NodeBuilder, NodeName};
@@ -49,6 +49,13 @@ pub enum Transport {
     RawEvent,
     /// `TopicPublisher` / `TopicSubscriber` with a `Waiter` in `WakeMode::Event`.
     HopEvent,
+    /// As `HopEvent`, the message written in its loaned slot and read where it lies
+    /// (`loan` / `send`, `take`): the pipeline's way since zero copy.
+    HopEventInPlace,
+    /// As `HopEvent` (copied in and out), with the 6 KB `EstimateMsg`.
+    HopEventEstimate,
+    /// As `HopEventInPlace`, with the 6 KB `EstimateMsg`.
+    HopEventEstimateInPlace,
     /// As `RawEvent`, with the listener woken through a shared-memory semaphore (a futex)
     /// instead of iceoryx2's Unix datagram socket: [`SemaphoreIpc`].
     RawSemaphoreEvent,
@@ -61,11 +68,14 @@ pub enum Transport {
 }
 
 impl Transport {
-    pub const ALL: [Transport; 8] = [
+    pub const ALL: [Transport; 11] = [
         Transport::RawBusy,
         Transport::HopBusy,
         Transport::RawEvent,
         Transport::HopEvent,
+        Transport::HopEventInPlace,
+        Transport::HopEventEstimate,
+        Transport::HopEventEstimateInPlace,
         Transport::RawSemaphoreEvent,
         Transport::Uds,
         Transport::Pipe,
@@ -79,6 +89,9 @@ impl Transport {
             Transport::HopBusy => "iox-hop-busy",
             Transport::RawEvent => "iox-raw-event",
             Transport::HopEvent => "iox-hop-event",
+            Transport::HopEventInPlace => "iox-hop-event-inplace",
+            Transport::HopEventEstimate => "iox-hop-event-6k",
+            Transport::HopEventEstimateInPlace => "iox-hop-event-6k-inplace",
             Transport::RawSemaphoreEvent => "iox-raw-sem",
             Transport::Uds => "uds",
             Transport::Pipe => "pipe",
@@ -90,9 +103,12 @@ impl Transport {
     pub fn label(self) -> &'static str {
         match self {
             Transport::RawBusy => "iceoryx2 alone, busy-poll",
-            Transport::HopBusy => "our hop, WakeMode::BusyPoll",
+            Transport::HopBusy => "our hop, WakeMode::BusyPoll, copied",
             Transport::RawEvent => "iceoryx2 alone, event",
-            Transport::HopEvent => "our hop, WakeMode::Event",
+            Transport::HopEvent => "our hop, WakeMode::Event, copied",
+            Transport::HopEventInPlace => "our hop, event, in place",
+            Transport::HopEventEstimate => "our hop, event, 6 KB estimate, copied",
+            Transport::HopEventEstimateInPlace => "our hop, event, 6 KB estimate, in place",
             Transport::RawSemaphoreEvent => "iceoryx2 alone, semaphore event",
             Transport::Uds => "unix socket (seqpacket)",
             Transport::Pipe => "pipe",
@@ -166,6 +182,32 @@ fn ready() {
     println!("HOP READY");
 }
 
+/// A message the hop cases can carry: stamped with its index (and the run's end) by the
+/// sender, read back by the receiver.
+pub trait HopMessage: Message + Default + Copy + std::fmt::Debug + 'static {
+    fn stamp(&mut self, index: u64, last: bool);
+    fn index(&self) -> u64;
+    fn last(&self) -> bool;
+}
+
+macro_rules! hop_message {
+    ($($t:ty),*) => {$(
+        impl HopMessage for $t {
+            fn stamp(&mut self, index: u64, last: bool) {
+                self.sample_index = index;
+                self.flags = if last { flags::END_OF_RUN } else { 0 };
+            }
+            fn index(&self) -> u64 {
+                self.sample_index
+            }
+            fn last(&self) -> bool {
+                self.flags & flags::END_OF_RUN != 0
+            }
+        }
+    )*};
+}
+hop_message!(SensorSampleMsg, EstimateMsg);
+
 // ------------------------------------------------------------------------------------------
 // Sender
 
@@ -189,20 +231,92 @@ fn pace(cfg: &EndConfig, mut send: impl FnMut(SensorSampleMsg) -> BoxResult<()>)
     Ok(())
 }
 
+/// Paces `warmup + samples` sends at absolute deadlines; `send(index, last)` stamps the
+/// message's `sample_time_ns` itself, right before handing it over.
+fn pace_indices(
+    cfg: &EndConfig,
+    mut send: impl FnMut(u64, bool) -> BoxResult<()>,
+) -> BoxResult<()> {
+    let total = cfg.total();
+    let start = monotonic_now_ns() + START_DELAY_NS;
+    for i in 0..total {
+        rt::sleep_until_ns(start + i * cfg.period_ns);
+        send(i, i + 1 == total)?;
+    }
+    Ok(())
+}
+
+/// The sending end over our topic with message `M`: built on the stack and copied into the
+/// slot (`send_copy`), or written in the loaned slot (`in_place`).
+fn hop_tx<M: HopMessage>(cfg: &EndConfig, in_place: bool) -> BoxResult<()> {
+    let node = IpcNode::new("hop_tx", ServiceNames::new(&cfg.prefix)?)?;
+    let mut publisher = TopicPublisher::<M>::new(&node, &cfg.topic, &TopicQos::default())?;
+    pace_indices(cfg, |index, last| {
+        if in_place {
+            let mut slot = publisher.loan()?;
+            slot.stamp(index, last);
+            slot.header_mut().sample_time_ns = monotonic_now_ns();
+            publisher.send(slot)?;
+        } else {
+            let mut msg = M::default();
+            msg.stamp(index, last);
+            msg.header_mut().sample_time_ns = monotonic_now_ns();
+            publisher.send_copy(msg)?;
+        }
+        Ok(())
+    })
+}
+
+/// The receiving end over our topic with message `M`: copied out (`take_copy`) or read
+/// where it lies (`in_place`: `take`, released after).
+fn hop_rx<M: HopMessage>(
+    cfg: &EndConfig,
+    rec: &mut Recorder,
+    mode: WakeMode,
+    in_place: bool,
+) -> BoxResult<()> {
+    let node = IpcNode::new("hop_rx", ServiceNames::new(&cfg.prefix)?)?;
+    let subscriber = TopicSubscriber::<M>::new(&node, &cfg.topic, &TopicQos::default())?;
+    let waiter = Waiter::new(&node, mode)?;
+    let inputs = waiter.attach(&[&subscriber])?;
+    ready();
+    loop {
+        match inputs.wait(STALL)? {
+            WaitOutcome::Ready => {}
+            WaitOutcome::Timeout => {
+                rec.stalled = true;
+                return Ok(());
+            }
+            WaitOutcome::Terminate => return Ok(()),
+        }
+        loop {
+            let done = if in_place {
+                let Some(msg) = subscriber.take()? else { break };
+                let now = monotonic_now_ns();
+                rec.record_parts(msg.index(), msg.header().sample_time_ns, msg.last(), now)
+            } else {
+                let Some(msg) = subscriber.take_copy()? else {
+                    break;
+                };
+                let now = monotonic_now_ns();
+                rec.record_parts(msg.index(), msg.header().sample_time_ns, msg.last(), now)
+            };
+            if done {
+                return Ok(());
+            }
+        }
+    }
+}
+
 /// Role `tx`: the sending process of a two-process case.
 pub fn run_tx(cfg: &EndConfig, core: usize) -> BoxResult<()> {
     let outcome = rt::apply(&cfg.rt_request(Some(core)));
     announce_rt(&outcome);
     match cfg.transport {
-        Transport::HopBusy | Transport::HopEvent => {
-            let node = IpcNode::new("hop_tx", ServiceNames::new(&cfg.prefix)?)?;
-            let mut publisher =
-                TopicPublisher::<SensorSampleMsg>::new(&node, &cfg.topic, &TopicQos::default())?;
-            pace(cfg, |msg| {
-                publisher.send_copy(msg)?;
-                Ok(())
-            })
-        }
+        Transport::HopBusy | Transport::HopEvent => hop_tx::<SensorSampleMsg>(cfg, false),
+        Transport::HopEventInPlace => hop_tx::<SensorSampleMsg>(cfg, true),
+        Transport::HopEventEstimate => hop_tx::<EstimateMsg>(cfg, false),
+        Transport::HopEventEstimateInPlace => hop_tx::<EstimateMsg>(cfg, true),
         Transport::RawBusy | Transport::RawEvent => {
             raw_tx::<Svc>(cfg, cfg.transport == Transport::RawEvent)
         }
@@ -276,7 +390,18 @@ impl Recorder {
     /// Records `msg`, received at `now_ns`; true once the last message of the run arrived.
     #[inline]
     fn record(&mut self, msg: &SensorSampleMsg, now_ns: u64) -> bool {
-        let index = msg.sample_index;
+        self.record_parts(
+            msg.sample_index,
+            msg.header.sample_time_ns,
+            msg.flags & flags::END_OF_RUN != 0,
+            now_ns,
+        )
+    }
+
+    /// Records the message of `index` stamped `sample_time_ns` (the run's last if `last`),
+    /// received at `now_ns`; true once the last message of the run arrived.
+    #[inline]
+    fn record_parts(&mut self, index: u64, sample_time_ns: u64, last: bool, now_ns: u64) -> bool {
         let expected = self.previous.map_or(0, |p| p + 1);
         if index > expected {
             self.lost += index - expected;
@@ -287,7 +412,7 @@ impl Recorder {
         self.previous = Some(index);
         self.received += 1;
         if index >= self.warmup {
-            let latency = match now_ns.checked_sub(msg.header.sample_time_ns) {
+            let latency = match now_ns.checked_sub(sample_time_ns) {
                 Some(v) => v,
                 None => {
                     self.negative += 1;
@@ -300,7 +425,7 @@ impl Recorder {
             self.histogram
                 .saturating_record(latency.min(HIGHEST_TRACKABLE_NS));
         }
-        index >= self.last_index || msg.flags & flags::END_OF_RUN != 0
+        index >= self.last_index || last
     }
 
     /// The receiver's report: counters and the whole histogram (V2 encoding, hex), so that the
@@ -333,34 +458,16 @@ pub fn run_rx(cfg: &EndConfig, core: usize) -> BoxResult<()> {
     announce_rt(&outcome);
     let mut rec = Recorder::new(cfg);
     match cfg.transport {
-        Transport::HopBusy | Transport::HopEvent => {
-            let mode = if cfg.transport == Transport::HopBusy {
-                WakeMode::BusyPoll
-            } else {
-                WakeMode::Event
-            };
-            let node = IpcNode::new("hop_rx", ServiceNames::new(&cfg.prefix)?)?;
-            let subscriber =
-                TopicSubscriber::<SensorSampleMsg>::new(&node, &cfg.topic, &TopicQos::default())?;
-            let waiter = Waiter::new(&node, mode)?;
-            let inputs = waiter.attach(&[&subscriber])?;
-            ready();
-            'run: loop {
-                match inputs.wait(STALL)? {
-                    WaitOutcome::Ready => {}
-                    WaitOutcome::Timeout => {
-                        rec.stalled = true;
-                        break;
-                    }
-                    WaitOutcome::Terminate => break,
-                }
-                while let Some(msg) = subscriber.take_copy()? {
-                    let now = monotonic_now_ns();
-                    if rec.record(&msg, now) {
-                        break 'run;
-                    }
-                }
-            }
+        Transport::HopBusy => hop_rx::<SensorSampleMsg>(cfg, &mut rec, WakeMode::BusyPoll, false)?,
+        Transport::HopEvent => hop_rx::<SensorSampleMsg>(cfg, &mut rec, WakeMode::Event, false)?,
+        Transport::HopEventInPlace => {
+            hop_rx::<SensorSampleMsg>(cfg, &mut rec, WakeMode::Event, true)?
+        }
+        Transport::HopEventEstimate => {
+            hop_rx::<EstimateMsg>(cfg, &mut rec, WakeMode::Event, false)?
+        }
+        Transport::HopEventEstimateInPlace => {
+            hop_rx::<EstimateMsg>(cfg, &mut rec, WakeMode::Event, true)?
         }
         Transport::RawBusy => {
             let raw = RawTopic::<Svc>::open(cfg, "hop_raw_rx", false)?;
