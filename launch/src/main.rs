@@ -84,6 +84,9 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if !matches!(cli.command, Command::Process { .. }) {
+        end_quietly_on_a_closed_stdout();
+    }
     let result = match &cli.command {
         Command::Simulate(args) => simulate::run(args).map(|()| true),
         Command::Montecarlo(args) => montecarlo::run(args).map(|()| true),
@@ -111,5 +114,15 @@ fn main() -> ExitCode {
             eprintln!("error: {error:#}");
             ExitCode::FAILURE
         }
+    }
+}
+
+/// `dimu replay ... | head` ends the command as it ends `cat`: by SIGPIPE's default action,
+/// quietly, instead of a panic in `println!` (Rust ignores SIGPIPE, so a write to a closed
+/// pipe fails with EPIPE). Not for the pipeline's processes, whose sockets must not kill them.
+fn end_quietly_on_a_closed_stdout() {
+    // SAFETY: restoring a signal's default disposition before any thread is started.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
 }

@@ -218,3 +218,31 @@ fn the_launcher_notifies_systemd() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Output into a pipe whose reader has gone (`dimu graph | head -c 10`) ends the command by
+/// SIGPIPE, as it ends `cat`, not by a panic with a backtrace (exit 101).
+#[test]
+fn a_closed_stdout_ends_a_command_quietly() {
+    use std::os::fd::FromRawFd;
+    use std::os::unix::process::ExitStatusExt;
+    let mut fds = [0; 2];
+    // SAFETY: pipe(2) fills `fds`; the read end is closed at once, so that any write fails.
+    assert_eq!(unsafe { libc::pipe(fds.as_mut_ptr()) }, 0);
+    unsafe { libc::close(fds[0]) };
+    // SAFETY: `fds[1]` is the pipe's write end, owned from here on by the child's stdout.
+    let stdout = unsafe { std::process::Stdio::from_raw_fd(fds[1]) };
+    let output = std::process::Command::new(dimu_exe())
+        .arg("graph")
+        .stdout(stdout)
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .expect("running dimu graph");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(
+        output.status.signal(),
+        Some(libc::SIGPIPE),
+        "{:?}: {stderr}",
+        output.status
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
