@@ -93,6 +93,38 @@ impl Collect {
     }
 }
 
+/// Whether the file at `path` is an MCAP file (true) or a recorder log (false), from its
+/// first bytes; anything else is refused saying what the file is not.
+fn is_mcap_file(path: &Path) -> Result<bool> {
+    use std::io::Read;
+    let mut head = [0u8; 8];
+    let mut file =
+        std::fs::File::open(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut n = 0;
+    while n < head.len() {
+        match file.read(&mut head[n..]) {
+            Ok(0) => break,
+            Ok(k) => n += k,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+        }
+    }
+    let head = &head[..n];
+    if head.starts_with(b"\x89MCAP") {
+        Ok(true)
+    } else if head == dimu_recording::log::MAGIC {
+        Ok(false)
+    } else if head.is_empty() {
+        bail!("{} is not a recording: the file is empty", path.display())
+    } else {
+        bail!(
+            "{} is not a recording: it begins neither with the MCAP magic (a run.mcap) nor \
+             with a recorder log's header (DIMU-LOG, a recorder_log.bin)",
+            path.display()
+        )
+    }
+}
+
 /// Loads the recording at `path` (a file or a run folder).
 pub fn load(path: &Path) -> Result<Loaded> {
     let (file, is_mcap) = if path.is_dir() {
@@ -107,10 +139,7 @@ pub fn load(path: &Path) -> Result<Loaded> {
             );
         }
     } else {
-        let is_mcap = std::fs::read(path)
-            .with_context(|| format!("reading {}", path.display()))?
-            .starts_with(b"\x89MCAP");
-        (path.to_owned(), is_mcap)
+        (path.to_owned(), is_mcap_file(path)?)
     };
     let mut collect = Collect::default();
     let (source, scenario_toml, damage) = if is_mcap {
@@ -155,4 +184,41 @@ pub fn load(path: &Path) -> Result<Loaded> {
         attitudes: collect.attitudes,
         damage,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Junk given to replay (an empty file, a text file, random bytes named `.mcap`) is
+    /// refused saying what it is not, not with a missing `scenario.toml`.
+    #[test]
+    fn a_file_that_is_no_recording_is_named_so() {
+        let dir = std::env::temp_dir().join(format!("dimu-replay-junk-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let cases: [(&str, &[u8], &str); 3] = [
+            ("empty.mcap", b"", "the file is empty"),
+            (
+                "passwd",
+                b"root:x:0:0:root:/root:/bin/bash\n",
+                "begins neither with the MCAP magic",
+            ),
+            (
+                "x.mcap",
+                &[0x13, 0x37, 0xde, 0xad, 0xbe, 0xef, 0, 1, 2],
+                "begins neither",
+            ),
+        ];
+        for (name, bytes, expected) in cases {
+            let path = dir.join(name);
+            std::fs::write(&path, bytes).unwrap();
+            let e = format!("{:#}", load(&path).err().expect("refused"));
+            assert!(
+                e.contains("is not a recording") && e.contains(expected),
+                "{name}: {e}"
+            );
+            assert!(!e.contains("scenario.toml"), "{name}: {e}");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
