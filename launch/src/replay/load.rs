@@ -212,7 +212,10 @@ mod tests {
         for (name, bytes, expected) in cases {
             let path = dir.join(name);
             std::fs::write(&path, bytes).unwrap();
-            let e = format!("{:#}", load(&path).err().expect("refused"));
+            let Err(e) = load(&path) else {
+                panic!("{name} was taken for a recording");
+            };
+            let e = format!("{e:#}");
             assert!(
                 e.contains("is not a recording") && e.contains(expected),
                 "{name}: {e}"
