@@ -112,10 +112,12 @@ impl JoinStage for Attitude {
     fn next_output(&mut self, now_ns: u64, output: &mut AttitudeMsg) -> bool {
         self.task.skip_missing(now_ns, self.patience_ns);
         let next = self.task.next_output().or_else(|| {
+            // Counted from when the sample began to wait (its arrival in lockstep, where the
+            // clock may run far behind its deadlines), as `skip_missing` counts it.
             let overdue = self
                 .task
-                .waiting_sample()
-                .is_some_and(|s| now_ns.saturating_sub(s.header.sample_time_ns) > self.patience_ns);
+                .waiting_since_ns()
+                .is_some_and(|since| now_ns.saturating_sub(since) > self.patience_ns);
             if !overdue {
                 return None;
             }
@@ -127,5 +129,43 @@ impl JoinStage for Attitude {
 
     fn degraded(&self) -> u64 {
         self.degraded
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lockstep_attitude() -> Attitude {
+        let scenario = Scenario::load(None, &["pipeline.lockstep=true".into()]).unwrap();
+        Attitude::new(&scenario, LOCKSTEP_PATIENCE.as_nanos() as u64)
+    }
+
+    /// In lockstep a sample waits for its estimate for the patience from its arrival: a run
+    /// that fell behind its deadlines (a loaded machine slows lockstep, it never drops) must
+    /// not send its samples out degraded the moment they arrive.
+    #[test]
+    fn in_lockstep_a_late_clock_does_not_degrade_the_attitude() {
+        let mut attitude = lockstep_attitude();
+        let patience_ns = LOCKSTEP_PATIENCE.as_nanos() as u64;
+        let sample_time_ns = 1_000_000_000;
+        // The sample arrives 10 s after its sample time: the clock is that far behind.
+        let arrival_ns = sample_time_ns + 10 * patience_ns;
+        let mut sample = SensorSampleMsg {
+            sample_index: 0,
+            ..Default::default()
+        };
+        sample.header.sample_time_ns = sample_time_ns;
+        attitude.take_first(&sample, Findings::default(), arrival_ns);
+        let mut out = AttitudeMsg::default();
+        assert!(
+            !attitude.next_output(arrival_ns + 1_000_000, &mut out),
+            "went out before its estimate, within the patience"
+        );
+        assert_eq!(attitude.degraded(), 0);
+        // Past the patience from its arrival it goes out degraded.
+        assert!(attitude.next_output(arrival_ns + patience_ns + 1, &mut out));
+        assert_eq!(attitude.degraded(), 1);
+        assert_ne!(out.flags & flags::DEGRADED, 0);
     }
 }
