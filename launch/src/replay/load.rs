@@ -97,19 +97,11 @@ impl Collect {
 /// first bytes; anything else is refused saying what the file is not.
 fn is_mcap_file(path: &Path) -> Result<bool> {
     use std::io::Read;
-    let mut head = [0u8; 8];
-    let mut file =
-        std::fs::File::open(path).with_context(|| format!("reading {}", path.display()))?;
-    let mut n = 0;
-    while n < head.len() {
-        match file.read(&mut head[n..]) {
-            Ok(0) => break,
-            Ok(k) => n += k,
-            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-            Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
-        }
-    }
-    let head = &head[..n];
+    let mut head = Vec::with_capacity(8);
+    std::fs::File::open(path)
+        .and_then(|f| f.take(8).read_to_end(&mut head))
+        .with_context(|| format!("reading {}", path.display()))?;
+    let head = head.as_slice();
     if head.starts_with(b"\x89MCAP") {
         Ok(true)
     } else if head == dimu_recording::log::MAGIC {
