@@ -332,10 +332,12 @@ fn recovered_from(timeline: &Timeline, from: u64, envelope: f64) -> Option<u64> 
     None
 }
 
+/// Over the samples `from..to` recorded; none when the stretch is empty or reversed (a
+/// recording that stopped before the fault ended: `to` is its last sample).
 fn stats(timeline: &Timeline, from: u64, to: u64) -> ErrorStats {
     let mut s = ErrorStats::default();
     let mut worst_nan = false;
-    for (_, o) in timeline.samples.range(from..to) {
+    for (_, o) in timeline.samples.range(from..to.max(from)) {
         if let Some(r) = o.worst_sigma_ratio {
             worst_nan |= r.is_nan();
             s.worst_sigma_ratio = Some(s.worst_sigma_ratio.unwrap_or(0.0).max(r));
@@ -445,5 +447,27 @@ mod tests {
         assert_eq!(out.detected_by, None);
         assert_eq!(out.response, "none needed");
         assert_eq!(out.recovery_s, Some(0.0));
+    }
+
+    /// The recording stopped (a full disk, the recorder gone) before the fault ended: the
+    /// stretches past the recording's last sample are empty, not a panic.
+    #[test]
+    fn a_fault_past_the_end_of_the_recording_is_assessed_on_what_was_recorded() {
+        let log = FaultLog {
+            faults: vec![FaultRecord {
+                id: 0,
+                spec: FaultSpec::on_topic(TopicId::SensorSample, FaultKind::Garbage, 12.0, 1.0),
+                origin: "scenario".into(),
+            }],
+            events: vec![
+                event("injected", "acquisition", "garbage", 12.0, 12.0),
+                event("cleared", "acquisition", "garbage", 13.0, 13.0),
+            ],
+        };
+        let out = &assess(&log, &timeline(), &[])[0];
+        assert_eq!(out.during, ErrorStats::default());
+        assert_eq!(out.after, ErrorStats::default());
+        assert_eq!(out.recovery_s, None);
+        assert_eq!(out.at_end.worst_sigma_ratio, Some(1.0));
     }
 }
