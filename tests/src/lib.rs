@@ -223,3 +223,36 @@ pub fn wait_for_file(path: &Path, limit: Duration) -> bool {
     }
     false
 }
+
+/// The messages per channel of the MCAP file at `mcap`, as the `mcap` Python package reads it
+/// (an implementation independent of the Rust crate that wrote it: `tests/mcap_check.py`).
+/// None, with a note, where the package or python3 is missing, unless
+/// `DIMU_REQUIRE_PYTHON_MCAP` is set (`.ci/run` installs the package and sets it); a file
+/// that package cannot read fails the test.
+pub fn independent_mcap_counts(mcap: &Path) -> Option<Value> {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("mcap_check.py");
+    let output = Command::new("python3").arg(&script).arg(mcap).output();
+    let required = std::env::var_os("DIMU_REQUIRE_PYTHON_MCAP").is_some();
+    match output {
+        Ok(o) if o.status.success() => {
+            Some(serde_json::from_slice(&o.stdout).expect("the script's JSON"))
+        }
+        Ok(o) if o.status.code() == Some(3) && !required => {
+            eprintln!(
+                "skipped the independent reader: {}",
+                String::from_utf8_lossy(&o.stderr)
+            );
+            None
+        }
+        Ok(o) => panic!(
+            "the independent reader failed on {}: {}",
+            mcap.display(),
+            String::from_utf8_lossy(&o.stderr)
+        ),
+        Err(e) if !required => {
+            eprintln!("skipped the independent reader: no python3 ({e})");
+            None
+        }
+        Err(e) => panic!("python3 is required here: {e}"),
+    }
+}

@@ -332,6 +332,176 @@ fn a_run_until_stopped_ends_well_on_sigterm() {
     no_leftovers(&out, &summary);
 }
 
+/// What a flight needs whatever became of its recording: completed, every sample through
+/// the filter, nothing left in /dev/shm.
+fn assert_flight_complete(summary: &Value, samples: u64) {
+    assert_eq!(summary["success"], true, "{}", summary["ending"]);
+    assert_eq!(summary["ending"], "completed");
+    assert_eq!(summary["flight_samples_lost"], 0);
+    for (stage, s) in summary["stages"].as_object().expect("stages") {
+        assert_eq!(s["samples"], samples, "{stage}");
+    }
+}
+
+/// `recording.max_disk_mb` reached: the recording stops, the flight does not. Every estimate
+/// is still counted (and the fingerprint is the offline run's), the files end whole at the
+/// stop, and the report says from which sample nothing was recorded.
+#[test]
+fn a_disk_budget_stops_the_recording_and_not_the_flight() {
+    let _one = exclusive();
+    let (out, summary, output) = run_to_end("disk-budget", &["recording.max_disk_mb=5"]);
+    assert!(output.status.success(), "{}", summary["ending"]);
+    assert_flight_complete(&summary, 10_001);
+    let stopped = &summary["recording_stopped"];
+    assert_eq!(stopped["cause"]["limit"], "budget", "{stopped}");
+    let from = stopped["from_sample"].as_u64().expect("from_sample");
+    assert!(from > 0 && from < 10_000, "stopped at {from}");
+    assert!(stopped["not_recorded"].as_u64().unwrap_or(0) > 0);
+    let recorder = &summary["recorder"];
+    assert_eq!(recorder["estimates"], 10_001, "counted, recorded or not");
+    assert_eq!(recorder["topics"]["estimate"]["recorded"], from);
+    assert_eq!(summary["identical_to_offline"], true);
+    let mcap = dimu_recording::mcap::read_recording(out.join("run.mcap")).expect("run.mcap");
+    assert!(mcap.damage.is_none(), "{:?}", mcap.damage);
+    let bytes: u64 = [
+        "run.mcap",
+        "recorder_log.bin",
+        "estimates.csv",
+        "sensor_samples.csv",
+        "motor_commands.csv",
+    ]
+    .iter()
+    .map(|f| std::fs::metadata(out.join(f)).map_or(0, |m| m.len()))
+    .sum();
+    assert!(
+        bytes < 7_000_000,
+        "{bytes} bytes recorded against a 5 MB budget"
+    );
+    no_leftovers(&out, &summary);
+}
+
+/// A tmpfs of `size_mb` mounted on `dir` for a test, unmounted when dropped.
+struct SmallDisk(std::path::PathBuf);
+
+impl SmallDisk {
+    /// None, with the reason, where this user may not mount (not root, no CAP_SYS_ADMIN).
+    fn mount(dir: &std::path::Path, size_mb: u32) -> Result<SmallDisk, String> {
+        std::fs::create_dir_all(dir).map_err(|e| e.to_string())?;
+        let out = std::process::Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size_mb}m"), "tmpfs"])
+            .arg(dir)
+            .output()
+            .map_err(|e| format!("mount: {e}"))?;
+        if !out.status.success() {
+            return Err(String::from_utf8_lossy(&out.stderr).trim().to_string());
+        }
+        Ok(SmallDisk(dir.to_owned()))
+    }
+}
+
+impl Drop for SmallDisk {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount").arg(&self.0).status();
+    }
+}
+
+/// The run folder on a 40 MB tmpfs (the pipeline writes about 14 MB a second): the
+/// recording stops while the disk still has room for the end of the run, and the flight
+/// completes with every estimate counted and the report and `summary.json` written.
+#[test]
+fn a_run_on_a_small_disk_completes_its_flight() {
+    let _one = exclusive();
+    let dir = fresh_dir("small-disk");
+    let (scenario, _) = write_scenario(&dir, &SHORT_RUN);
+    let disk = match SmallDisk::mount(&dir.join("disk"), 40) {
+        Ok(disk) => disk,
+        Err(why) => {
+            eprintln!("SKIPPED: no tmpfs could be mounted here ({why})");
+            return;
+        }
+    };
+    let out = disk.0.join("run");
+    let output = wait_with_limit(start_run(&scenario, &out), LIMIT);
+    let summary = read_json(&out.join("summary.json"));
+    assert!(output.status.success(), "{}", summary["ending"]);
+    assert_flight_complete(&summary, 10_001);
+    assert_eq!(summary["recording_stopped"]["cause"]["limit"], "free_space");
+    assert_eq!(summary["recorder"]["estimates"], 10_001);
+    assert_eq!(summary["files_not_written"], Value::Array(vec![]));
+    assert_eq!(summary["identical_to_offline"], true);
+    no_leftovers(&out, &summary);
+}
+
+/// An 8 s lockstep run at 5x whose recorder crashes (SIGKILL) 3 s in; its folder and
+/// summary.
+fn run_with_a_recorder_crash(test: &str, overrides: &[&str]) -> (std::path::PathBuf, Value) {
+    let dir = fresh_dir(test);
+    let mut all = vec![
+        "run.duration_s=8",
+        "pipeline.time_scale=5",
+        "pipeline.lockstep=true",
+    ];
+    all.extend_from_slice(overrides);
+    let (scenario, _) = write_scenario(&dir, &all);
+    let mut text = std::fs::read_to_string(&scenario).unwrap();
+    text.push_str("\n[[fault]]\nprocess = \"recorder\"\nkind = \"crash\"\nstart_s = 3\n");
+    std::fs::write(&scenario, text).unwrap();
+    let out = dir.join("run");
+    let output = wait_with_limit(start_run(&scenario, &out), LIMIT);
+    let summary = read_json(&out.join("summary.json"));
+    assert!(output.status.success(), "{}", summary["ending"]);
+    (out, summary)
+}
+
+/// A restarted recorder closes what the killed one left (`run.mcap.part1`, cut inside a
+/// chunk) so that every reader opens it: this crate's, Python's `mcap`, `dimu replay`.
+#[test]
+fn a_restarted_recorder_closes_the_part_its_predecessor_left() {
+    let _one = exclusive();
+    let (out, summary) = run_with_a_recorder_crash(
+        "recorder-restarted",
+        &["pipeline.recorder.restart=on-failure"],
+    );
+    assert_flight_complete(&summary, 8_001);
+    assert_eq!(summary["restarts"][0]["process"], "recorder");
+    let part = out.join("run.mcap.part1");
+    let recording = dimu_recording::mcap::read_recording(&part).expect("run.mcap.part1");
+    assert!(recording.damage.is_none(), "{:?}", recording.damage);
+    let estimates = recording
+        .records
+        .iter()
+        .filter(|r| matches!(r, dimu_recording::Record::Estimate(_)))
+        .count();
+    assert!(estimates > 1000, "{estimates} estimates in the first part");
+    // What the first recorder holds is not lost: only what neither recorded is.
+    let topic = &summary["recorder"]["topics"]["estimate"];
+    assert_eq!(topic["in_earlier_parts"], estimates as u64, "{topic}");
+    let lost = topic["lost"].as_u64().unwrap();
+    let recorded = topic["recorded"].as_u64().unwrap();
+    assert_eq!(estimates as u64 + recorded + lost, 8_001, "{topic}");
+    if let Some(counts) = independent_mcap_counts(&part) {
+        assert_eq!(
+            counts["/raw/estimate"].as_u64(),
+            Some(estimates as u64),
+            "{counts}"
+        );
+    }
+    no_leftovers(&out, &summary);
+}
+
+/// The recorder is off the flight path: killed mid-run and not restarted, the flight goes on
+/// to its end, in lockstep too (the clock stops waiting for its credits).
+#[test]
+fn the_flight_goes_on_when_the_recorder_dies() {
+    let _one = exclusive();
+    let (out, summary) = run_with_a_recorder_crash("recorder-dies", &[]);
+    assert_flight_complete(&summary, 8_001);
+    let left = &summary["processes_left"]["recorder"];
+    let at = left["at_sample"].as_u64().expect("the recorder left");
+    assert!((2_500..8_000).contains(&at), "left at {at}");
+    no_leftovers(&out, &summary);
+}
+
 #[test]
 fn a_killed_process_stops_the_run_with_its_name() {
     let _one = exclusive();

@@ -157,39 +157,22 @@ fn a_pipeline_recording_replays_bit_for_bit_and_shows_what_a_changed_gate_does()
 }
 
 fn independent_reader_agrees(mcap: &Path, samples: u64) {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("mcap_check.py");
-    let output = Command::new("python3").arg(&script).arg(mcap).output();
-    let required = std::env::var_os("DIMU_REQUIRE_PYTHON_MCAP").is_some();
-    match output {
-        Ok(o) if o.status.success() => {
-            let counts: Value = serde_json::from_slice(&o.stdout).expect("the script's JSON");
-            for topic in [
-                "device_frame",
-                "truth",
-                "sensor_sample",
-                "motor_command",
-                "estimate",
-                "attitude",
-            ] {
-                assert_eq!(
-                    counts[format!("/raw/{topic}")].as_u64(),
-                    Some(samples),
-                    "{counts}"
-                );
-            }
-        }
-        Ok(o) if o.status.code() == Some(3) && !required => {
-            eprintln!(
-                "skipped the independent reader: {}",
-                String::from_utf8_lossy(&o.stderr)
-            );
-        }
-        Ok(o) => panic!(
-            "the independent reader failed: {}",
-            String::from_utf8_lossy(&o.stderr)
-        ),
-        Err(e) if !required => eprintln!("skipped the independent reader: no python3 ({e})"),
-        Err(e) => panic!("python3 is required here: {e}"),
+    let Some(counts) = independent_mcap_counts(mcap) else {
+        return;
+    };
+    for topic in [
+        "device_frame",
+        "truth",
+        "sensor_sample",
+        "motor_command",
+        "estimate",
+        "attitude",
+    ] {
+        assert_eq!(
+            counts[format!("/raw/{topic}")].as_u64(),
+            Some(samples),
+            "{counts}"
+        );
     }
 }
 

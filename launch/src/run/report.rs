@@ -82,7 +82,12 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
     let recorder = read_recorder_summary(inputs.dir);
     let ended_well = matches!(inputs.ending, Ending::Completed | Ending::Stopped { .. });
     let success = ended_well && inputs.leftovers.is_empty();
-    let latency_svg = plot_latency(inputs.dir, &stages)?;
+    // A full disk does not cost the report: what cannot be written is named, and the report
+    // still goes to stdout.
+    let mut unwritten: Vec<String> = Vec::new();
+    let latency_svg = plot_latency(inputs.dir, &stages)
+        .map_err(|e| unwritten.push(format!("{e:#}")))
+        .ok();
     let estimates_svg = inputs.dir.join("estimate_errors.svg");
     let csv = inputs.dir.join("estimates.csv");
     if let Err(e) = plot_estimate_errors(
@@ -170,6 +175,7 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         "probe": inputs.probe.map(super::probe::ProbeOutcome::to_json),
         "stages": stages.iter().map(|(n, s)| (n.clone(), serde_json::to_value(s).unwrap_or(Value::Null))).collect::<serde_json::Map<_, _>>(),
         "recorder": recorder,
+        "recording_stopped": recording_stopped(recorder.as_ref()),
         "restarts": inputs.restarts,
         "any_sample_dropped": dropped,
         "flight_samples_lost": flight_lost,
@@ -178,6 +184,7 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         "offline_fingerprint": offline.0,
         "identical_to_offline": identical,
         "process_exits": inputs.exits.iter().map(|p| (p.name.to_string(), Value::from(p.exit.clone()))).collect::<serde_json::Map<_, _>>(),
+        "processes_left": inputs.exits.iter().filter_map(|p| p.left_at_sample.map(|k| (p.name.to_string(), json!({"at_sample": k, "exit": p.exit})))).collect::<serde_json::Map<_, _>>(),
         "leftover_shared_memory": inputs.leftovers,
         "live_view": inputs.live_view,
         "telemetry": inputs.telemetry,
@@ -187,10 +194,15 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         "doctor": inputs.doctor,
         "files": {"dir": inputs.dir, "latency_svg": latency_svg, "estimates_svg": estimates_svg, "forensics_timeline_svg": timeline_svg},
     });
-    write_file(
+    let mut summary = summary;
+    summary["files_not_written"] = json!(unwritten);
+    if let Err(e) = write_file(
         &inputs.dir.join("summary.json"),
         &serde_json::to_string_pretty(&summary)?,
-    )?;
+    ) {
+        unwritten.push(format!("{e:#}"));
+        summary["files_not_written"] = json!(unwritten);
+    }
     match inputs.output {
         super::Output::Json => {
             println!("{}", serde_json::to_string_pretty(&summary)?);
@@ -269,6 +281,31 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
     if let Some(losses) = recorder.as_ref().map(recorder_losses).filter(|n| *n > 0) {
         println!("The recorder lost {losses} messages of its own (off the hot path).");
     }
+    let in_earlier_parts: u64 = recorder.as_ref().map_or(0, |r| {
+        r["topics"].as_object().map_or(0, |t| {
+            t.values()
+                .filter_map(|v| v["in_earlier_parts"].as_u64())
+                .sum()
+        })
+    });
+    if in_earlier_parts > 0 {
+        println!(
+            "The recorder was restarted: the earlier recorders' parts (run.mcap.part<N>, \
+             closed where they were cut) hold {in_earlier_parts} messages, not counted as lost."
+        );
+    }
+    if let Some(stopped) = recording_stopped(recorder.as_ref()) {
+        println!(
+            "The recording STOPPED at sample {} (t = {:.3} s): {}. The flight went on; {} \
+             messages after it were counted and not recorded, and the files end whole at \
+             the stop.",
+            stopped["from_sample"],
+            stopped["from_sample"].as_f64().unwrap_or(f64::NAN)
+                / inputs.scenario.run.sample_rate_hz,
+            stopped["detail"].as_str().unwrap_or("?"),
+            stopped["not_recorded"]
+        );
+    }
     for r in inputs.restarts {
         let resumed = r.resumed_from_sample.map_or(String::new(), |k| {
             format!(", resumed from the estimate of sample {k}")
@@ -279,8 +316,20 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         );
     }
     for p in inputs.exits {
-        if p.exit != "exited normally" {
-            println!("Process {}: {}.", p.name, p.exit);
+        match p.left_at_sample {
+            Some(k) => println!(
+                "Process {}: {} at about sample {k}, not restarted; the flight went on without \
+                 it{}.",
+                p.name,
+                p.exit,
+                if p.id == ProcessId::Recorder {
+                    ": nothing was recorded from then on"
+                } else {
+                    ""
+                }
+            ),
+            None if p.exit != "exited normally" => println!("Process {}: {}.", p.name, p.exit),
+            None => {}
         }
     }
     println!();
@@ -307,6 +356,9 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
             "This machine, as `dimu doctor` sees it (without its measurements): {}.",
             findings.join(", ")
         );
+    }
+    for e in &unwritten {
+        println!("WARNING: not written: {e}.");
     }
     if inputs.leftovers.is_empty() {
         println!("Nothing of the run is left in /dev/shm.");
@@ -362,6 +414,18 @@ fn estimates_incomplete(r: &Value) -> bool {
     let estimate = &r["topics"]["estimate"];
     let lost = estimate["lost"].as_u64().unwrap_or(1);
     lost + estimate["dropped"].as_u64().unwrap_or(1) > 0
+}
+
+/// The recorder's `recording_stopped` (from which sample, why), with the messages it counted
+/// and did not record, all topics; `None` if the recording went to the end.
+fn recording_stopped(r: Option<&Value>) -> Option<Value> {
+    let r = r?;
+    let mut stopped = r.get("recording_stopped").filter(|v| !v.is_null())?.clone();
+    let not_recorded: u64 = r["topics"].as_object().map_or(0, |t| {
+        t.values().filter_map(|v| v["not_recorded"].as_u64()).sum()
+    });
+    stopped["not_recorded"] = Value::from(not_recorded);
+    Some(stopped)
 }
 
 /// Messages the recorder lost or dropped, all topics (off the hot path).

@@ -37,6 +37,9 @@ pub struct ProcessEnd {
     pub name: &'static str,
     pub exit: String,
     pub last_status: StatusMsg,
+    /// A process off the flight path (the recorder) that died mid-run and was not
+    /// restarted: the run's sample when it went; the flight went on without it.
+    pub left_at_sample: Option<u64>,
 }
 
 struct Supervised {
@@ -55,6 +58,8 @@ struct Supervised {
     heartbeat_lost: bool,
     /// Restarted: its faults go out again once it is ready.
     resend_faults: bool,
+    /// Off the flight path, died and not restarted: the run's sample then.
+    left_at_sample: Option<u64>,
 }
 
 /// One restart of a process, for the report.
@@ -245,6 +250,7 @@ impl<'n> Supervisor<'n> {
                 last_heard: Instant::now(),
                 heartbeat_lost: false,
                 resend_faults: false,
+                left_at_sample: None,
             });
         }
         write_pids(dir, &processes)?;
@@ -401,10 +407,12 @@ impl<'n> Supervisor<'n> {
                 .processes
                 .iter()
                 .any(|p| p.id.spec().completes_run && p.last.state == process_state::FINISHED);
+            // Without the recorder (it died, not restarted), the run ends when every other
+            // process has finished.
             let all_done = self
                 .processes
                 .iter()
-                .all(|p| p.last.state == process_state::FINISHED);
+                .all(|p| p.last.state == process_state::FINISHED || p.left_at_sample.is_some());
             if recorder_done || all_done {
                 self.bar.finish_and_clear();
                 return match self.stopping {
@@ -549,6 +557,18 @@ impl<'n> Supervisor<'n> {
                     } else {
                         String::new()
                     };
+                    // The recorder is not on the flight path: the flight goes on without
+                    // it, and the report says from which sample nothing was recorded.
+                    if !p.id.spec().flight {
+                        dimu_runtime::log_line!(
+                            "launcher: {} {}{limit} at about sample {}: the flight goes on without it",
+                            p.name,
+                            describe(exit),
+                            self.last_sample_index
+                        );
+                        p.left_at_sample = Some(self.last_sample_index);
+                        continue;
+                    }
                     return Some(Ending::ProcessDied {
                         name: p.name,
                         detail: format!("{}{limit}", describe(exit)),
@@ -704,6 +724,7 @@ impl<'n> Supervisor<'n> {
             name: p.name,
             exit: p.exit.clone().unwrap_or_else(|| "did not exit".into()),
             last_status: p.last,
+            left_at_sample: p.left_at_sample,
         };
         self.processes.iter().map(end).collect()
     }

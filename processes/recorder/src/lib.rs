@@ -36,6 +36,7 @@ pub fn run() -> ExitCode {
         let inputs = Inputs(subscribe_all(node, &lagging_qos())?);
         let options = RecorderOptions {
             decimation: decimation(setup.scenario.run.sample_rate_hz, ESTIMATE_RATE_HZ),
+            disk: setup.scenario.recording,
             ..Default::default()
         };
         let recorder = RunRecorder::create(&setup.args.run_dir, options)?
@@ -207,6 +208,7 @@ impl Intake {
                 lost: lost[kind],
                 dropped: 0,
                 end_of_run: self.end.seen(kind),
+                first_sequence: self.first_sequence[kind],
             };
         }
         InputStats {

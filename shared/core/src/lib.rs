@@ -33,6 +33,7 @@ pub mod motion;
 pub mod motor;
 pub mod motor_safety;
 pub mod offline;
+pub mod recording;
 pub mod regressor;
 pub mod sample;
 pub mod scenario;

@@ -7,6 +7,7 @@
 pub use crate::devices::config::{AcquisitionConfig, DevicesConfig};
 pub use crate::devices::hardware::HardwareConfig;
 use crate::faults::Fault;
+pub use crate::recording::RecordingConfig;
 pub use crate::telemetry::{TelemetryConfig, TelemetryTopic};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -40,6 +41,10 @@ pub struct Scenario {
     /// The ground link (`dimu-telemetry` over Zenoh); omitted, off.
     #[serde(default, skip_serializing_if = "is_default")]
     pub telemetry: TelemetryConfig,
+    /// How much disk the recorder may take ([`crate::recording`]); omitted, no budget of its
+    /// own and 16 MB kept free.
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub recording: RecordingConfig,
     /// Faults, the `[[fault]]` tables, each read and checked by the one fault parser
     /// ([`crate::faults`]): a device fault strikes one part of the hardware, and the
     /// simulator applies it (`devices::faults`); a pipeline fault names a topic or a
@@ -623,6 +628,7 @@ impl Scenario {
         }
         crate::faults::check_scheduled(&s.faults, s.run.duration_s)?;
         s.telemetry.validate()?;
+        s.recording.validate()?;
         Ok(())
     }
 }
@@ -882,6 +888,11 @@ mod tests {
         let onboard = Scenario::load(Some(Path::new(path)), &[]).unwrap();
         assert!(onboard.pipeline.hold_cpu_dma_latency);
         assert!(onboard.run.until_stopped(), "a flight runs until stopped");
+        assert_eq!(
+            onboard.recording.max_disk_mb,
+            Some(2000.0),
+            "a flight has a disk budget"
+        );
         assert!(Scenario::load(None, &["pipeline.hold_cpu_dma_latency=3".into()]).is_err());
     }
 

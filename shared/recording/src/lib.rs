@@ -15,6 +15,8 @@
 //!   `motor_commands.csv`.
 //! * [`mcap`]: the same run as an MCAP file (`run.mcap`) that Foxglove opens, and its reader.
 //! * [`summary`]: `recorder_summary.json` ([`RunSummary`]).
+//! * [`disk`]: the scenario's `[recording]` limits applied to the run folder; reached, the
+//!   recording stops and the run goes on ([`RecordingStopped`]).
 //! * [`sink`]: [`RunRecorder`], all of the above in one run folder; [`queue`]: [`RecordQueue`],
 //!   the non-blocking hand-over to the writer thread that owns it; [`end_of_run`]: when a run's
 //!   recording is complete.
@@ -29,6 +31,7 @@ pub mod assess;
 pub mod codec;
 pub mod crc;
 pub mod csv;
+pub mod disk;
 pub mod end_of_run;
 pub mod error;
 pub mod inputs;
@@ -50,6 +53,7 @@ pub mod summary;
 pub const WRITE_CHUNK_BYTES: usize = 64 * 1024;
 
 pub use codec::Encoded;
+pub use disk::{RecordingStopped, StopCause};
 pub use end_of_run::EndOfRun;
 pub use error::RecorderError;
 pub use inputs::{RecordSource, subscribe_all};

@@ -18,7 +18,7 @@ pub const BEAT_PERIOD: Duration = Duration::from_millis(100);
 enum Item {
     Record(Record),
     /// The receiving side is done: finish the files and write the summary.
-    Finish(InputStats),
+    Finish(Box<InputStats>),
 }
 
 /// The receiving end's handle on the writer thread.
@@ -51,7 +51,7 @@ impl RecordQueue {
                 let mut flushed = Instant::now();
                 loop {
                     match rx.recv_timeout(FLUSH_PERIOD) {
-                        Ok(Item::Record(r)) => recorder.record(&r)?,
+                        Ok(Item::Record(r)) => recorder.record(&r),
                         Ok(Item::Finish(input)) => return recorder.finish(&input),
                         Err(RecvTimeoutError::Timeout) => {}
                         // Dropped without `finish` (the receiving side failed): keep what came.
@@ -63,7 +63,7 @@ impl RecordQueue {
                         }
                     }
                     if flushed.elapsed() >= FLUSH_PERIOD {
-                        recorder.flush()?;
+                        recorder.flush_or_stop();
                         flushed = Instant::now();
                     }
                 }
@@ -132,7 +132,7 @@ impl RecordQueue {
         if let Some(tx) = self.tx.take() {
             // Waits for room; fails only if the writer already stopped, and then joining it
             // below reports why.
-            let mut item = Item::Finish(input);
+            let mut item = Item::Finish(Box::new(input));
             while let Err(SendTimeoutError::Timeout(back)) = tx.send_timeout(item, BEAT_PERIOD) {
                 item = back;
                 beat();

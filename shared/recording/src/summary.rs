@@ -51,11 +51,17 @@ impl From<dimu_runtime::pipeline::sink::RunEnd> for StopReason {
 /// What the receiving side knows about one topic.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct TopicInput {
-    /// Published but never received (sequence gaps), per the subscriber.
+    /// Published but never received: the sequence gaps the subscriber counts, and the
+    /// messages before the first one received (see [`TopicInput::first_sequence`]).
     pub lost: u64,
     /// Received but dropped because the recorder's queue was full.
     pub dropped: u64,
     pub end_of_run: bool,
+    /// The sequence number of the first message received. A publisher counts from 0 and the
+    /// recorder subscribes before the run starts, so the messages before it were lost, unless
+    /// an earlier recorder of the run recorded them (a restarted recorder: the writer
+    /// subtracts what its predecessor's part holds, [`crate::sink::RunRecorder::finish`]).
+    pub first_sequence: Option<u64>,
 }
 
 /// The receiving side's contribution to the summary.
@@ -73,6 +79,14 @@ pub struct TopicSummary {
     pub lost: u64,
     /// Messages the recorder dropped itself (queue full).
     pub dropped: u64,
+    /// Messages received after the recording stopped (`recording_stopped`): counted, not
+    /// written.
+    #[serde(default)]
+    pub not_recorded: u64,
+    /// A restarted recorder: the messages its predecessors' parts (`run.mcap.part<N>`) hold
+    /// from before its first, not counted as lost.
+    #[serde(default)]
+    pub in_earlier_parts: u64,
     pub end_of_run: bool,
 }
 
@@ -145,12 +159,20 @@ pub struct RunSummary {
     pub late_motor_commands: u64,
     pub join: JoinSummary,
     pub files: OutputCounts,
+    /// Set when the recording stopped before the run (a `[recording]` limit, a failed
+    /// write): from which sample, and why. The counts, the fingerprint and the final states
+    /// above still cover every message received.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recording_stopped: Option<super::disk::RecordingStopped>,
 }
 
 /// Builds a [`RunSummary`] from every record, in order of arrival.
 #[derive(Debug, Clone)]
 pub struct SummaryBuilder {
-    recorded: PerTopic<u64>,
+    /// Messages received (recorded or not).
+    received: PerTopic<u64>,
+    not_recorded: PerTopic<u64>,
+    last_sample_index: Option<u64>,
     end_of_run: PerTopic<bool>,
     fingerprint: u64,
     estimates: u64,
@@ -174,7 +196,9 @@ impl Default for SummaryBuilder {
 impl SummaryBuilder {
     pub fn new() -> SummaryBuilder {
         SummaryBuilder {
-            recorded: PerTopic::default(),
+            received: PerTopic::default(),
+            not_recorded: PerTopic::default(),
+            last_sample_index: None,
             end_of_run: PerTopic::default(),
             fingerprint: FINGERPRINT_SEED,
             estimates: 0,
@@ -183,9 +207,11 @@ impl SummaryBuilder {
         }
     }
 
-    /// Counts a record that was written to the log.
+    /// Counts a record received (written to the log or not: see
+    /// [`not_recorded`](Self::not_recorded)).
     pub fn observe(&mut self, record: &Record) {
-        self.recorded[record.kind()] += 1;
+        self.received[record.kind()] += 1;
+        self.last_sample_index = self.last_sample_index.max(Some(record.sample_index()));
         self.end_of_run[record.kind()] |= record.is_end_of_run();
         match record {
             Record::Estimate(m) => self.observe_estimate(m),
@@ -214,6 +240,16 @@ impl SummaryBuilder {
         self.max_late_motor_commands = self.max_late_motor_commands.max(m.late_motor_commands);
     }
 
+    /// Counts an observed record of `topic` that was not written (the recording stopped).
+    pub fn not_recorded(&mut self, topic: TopicId) {
+        self.not_recorded[topic] += 1;
+    }
+
+    /// The highest sample index received so far.
+    pub fn last_sample_index(&self) -> Option<u64> {
+        self.last_sample_index
+    }
+
     /// The fingerprint of the estimates so far.
     pub fn fingerprint(&self) -> u64 {
         self.fingerprint
@@ -226,9 +262,11 @@ impl SummaryBuilder {
             .map(|k| {
                 let i = input.topics[k];
                 let t = TopicSummary {
-                    recorded: self.recorded[k],
+                    recorded: self.received[k] - self.not_recorded[k],
                     lost: i.lost,
                     dropped: i.dropped,
+                    not_recorded: self.not_recorded[k],
+                    in_earlier_parts: 0,
                     end_of_run: i.end_of_run || self.end_of_run[k],
                 };
                 (k.name().to_owned(), t)
@@ -277,6 +315,7 @@ impl SummaryBuilder {
                 too_old: counts.too_old,
             },
             files,
+            recording_stopped: None,
         }
     }
 }
@@ -460,6 +499,7 @@ mod tests {
             lost: 4,
             dropped: 1,
             end_of_run: true,
+            first_sequence: Some(0),
         };
         input.topics[TopicId::Estimate].dropped = 2;
         let s = b.finish(&join, &input, OutputCounts::default());
@@ -470,6 +510,8 @@ mod tests {
                 recorded: 2,
                 lost: 4,
                 dropped: 1,
+                not_recorded: 0,
+                in_earlier_parts: 0,
                 end_of_run: true
             }
         );

@@ -8,13 +8,15 @@
 //! * [`writer`]: [`McapRecorder`], a run into one file, chunked and zstd-compressed;
 //! * [`offline`]: [`OfflineRecorder`], the offline `simulate` into the same channels;
 //! * [`source`]: [`RecordedInput`], a recording's device frames as the pipeline's input;
-//! * [`reader`]: [`read_recording`], every message back, from a file cut anywhere.
+//! * [`reader`]: [`read_recording`], every message back, from a file cut anywhere;
+//! * [`close`]: [`close_cut_recording`], a file cut short closed so that every reader opens it.
 //!
 //! Channels: `/raw/<topic>` for every topic of the graph (the exact bytes of every
 //! message, what replay reads), `/estimate`, `/tf`, `/log`, `/latency`. Log times are the
 //! sample's time on the run's clock (`sample_index * period`); publish times the pipeline's
 //! monotonic clock where a message was published.
 
+pub mod close;
 pub mod layout;
 pub mod offline;
 pub mod reader;
@@ -23,6 +25,7 @@ pub mod stream;
 pub mod view;
 pub mod writer;
 
+pub use close::{ClosedCut, close_cut_recording};
 pub use offline::OfflineRecorder;
 pub use reader::{Damage, ReadError, Recording, read_recording, scan_recording};
 pub use source::RecordedInput;

@@ -8,8 +8,9 @@ use dimu_runtime::graph::TopicId;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-const MAGIC: &[u8] = b"\x89MCAP0\r\n";
-const OP_FOOTER: u8 = 0x02;
+pub(crate) const MAGIC: [u8; 8] = *b"\x89MCAP0\r\n";
+pub(crate) const OP_FOOTER: u8 = 0x02;
+pub(crate) const OP_DATA_END: u8 = 0x0F;
 const RECORD_FRAME_BYTES: usize = 1 + 8;
 
 /// Why a recording could not be read at all.
@@ -90,20 +91,23 @@ pub fn scan_recording(
 /// The end of the last complete record, and whether the file's footer and closing magic
 /// follow it (None if `bytes` does not begin with the magic).
 fn intact_prefix(bytes: &[u8]) -> Option<(usize, bool)> {
-    if !bytes.starts_with(MAGIC) {
+    if !bytes.starts_with(&MAGIC) {
         return None;
     }
     let mut at = MAGIC.len();
     while at + RECORD_FRAME_BYTES <= bytes.len() {
         let op = bytes[at];
         let length = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().expect("8 bytes"));
-        let end = (at + RECORD_FRAME_BYTES).checked_add(usize::try_from(length).ok()?)?;
-        if end > bytes.len() {
+        // A killed writer leaves a chunk's length as its placeholder, u64::MAX: cut there.
+        let end = usize::try_from(length)
+            .ok()
+            .and_then(|length| (at + RECORD_FRAME_BYTES).checked_add(length));
+        let Some(end) = end.filter(|&end| end <= bytes.len()) else {
             break;
-        }
+        };
         at = end;
         if op == OP_FOOTER {
-            return Some((at, bytes[at..].starts_with(MAGIC)));
+            return Some((at, bytes[at..].starts_with(&MAGIC)));
         }
     }
     Some((at, false))
@@ -262,7 +266,7 @@ mod tests {
                 .into(),
             ];
             for r in records {
-                rec.record(&r).unwrap();
+                rec.record(&r);
                 all.push(r);
             }
         }

@@ -220,11 +220,17 @@ impl ViewStream {
         let second = self.time_ns(index) / 1_000_000_000;
         let per_topic = self.latency.entry(second).or_default();
         if per_topic[kind].is_none() {
-            // 3 significant figures is a valid precision: this cannot fail.
+            // Auto-resizing, 3 significant figures (a valid precision: this cannot fail).
             per_topic[kind] = Histogram::new(3).ok();
         }
         if let Some(histogram) = per_topic[kind].as_mut() {
-            histogram.saturating_record(latency_ns.div_ceil(1_000).max(1));
+            // `record` grows the histogram to the value: a platform stall of 130 ms shows
+            // as 130 ms (`saturating_record` kept every value inside the first range, 2047
+            // us). It fails only past u64's range, which it then clamps to.
+            let latency_us = latency_ns.div_ceil(1_000).max(1);
+            if histogram.record(latency_us).is_err() {
+                histogram.saturating_record(latency_us);
+            }
         }
         // A second is complete once a sample two seconds later arrived (topics interleave
         // within milliseconds).
@@ -256,7 +262,9 @@ impl ViewStream {
                 })
             })
             .collect();
-        let t = (second + 1) * 1_000_000_000;
+        // Stamped at the end of its second, or at the last sample of a run that ended
+        // inside it (a 10 s run's last second holds only sample 10 000, at 10 s).
+        let t = ((second + 1) * 1_000_000_000).min(self.last_time_ns.max(second * 1_000_000_000));
         let value = view::latency_view(second, t, &summaries);
         self.emit(out, LATENCY_VIEW, t, value);
     }
@@ -402,7 +410,19 @@ mod tests {
         );
         assert_eq!(out[0].log_time_ns, 1_000_000_000);
         out.clear();
+        // A platform stall: the view shows it as it was, not clamped.
+        stream.record(sample(2001, 130_791).view(), &mut out);
         stream.finish(&mut out);
         assert_eq!(out.len(), 2, "seconds 1 and 2 at the finish");
+        let s = &out[1].value["from_sample_instant"]["sensor_sample"];
+        let max_us = s["max_us"].as_f64().unwrap();
+        assert!(
+            (max_us - 130_791.0).abs() <= 130_791.0 * 1e-3,
+            "{max_us} us shown for 130 791 us"
+        );
+        assert_eq!(
+            out[1].log_time_ns, 2_001_000_000,
+            "the last second is stamped at the run's last sample, not after it"
+        );
     }
 }

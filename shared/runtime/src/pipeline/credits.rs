@@ -68,6 +68,10 @@ impl CreditGrant {
 pub struct CreditLedger {
     subscribers: Vec<(ProcessId, TopicSubscriber<CreditMsg>)>,
     taken: Vec<Cell<Option<u64>>>,
+    /// Given up on after [`LOCKSTEP_PATIENCE`] without its credit (it died: the recorder,
+    /// off the flight path, is not restarted by default): not waited for again until it
+    /// grants a credit (a restarted process does).
+    absent: Vec<Cell<bool>>,
 }
 
 impl CreditLedger {
@@ -78,35 +82,63 @@ impl CreditLedger {
             })
             .collect::<Result<Vec<_>, _>>()?;
         let taken = vec![Cell::new(None); subscribers.len()];
-        Ok(CreditLedger { subscribers, taken })
+        let absent = vec![Cell::new(false); subscribers.len()];
+        Ok(CreditLedger {
+            subscribers,
+            taken,
+            absent,
+        })
     }
 
     /// Reads the credits granted since the last call.
     pub fn poll(&self) -> Result<(), IpcError> {
-        for ((_, subscriber), taken) in self.subscribers.iter().zip(&self.taken) {
+        for (((_, subscriber), taken), absent) in
+            self.subscribers.iter().zip(&self.taken).zip(&self.absent)
+        {
             while let Some(credit) = subscriber.take()? {
                 let index = credit.sample_index;
                 taken.set(Some(taken.get().map_or(index, |t| t.max(index))));
+                absent.set(false);
             }
         }
         Ok(())
     }
 
-    /// Whether sample `index` may be produced: every process has taken sample
-    /// `index - LOCKSTEP_CREDITS`.
+    /// Whether sample `index` may be produced: every process not given up on has taken
+    /// sample `index - LOCKSTEP_CREDITS`.
     pub fn may_produce(&self, index: u64) -> bool {
-        let taken: Vec<_> = self.taken.iter().map(Cell::get).collect();
+        let taken: Vec<_> = self
+            .taken
+            .iter()
+            .zip(&self.absent)
+            .filter(|(_, absent)| !absent.get())
+            .map(|(t, _)| t.get())
+            .collect();
         may_produce(&taken, index)
     }
 
-    /// The processes that have not yet taken what sample `index` waits for, for a log line.
-    pub fn behind(&self, index: u64) -> Vec<&'static str> {
-        self.subscribers
+    /// Gives up on the processes behind at sample `index`: they are not waited for again
+    /// until they grant a credit (a process that died; a restarted one grants again).
+    /// Returns their names.
+    pub fn give_up_on_behind(&self, index: u64) -> Vec<&'static str> {
+        let behind: Vec<usize> = self.behind_at(index).map(|(i, _)| i).collect();
+        for &i in &behind {
+            self.absent[i].set(true);
+        }
+        behind
             .iter()
-            .zip(&self.taken)
-            .filter(|(_, t)| !may_produce(&[t.get()], index))
-            .map(|((p, _), _)| p.name())
+            .map(|&i| self.subscribers[i].0.name())
             .collect()
+    }
+
+    /// The processes not given up on that have not yet taken what sample `index` waits for.
+    fn behind_at(&self, index: u64) -> impl Iterator<Item = (usize, Option<u64>)> + '_ {
+        self.taken
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| !self.absent[*i].get())
+            .map(|(i, t)| (i, t.get()))
+            .filter(move |(_, t)| !may_produce(&[*t], index))
     }
 
     /// What the clock sleeps on while it waits for credits.

@@ -238,7 +238,7 @@ const BEAT: Duration = Duration::from_millis(50);
 
 /// In lockstep, waits until every process has taken what sample `index` waits for
 /// ([`CreditLedger::may_produce`]), beating meanwhile; after [`LOCKSTEP_PATIENCE`] without
-/// it, says who is behind and goes on.
+/// it, says who is behind, gives up on them (a process that died) and goes on.
 fn wait_for_credits(
     ctx: &mut ProcessContext,
     waiter: &Waiter,
@@ -255,10 +255,10 @@ fn wait_for_credits(
         }
         if monotonic_now_ns() >= give_up_ns {
             crate::log_line!(
-                "{}: warning: lockstep: sample {index} went out after {} ms without the credits of {} (the run is no longer lockstep)",
+                "{}: warning: lockstep: sample {index} went out after {} ms without the credits of {}, not waited for again until they grant one (the run is no longer lockstep)",
                 ctx.name,
                 LOCKSTEP_PATIENCE.as_millis(),
-                credits.behind(index).join(", ")
+                credits.give_up_on_behind(index).join(", ")
             );
             return Ok(());
         }
