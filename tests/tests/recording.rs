@@ -36,6 +36,38 @@ fn replay(recording: &Path, overrides: &[&str]) -> (Value, bool) {
     (json, output.status.success())
 }
 
+/// `dimu simulate --mcap` writes a recording for `dimu replay` (its help says so): replayed,
+/// every estimate and attitude is bit for bit, flags included, and replay exits 0.
+#[test]
+fn a_simulate_recording_replays_bit_for_bit() {
+    let dir = fresh_dir("simulate-replay");
+    let output = Command::new(dimu_exe())
+        .args([
+            "simulate",
+            "--set",
+            "run.duration_s=3",
+            "--mcap",
+            "--json",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .expect("running dimu simulate");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let (json, ok) = replay(&dir.join(MCAP_FILE), &[]);
+    assert_eq!(json["estimates_compared"], 3001, "{json}");
+    assert_eq!(json["estimates_identical"], 3001, "{json}");
+    assert_eq!(
+        json["attitudes_identical"], json["attitudes_compared"],
+        "{json}"
+    );
+    assert!(ok, "replay of a simulate recording exits 0: {json}");
+}
+
 #[test]
 fn a_pipeline_recording_replays_bit_for_bit_and_shows_what_a_changed_gate_does() {
     let dir = fresh_dir("record-replay");

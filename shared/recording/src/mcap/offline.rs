@@ -11,7 +11,9 @@ use crate::mcap::McapCounts;
 use crate::record::Record;
 use dimu_core::offline::StepView;
 use dimu_runtime::messages::{AttitudeMsg, EstimateMsg, flags};
-use dimu_runtime::pipeline::convert::{aligned_to_message, fill_estimate, truth_to_message};
+use dimu_runtime::pipeline::convert::{
+    aligned_to_message, attitude_flags, fill_estimate, truth_to_message,
+};
 use nalgebra::UnitQuaternion;
 use std::path::Path;
 
@@ -48,6 +50,9 @@ impl OfflineRecorder {
         let sample = aligned_to_message(step.aligned, 0, end | suspect);
         let truth = truth_to_message(step.truth, 0, end);
         fill_estimate(&mut self.estimate, step.filter, &sample, step.report);
+        // The spare logic's decision, as the pipeline's filter flags it: replay compares
+        // every bit of the estimate, flags included.
+        self.estimate.flags |= attitude_flags(step.attitude_from, step.imu_a_in);
         let attitude = AttitudeMsg {
             sample_index: sample.sample_index,
             time_s: sample.time_s,
