@@ -206,6 +206,13 @@ fn the_pipeline_runs_on_fake_linux_devices_and_converges() {
     }
     let estimates = summary["recorder"]["estimates"].as_u64().unwrap_or(0);
     assert!(estimates >= 9_900, "{estimates} estimates of 10001");
+    // On devices the report has no truth (the simulator's feed has one, kept above for this
+    // test): it shows each state's sigma and the mean NIS against its band instead.
+    assert_eq!(summary["truth"], "none");
+    let nis = &summary["nis"];
+    assert!(nis["samples"].as_u64().unwrap_or(0) >= 9_900, "{nis}");
+    let mean = nis["mean"].as_f64().unwrap_or(f64::NAN);
+    assert!((2.0..4.0).contains(&mean), "mean NIS {mean}: {nis}");
     // The estimates are the filter's work on the devices' data, not its prior: nearly every
     // sample updated, and every bias known far better than its 100 deg/h prior.
     let updated = summary["recorder"]["filter_counts"]["updated"]

@@ -117,6 +117,8 @@ fn short_run_matches_the_offline_run_bit_for_bit() {
         "estimates differ from the offline run"
     );
     assert_eq!(summary["recorder"]["estimates"].as_u64(), Some(10_001));
+    assert_eq!(summary["truth"], "simulator");
+    assert_eq!(summary["nis"]["samples"], 10_001, "{}", summary["nis"]);
     // Converges like the offline run: every error estimate inside its 3 sigma at the end.
     let states = summary["recorder"]["final_states"]
         .as_object()

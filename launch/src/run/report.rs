@@ -162,6 +162,11 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
     let dropped = flight_lost > 0 || estimates_lost || !inputs.restarts.is_empty() || injected;
     let identical = recorder_fingerprint == Some(offline.0) && estimates_recorded == offline.1;
     let warnings = warnings(inputs);
+    // The report sets the estimates against a truth only when the simulator is the source:
+    // on devices there is none (on the fake tree the simulator's feed has one, which stays
+    // in recorder_summary.json for the tests; the report shows what a flight can know).
+    let truth = recorder.as_ref().is_some_and(truth_known)
+        && !inputs.scenario.hardware.sensors_on_hardware();
     let summary = json!({
         "command": "run",
         "faults": faults,
@@ -175,6 +180,8 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         "probe": inputs.probe.map(super::probe::ProbeOutcome::to_json),
         "stages": stages.iter().map(|(n, s)| (n.clone(), serde_json::to_value(s).unwrap_or(Value::Null))).collect::<serde_json::Map<_, _>>(),
         "recorder": recorder,
+        "truth": if truth { "simulator" } else { "none" },
+        "nis": recorder.as_ref().and_then(|r| r.get("nis")).cloned(),
         "recording_stopped": recording_stopped(recorder.as_ref()),
         "restarts": inputs.restarts,
         "any_sample_dropped": dropped,
@@ -224,7 +231,7 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
     }
     println!();
     if let Some(r) = &recorder {
-        print_estimates(r);
+        print!("{}", estimates_text(r, truth));
     } else {
         println!(
             "No recorder summary: the recorder did not finish (see {}).",
@@ -513,41 +520,81 @@ fn print_latency(stages: &[(String, StageSummary)]) {
     println!();
 }
 
-fn print_estimates(r: &Value) {
+/// Whether the recorder had a truth to set the final estimates against (the simulator
+/// published one).
+fn truth_known(r: &Value) -> bool {
+    r.get("final_states")
+        .and_then(Value::as_object)
+        .is_some_and(|states| states.values().any(|v| v["truth"].is_number()))
+}
+
+/// The final estimates: against the truth where there is one; otherwise each state's
+/// estimate with its sigma, and the mean NIS over the run against its band, which is what a
+/// flight on real devices can know of the filter.
+fn estimates_text(r: &Value, truth: bool) -> String {
+    let mut text = String::new();
     if let Some(states) = r.get("final_states").and_then(Value::as_object) {
-        let mut rows = vec![
-            ["state", "estimate", "truth", "3 sigma", "inside"]
-                .map(String::from)
-                .to_vec(),
-        ];
+        let header: &[&str] = if truth {
+            &["state", "estimate", "truth", "3 sigma", "inside"]
+        } else {
+            &["state", "estimate", "sigma", "3 sigma"]
+        };
+        let mut rows = vec![header.iter().map(|h| h.to_string()).collect::<Vec<_>>()];
         for (name, v) in states {
             let get = |k: &str| v.get(k).and_then(Value::as_f64).unwrap_or(f64::NAN);
             let (e, t, s) = (get("estimate"), get("truth"), get("sigma"));
             if name.starts_with("phi_") {
                 continue;
             }
-            rows.push(vec![
-                name.clone(),
-                num(e),
-                num(t),
-                num(3.0 * s),
-                if (e - t).abs() <= 3.0 * s {
-                    "yes".into()
+            rows.push(if truth {
+                let inside = if (e - t).abs() <= 3.0 * s {
+                    "yes"
                 } else {
-                    "NO".into()
-                },
-            ]);
+                    "NO"
+                };
+                vec![name.clone(), num(e), num(t), num(3.0 * s), inside.into()]
+            } else {
+                vec![name.clone(), num(e), num(s), num(3.0 * s)]
+            });
         }
-        println!("Final estimates against the truth:");
-        print!("{}", table(&rows));
+        text += if truth {
+            "Final estimates against the truth:\n"
+        } else {
+            "Final estimates (no truth: the devices are real; each state's estimate and its sigma as the filter knows them):\n"
+        };
+        text += &table(&rows);
+    }
+    if let Some(nis) = r.get("nis").filter(|n| n.is_object()) {
+        let f = |v: &Value| v.as_f64().unwrap_or(f64::NAN);
+        text += &format!(
+            "\nMean NIS over the run: {:.3} over {} samples; a consistent filter's mean lies in {:.3}..{:.3} (95 %): {}.\n",
+            f(&nis["mean"]),
+            nis["samples"],
+            f(&nis["band_95"][0]),
+            f(&nis["band_95"][1]),
+            if nis["inside"] == true {
+                "inside"
+            } else {
+                "OUTSIDE"
+            }
+        );
     }
     let get = |k: &str| r.get(k).and_then(Value::as_f64);
-    if let (Some(c), Some(raw)) = (
+    match (
         get("attitude_error_compensated_mrad"),
         get("attitude_error_raw_mrad"),
     ) {
-        println!("\nAttitude error at the end: {c:.4} mrad compensated, {raw:.4} mrad raw.");
+        (Some(c), Some(raw)) => {
+            text += &format!(
+                "\nAttitude error at the end: {c:.4} mrad compensated, {raw:.4} mrad raw.\n"
+            );
+        }
+        _ if !truth => {
+            text += "\nNo attitude error: it needs a truth; the attitude itself is in run.mcap (/tf, /raw/attitude).\n";
+        }
+        _ => {}
     }
+    text
 }
 
 /// End-to-end percentile curves of every stage, from the `.hgrm` files.
@@ -587,4 +634,48 @@ fn plot_latency(dir: &Path, stages: &[(String, StageSummary)]) -> Result<PathBuf
     )
     .with_context(|| format!("plotting {}", path.display()))?;
     Ok(path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn recorder(truth: Option<f64>) -> Value {
+        json!({
+            "final_states": {
+                "bias_a_x_deg_h": {"estimate": 10.0, "sigma": 2.0, "truth": truth},
+                "phi_a": {"estimate": 0.1, "sigma": 0.0, "truth": truth},
+            },
+            "nis": {"mean": 3.01, "samples": 1000, "band_95": [2.85, 3.16], "inside": true},
+        })
+    }
+
+    #[test]
+    fn without_a_truth_the_report_shows_sigmas_and_the_nis_instead() {
+        let text = estimates_text(&recorder(None), false);
+        assert!(
+            !text.contains("truth\n") && !text.contains(" truth "),
+            "{text}"
+        );
+        assert!(text.contains("no truth"), "{text}");
+        assert!(
+            text.contains("bias_a_x_deg_h") && text.contains("2.0000"),
+            "{text}"
+        );
+        assert!(
+            text.contains("Mean NIS over the run: 3.010 over 1000 samples"),
+            "{text}"
+        );
+        assert!(text.contains("inside"), "{text}");
+        assert!(text.contains("No attitude error"), "{text}");
+        assert!(!text.contains("phi_a"), "{text}");
+    }
+
+    #[test]
+    fn with_a_truth_the_estimates_are_set_against_it() {
+        let text = estimates_text(&recorder(Some(11.0)), true);
+        assert!(text.contains("Final estimates against the truth"), "{text}");
+        assert!(text.contains("11.0000") && text.contains("yes"), "{text}");
+        assert!(!text.contains("No attitude error"), "{text}");
+    }
 }

@@ -13,8 +13,9 @@
 
 use super::join::{EstimatePart, JoinCounts, SampleJoin};
 use super::record::{PerTopic, Record};
+use dimu_core::analysis::chi_square::mean_band_95;
 use dimu_core::fingerprint::{FINGERPRINT_SEED, chain_fingerprint};
-use dimu_core::state::STATES;
+use dimu_core::state::{MEASUREMENT_COUNT, STATES};
 use dimu_runtime::graph::TopicId;
 use dimu_runtime::messages::{EstimateMsg, TruthMsg};
 use serde::{Deserialize, Serialize};
@@ -164,6 +165,41 @@ pub struct RunSummary {
     /// above still cover every message received.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub recording_stopped: Option<super::disk::RecordingStopped>,
+    /// The mean NIS over the run: what can be known of the filter's consistency without a
+    /// truth (on real devices); absent when no estimate had one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub nis: Option<NisSummary>,
+}
+
+/// The mean normalised innovation squared over the run, and the band a consistent filter's
+/// mean falls in. Each sample's NIS is chi-square with [`MEASUREMENT_COUNT`] degrees of
+/// freedom (the innovation of the difference of the two triads); the mean of `samples` of
+/// them, if independent, is chi-square with `3 samples` degrees over `samples`
+/// ([`mean_band_95`], Wilson-Hilferty).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct NisSummary {
+    pub mean: f64,
+    pub samples: u64,
+    /// The two-sided 95 % band of the mean of a consistent filter.
+    pub band_95: [f64; 2],
+    /// The mean is inside the band.
+    pub inside: bool,
+}
+
+impl NisSummary {
+    fn of(sum: f64, samples: u64) -> Option<NisSummary> {
+        if samples == 0 {
+            return None;
+        }
+        let mean = sum / samples as f64;
+        let (lo, hi) = mean_band_95(MEASUREMENT_COUNT, samples as usize);
+        Some(NisSummary {
+            mean,
+            samples,
+            band_95: [lo, hi],
+            inside: (lo..=hi).contains(&mean),
+        })
+    }
 }
 
 /// Builds a [`RunSummary`] from every record, in order of arrival.
@@ -178,6 +214,9 @@ pub struct SummaryBuilder {
     estimates: u64,
     last_estimate: Option<LastEstimate>,
     max_late_motor_commands: u64,
+    /// Sum and count of the finite NIS of the estimates (each sample's innovation).
+    nis_sum: f64,
+    nis_count: u64,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -204,6 +243,8 @@ impl SummaryBuilder {
             estimates: 0,
             last_estimate: None,
             max_late_motor_commands: 0,
+            nis_sum: 0.0,
+            nis_count: 0,
         }
     }
 
@@ -223,6 +264,10 @@ impl SummaryBuilder {
     fn observe_estimate(&mut self, m: &EstimateMsg) {
         self.fingerprint = chain_fingerprint(self.fingerprint, &m.state);
         self.estimates += 1;
+        if m.nis.is_finite() {
+            self.nis_sum += m.nis;
+            self.nis_count += 1;
+        }
         let counts = FilterCounts {
             updated: m.updated,
             gated: m.gated,
@@ -316,6 +361,7 @@ impl SummaryBuilder {
             },
             files,
             recording_stopped: None,
+            nis: NisSummary::of(self.nis_sum, self.nis_count),
         }
     }
 }
@@ -381,6 +427,43 @@ mod tests {
             Record::Attitude(m) => _ = join.insert_attitude(m),
             _ => {}
         }
+    }
+
+    /// The mean NIS over the run, with the band of a consistent filter: a filter whose
+    /// innovations are twice what it predicts falls outside; refused samples (NaN) are left
+    /// out.
+    #[test]
+    fn the_mean_nis_is_checked_against_its_chi_square_band() {
+        let mean_nis = |nis: &dyn Fn(u64) -> f64| {
+            let mut b = SummaryBuilder::new();
+            let mut join = SampleJoin::new(16);
+            for i in 0..2000 {
+                let mut m = estimate(i, 0.0);
+                m.nis = nis(i);
+                feed(&mut b, &mut join, m.into());
+            }
+            b.finish(&join, &stats(), OutputCounts::default())
+                .nis
+                .unwrap()
+        };
+        // 3 on average (chi-square with 3 degrees), one in ten refused.
+        let consistent = mean_nis(&|i| {
+            if i % 10 == 0 {
+                f64::NAN
+            } else {
+                [1.0, 3.0, 5.0][i as usize % 3]
+            }
+        });
+        assert_eq!(consistent.samples, 1800);
+        assert!((consistent.mean - 3.0).abs() < 0.01, "{consistent:?}");
+        assert!(consistent.inside, "{consistent:?}");
+        let [lo, hi] = consistent.band_95;
+        assert!(lo < 3.0 && hi > 3.0 && hi - lo < 0.3, "{lo}..{hi}");
+        let overconfident = mean_nis(&|_| 6.0);
+        assert!(!overconfident.inside, "{overconfident:?}");
+        let none =
+            SummaryBuilder::new().finish(&SampleJoin::new(4), &stats(), OutputCounts::default());
+        assert_eq!(none.nis, None);
     }
 
     #[test]
