@@ -101,6 +101,10 @@ pub fn run(args: &CampaignArgs) -> Result<bool> {
             .map_or(0, |d| d.as_secs());
         PathBuf::from("runs").join(format!("campaign-{stamp}"))
     });
+    // Made first: every table is written into it, whichever runs are chosen (`--only` may
+    // choose no pipeline run at all).
+    std::fs::create_dir_all(&root)
+        .with_context(|| format!("creating the campaign's folder {}", root.display()))?;
     if args.devices {
         return run_devices(args, &base, &root);
     }

@@ -246,3 +246,39 @@ fn a_closed_stdout_ends_a_command_quietly() {
     );
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
+
+/// `dimu campaign --out DIR` makes DIR, however deep, whichever runs `--only` chooses (here
+/// no pipeline run, one offline device run): every table lands in it.
+#[test]
+fn a_campaign_makes_its_folder() {
+    let out = fresh_dir("campaign-out").join("not/yet/there");
+    let output = std::process::Command::new(dimu_exe())
+        .args([
+            "campaign",
+            "--only",
+            "imu_a bias_step",
+            "--duration-s",
+            "12",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .expect("running dimu campaign");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    for table in [
+        "campaign.txt",
+        "campaign.json",
+        "devices.txt",
+        "devices.json",
+    ] {
+        assert!(
+            out.join(table).is_file(),
+            "{table} not in {}",
+            out.display()
+        );
+    }
+}
