@@ -69,6 +69,27 @@ fn assert_compensation_helps(summary: &Value) {
     );
 }
 
+/// No folder or file of the run that users other than its owner and group may read, write
+/// or enter.
+fn nothing_for_others(dir: &std::path::Path) {
+    use std::os::unix::fs::PermissionsExt;
+    for entry in std::fs::read_dir(dir).expect("the run folder") {
+        let entry = entry.unwrap();
+        let meta = entry.metadata().unwrap();
+        let mode = meta.permissions().mode() & 0o777;
+        assert_eq!(mode & 0o007, 0, "{} is {mode:o}", entry.path().display());
+        assert_eq!(
+            mode & 0o020,
+            0,
+            "{} is {mode:o}: group may write",
+            entry.path().display()
+        );
+        if meta.is_dir() {
+            nothing_for_others(&entry.path());
+        }
+    }
+}
+
 fn no_leftovers(out: &std::path::Path, summary: &Value) {
     assert_eq!(
         summary["leftover_shared_memory"],
@@ -118,6 +139,7 @@ fn short_run_matches_the_offline_run_bit_for_bit() {
     );
     assert_eq!(summary["recorder"]["estimates"].as_u64(), Some(10_001));
     assert_eq!(summary["truth"], "simulator");
+    nothing_for_others(&out);
     assert_eq!(summary["nis"]["samples"], 10_001, "{}", summary["nis"]);
     // Converges like the offline run: every error estimate inside its 3 sigma at the end.
     let states = summary["recorder"]["final_states"]

@@ -184,13 +184,14 @@ pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> 
     })
 }
 
-/// Files and folders of the run are not writable by group or others, whatever the umask
-/// the launcher was started with (0022 at least).
+/// Folders of the run 0750 and files 0640 at most, whatever the umask the launcher was
+/// started with: its group may read a run (the group of the folder it is made in; a setgid
+/// `runs/` gives every run that folder's group), nobody else may read or write one.
 fn private_umask() {
     // SAFETY: umask(2) only swaps the process's file mode mask.
     unsafe {
-        let old = libc::umask(0o022);
-        libc::umask(old | 0o022);
+        let old = libc::umask(0o027);
+        libc::umask(old | 0o027);
     }
 }
 
