@@ -182,16 +182,13 @@ fn a_ground_station_receives_the_runs_own_estimates_at_the_configured_rate() {
             }
         }
     }
-    // The attitude of each of those samples; the last may come after the ground stopped at the
-    // run's last estimate (the attitude process answers after the filter).
+    // The attitude of each of those samples: the ground waits for the run's last attitude
+    // after its last estimate (the attitude process answers after the filter).
     let attitudes: Vec<u64> = of_topic("attitude")
         .iter()
         .map(|a| a["sample_index"].parse().expect("sample_index"))
         .collect();
-    assert!(
-        attitudes.len() + 1 >= expected.len() && expected.starts_with(&attitudes),
-        "attitudes of samples {attitudes:?}"
-    );
+    assert_eq!(attitudes, expected, "attitudes of samples");
     let health = of_topic("health");
     assert!(!health.is_empty(), "health once a second");
     assert!(health.iter().all(

@@ -1,8 +1,8 @@
 //! `dimu-ground` (`dimu ground`): the ground station's end of the link. Subscribes to the
 //! key expression (every vehicle's `dimu/**` by default), shows the latest of each topic as a
 //! table redrawn in the terminal and writes every message as CSV rows; stops on Ctrl-C, or
-//! after `--count` estimates, `--duration`, or the estimate of a run's last sample
-//! (`--until-end`).
+//! after `--count` estimates, `--duration`, or the run's last sample (`--until-end`: its
+//! estimate and its attitude, or [`END_GRACE`] after the estimate).
 //!
 //! * [`args`]: the command line; [`table`]: what the terminal shows; [`csv`]: the rows.
 
@@ -21,6 +21,10 @@ use zenoh::Wait;
 
 /// Table redraws per second.
 pub const REDRAWS_PER_S: f64 = 4.0;
+/// With `--until-end`, how long the ground waits after the run's last estimate for the
+/// run's last attitude (which the attitude process sends after it) before it stops anyway
+/// (a ground not subscribed to the attitudes).
+pub const END_GRACE: Duration = Duration::from_secs(1);
 
 /// `main` of `dimu-ground`.
 pub fn main() -> ExitCode {
@@ -100,9 +104,19 @@ pub fn run(args: &GroundArgs) -> Result<String, String> {
     let mut message = 0u64;
     let mut estimates = 0u64;
     let mut rows = String::new();
+    // `--until-end`: when the run's last estimate came (and under which key), and whether the
+    // run's last attitude came too: the attitude process answers after the filter, so its
+    // last message may still be on the way when the last estimate arrives.
+    let mut last_estimate: Option<(Instant, String)> = None;
+    let mut last_attitude = false;
     let stop = loop {
         if STOP.load(std::sync::atomic::Ordering::Relaxed) {
             break "SIGINT or SIGTERM".to_string();
+        }
+        if let Some((at, key)) = &last_estimate
+            && (last_attitude || at.elapsed() >= END_GRACE)
+        {
+            break format!("the run's last sample ({key})");
         }
         if args.duration.is_some_and(|d| started.elapsed() >= d) {
             break format!(
@@ -131,10 +145,14 @@ pub fn run(args: &GroundArgs) -> Result<String, String> {
                         .and_then(|()| file.flush())
                         .map_err(|e| format!("writing the CSV: {e}"))?;
                 }
+                let end_of_run = args.until_end && value["end_of_run"] == true;
+                if topic == TelemetryTopic::Attitude && end_of_run {
+                    last_attitude = true;
+                }
                 if topic == TelemetryTopic::Estimate {
                     estimates += 1;
-                    if args.until_end && value["end_of_run"] == true {
-                        break format!("the run's last sample ({key})");
+                    if end_of_run {
+                        last_estimate.get_or_insert_with(|| (Instant::now(), key.clone()));
                     }
                     if args.count.is_some_and(|n| estimates >= n) {
                         break format!("--count {estimates}");
