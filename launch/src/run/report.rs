@@ -288,13 +288,9 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
     if let Some(losses) = recorder.as_ref().map(recorder_losses).filter(|n| *n > 0) {
         println!("The recorder lost {losses} messages of its own (off the hot path).");
     }
-    let in_earlier_parts: u64 = recorder.as_ref().map_or(0, |r| {
-        r["topics"].as_object().map_or(0, |t| {
-            t.values()
-                .filter_map(|v| v["in_earlier_parts"].as_u64())
-                .sum()
-        })
-    });
+    let in_earlier_parts = recorder
+        .as_ref()
+        .map_or(0, |r| sum_over_topics(r, "in_earlier_parts"));
     if in_earlier_parts > 0 {
         println!(
             "The recorder was restarted: the earlier recorders' parts (run.mcap.part<N>, \
@@ -428,19 +424,20 @@ fn estimates_incomplete(r: &Value) -> bool {
 fn recording_stopped(r: Option<&Value>) -> Option<Value> {
     let r = r?;
     let mut stopped = r.get("recording_stopped").filter(|v| !v.is_null())?.clone();
-    let not_recorded: u64 = r["topics"].as_object().map_or(0, |t| {
-        t.values().filter_map(|v| v["not_recorded"].as_u64()).sum()
-    });
-    stopped["not_recorded"] = Value::from(not_recorded);
+    stopped["not_recorded"] = Value::from(sum_over_topics(r, "not_recorded"));
     Some(stopped)
 }
 
 /// Messages the recorder lost or dropped, all topics (off the hot path).
 fn recorder_losses(r: &Value) -> u64 {
-    let topic = |v: &Value| v["lost"].as_u64().unwrap_or(0) + v["dropped"].as_u64().unwrap_or(0);
+    sum_over_topics(r, "lost") + sum_over_topics(r, "dropped")
+}
+
+/// The recorder summary's `field` summed over its topics (0 where absent).
+fn sum_over_topics(r: &Value, field: &str) -> u64 {
     r["topics"]
         .as_object()
-        .map_or(0, |t| t.values().map(topic).sum())
+        .map_or(0, |t| t.values().filter_map(|v| v[field].as_u64()).sum())
 }
 
 /// `run.duration_s` as the scenario writes it: seconds, or `"until_stopped"`.

@@ -33,6 +33,17 @@ pub struct RecordingStopped {
     pub detail: String,
 }
 
+impl RecordingStopped {
+    /// A failed write, whose sample [`RunRecorder`](crate::RunRecorder) sets as it stops.
+    pub fn write_failed(error: impl std::fmt::Display) -> RecordingStopped {
+        RecordingStopped {
+            from_sample: 0,
+            cause: StopCause::WriteFailed,
+            detail: error.to_string(),
+        }
+    }
+}
+
 /// Watches the recorder's files against the scenario's limits.
 #[derive(Debug, Clone)]
 pub struct DiskGuard {

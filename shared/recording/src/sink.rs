@@ -5,7 +5,7 @@ use super::csv::{
     CsvWriter, MOTOR_COMMANDS_HEADER, SENSOR_SAMPLES_HEADER, estimate_line, estimates_header,
     is_recorded, motor_command_line, sensor_sample_line,
 };
-use super::disk::{DiskGuard, RecordingStopped, StopCause};
+use super::disk::{DiskGuard, RecordingStopped};
 use super::error::RecorderError;
 use super::join::{DEFAULT_WINDOW, Row, SampleJoin};
 use super::log::LogWriter;
@@ -135,14 +135,7 @@ impl RunRecorder {
             return;
         }
         if let Err(e) = self.write(record, row) {
-            self.stop(
-                record.sample_index(),
-                RecordingStopped {
-                    from_sample: 0,
-                    cause: StopCause::WriteFailed,
-                    detail: e.to_string(),
-                },
-            );
+            self.stop(record.sample_index(), RecordingStopped::write_failed(e));
             self.summary.not_recorded(record.kind());
         }
     }
@@ -207,14 +200,7 @@ impl RunRecorder {
         }
         if let Err(e) = self.flush() {
             let from_sample = self.summary.last_sample_index().map_or(0, |i| i + 1);
-            self.stop(
-                from_sample,
-                RecordingStopped {
-                    from_sample,
-                    cause: StopCause::WriteFailed,
-                    detail: e.to_string(),
-                },
-            );
+            self.stop(from_sample, RecordingStopped::write_failed(e));
         }
     }
 
@@ -252,12 +238,11 @@ impl RunRecorder {
         if self.stopped.is_none()
             && let Err(e) = self.close_files()
         {
-            let from_sample = self.summary.last_sample_index().map_or(0, |i| i + 1);
-            self.stopped = Some(RecordingStopped {
-                from_sample,
-                cause: StopCause::WriteFailed,
-                detail: format!("completing the files at the end of the run: {e}"),
-            });
+            let mut stopped = RecordingStopped::write_failed(format!(
+                "completing the files at the end of the run: {e}"
+            ));
+            stopped.from_sample = self.summary.last_sample_index().map_or(0, |i| i + 1);
+            self.stopped = Some(stopped);
         }
         let (input, in_earlier_parts) = credit_earlier_parts(&self.earlier_parts, input);
         let mut summary = self.summary(&input);
