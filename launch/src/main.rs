@@ -91,11 +91,29 @@ fn main() -> ExitCode {
         Command::Simulate(args) => simulate::run(args).map(|()| true),
         Command::Montecarlo(args) => montecarlo::run(args).map(|()| true),
         Command::Covariance(args) => covariance::run(args).map(|()| true),
-        Command::Run(args) => run::run(args),
+        Command::Run(args) => {
+            // 0 completed, 1 failed, 3 degraded (dimu_core::verdict::RunVerdict::exit_status).
+            return match run::run(args) {
+                Ok(verdict) => ExitCode::from(verdict.exit_status()),
+                Err(error) => {
+                    eprintln!("error: {error:#}");
+                    ExitCode::FAILURE
+                }
+            };
+        }
         Command::Jitter(args) => jitter::run(args).map(|()| true),
         Command::Campaign(args) => campaign::run(args),
         Command::Inject(args) => inject::run(args).map(|()| true),
-        Command::Replay(args) => replay::run(args),
+        Command::Replay(args) => {
+            // 0 bit for bit, 1 differs, 4 incomplete, 5 damaged (replay::status).
+            return match replay::run(args) {
+                Ok(status) => ExitCode::from(status),
+                Err(error) => {
+                    eprintln!("error: {error:#}");
+                    ExitCode::FAILURE
+                }
+            };
+        }
         Command::Export(args) => export::run(args).map(|()| true),
         Command::Doctor(args) => doctor::run(args),
         Command::Deploy(args) => deploy::run(args).map(|()| true),

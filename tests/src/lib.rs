@@ -102,13 +102,32 @@ pub fn shipped_scenario(name: &str) -> PathBuf {
         .join(name)
 }
 
+/// What a test run's verdict allows unless the test sets `verdict.*` itself: the tests run
+/// sped up on a shared machine, where a stall of 200 ms is a second of sample time at five
+/// times real time, and most of them are about something else than the delivery. The
+/// verdict's own tests set theirs ([`dimu_core::verdict`]).
+pub const TEST_VERDICT: [&str; 2] = ["verdict.max_silence_s=10", "verdict.min_estimate_share=0.5"];
+
+/// `overrides` after [`TEST_VERDICT`] (unless they set `verdict.*` themselves).
+pub fn with_test_verdict<S: AsRef<str>>(overrides: &[S]) -> Vec<String> {
+    let overrides: Vec<String> = overrides.iter().map(|s| s.as_ref().to_string()).collect();
+    if overrides.iter().any(|o| o.starts_with("verdict.")) {
+        return overrides;
+    }
+    TEST_VERDICT
+        .iter()
+        .map(|s| s.to_string())
+        .chain(overrides)
+        .collect()
+}
+
 /// As [`write_scenario`], from the scenario file `base` (the embedded default if None).
 pub fn write_scenario_from(
     base: Option<&Path>,
     dir: &Path,
     overrides: &[&str],
 ) -> (PathBuf, Scenario) {
-    let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+    let overrides = with_test_verdict(overrides);
     let scenario = Scenario::load(base, &overrides).expect("valid test scenario");
     let path = dir.join("scenario.toml");
     std::fs::write(&path, scenario.to_toml_string()).expect("writing the scenario");
@@ -178,6 +197,23 @@ pub fn read_json(path: &Path) -> Value {
     let text =
         std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("parsing {}: {e}", path.display()))
+}
+
+/// The run's `summary.json`; where there is none, panics with the end of the run's stderr
+/// (what the launcher said instead of a report).
+pub fn summary_of(out: &Path, run: &Output) -> Value {
+    let path = out.join("summary.json");
+    if !path.exists() {
+        let stderr = String::from_utf8_lossy(&run.stderr);
+        let lines: Vec<&str> = stderr.lines().collect();
+        let tail = lines[lines.len().saturating_sub(40)..].join("\n");
+        panic!(
+            "{} missing; the run exited {:?}; its stderr ends:\n{tail}",
+            path.display(),
+            run.status
+        );
+    }
+    read_json(&path)
 }
 
 /// Pids of the run's processes, from `processes.json`.

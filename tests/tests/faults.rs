@@ -24,7 +24,12 @@ const FAULT_START_S: f64 = 5.0;
 const FAULT_DURATION_S: f64 = 1.0;
 
 /// Every process but `sim` is restarted if it fails: the sim is the run's clock and truth.
-const OVERRIDES: [&str; 7] = [
+/// The faults silence topics on purpose (a second of fault, its detection, a restart at
+/// five times real time): these tests judge detection, response and recovery, so the
+/// run's verdict allows the silence ([`dimu_core::verdict`]).
+const OVERRIDES: [&str; 9] = [
+    "verdict.max_silence_s=30",
+    "verdict.min_estimate_share=0.5",
     "run.duration_s=12",
     "pipeline.time_scale=5",
     "pipeline.filter.restart=on-failure",

@@ -52,7 +52,7 @@ fn rig_reading(test: &str, overrides: &[&str], read: CounterRead) -> Rig {
             .expect("fake counter");
     }
     tree.add_pwm_chip(2, &[0, 1]).expect("fake PWM chip");
-    let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+    let overrides = with_test_verdict(overrides);
     let mut scenario = Scenario::load(None, &overrides).expect("scenario");
     let imu = |name: &str| IioImuConfig {
         name: name.into(),

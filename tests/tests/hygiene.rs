@@ -32,6 +32,38 @@ fn a_core_that_is_not_there_is_refused_before_anything_starts() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// Issue 28: a second run whose live view and telemetry would take the ports of a first
+/// (here held by the test) is refused before it starts, naming the setting and the port;
+/// before, its sidecars died with "Address already in use" and it reported success.
+#[test]
+fn a_port_in_use_is_refused_before_anything_starts() {
+    let held = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = held.local_addr().unwrap().port();
+    for (setting, named) in [
+        (
+            format!("pipeline.live_view_port={port}"),
+            "pipeline.live_view_port",
+        ),
+        (
+            format!("telemetry={{ enabled = true, listen = [\"tcp/127.0.0.1:{port}\"] }}"),
+            "telemetry.listen",
+        ),
+    ] {
+        let dir = fresh_dir("port-in-use");
+        let (scenario, _) = write_scenario(&dir, &["run.duration_s=1", &setting]);
+        let out = dir.join("run");
+        let output = wait_with_limit(start_run(&scenario, &out), LIMIT);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(!output.status.success(), "the run started: {stderr}");
+        assert!(
+            stderr.contains(named) && stderr.contains(&format!("127.0.0.1:{port} is in use")),
+            "{stderr}"
+        );
+        assert!(!out.exists(), "the run's folder was created");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
+
 /// The files in /dev/shm of the run owned by launcher `pid` (its file prefix ends in
 /// `p<pid>_`), with their modes.
 fn shm_files_of(prefix: &str) -> Vec<(String, u32)> {
@@ -281,4 +313,130 @@ fn a_campaign_makes_its_folder() {
             out.display()
         );
     }
+}
+
+/// Issue 28: another local user can neither read a run nor poke it. Run as root, the test
+/// takes uid 65534 (`nobody`) for the other user: `dimu inject` is refused with "permission
+/// denied" and the run's owner, and none of the run's files (folder, /dev/shm) is readable
+/// to it. Skipped, with a note, where the test cannot change uid.
+#[test]
+fn another_user_can_neither_read_nor_inject_into_a_run() {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("skipped: taking another uid needs root");
+        return;
+    }
+    const NOBODY: u32 = 65534;
+    let as_nobody = |program: &str| {
+        let mut command = std::process::Command::new(program);
+        command.uid(NOBODY).gid(NOBODY);
+        command
+    };
+    let dir = fresh_dir("another-user");
+    let (scenario, _) = write_scenario(&dir, &["run.duration_s=30", "pipeline.time_scale=5"]);
+    let out = dir.join("run");
+    let child = start_run(&scenario, &out);
+    assert!(
+        wait_for_file(&out.join("processes.json"), Duration::from_secs(30)),
+        "the run did not start"
+    );
+    let inject = as_nobody(dimu_exe().to_str().unwrap())
+        .arg("inject")
+        .arg(&out)
+        .arg("process=filter")
+        .arg("kind=crash")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&inject.stderr);
+    assert!(!inject.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("permission denied: the run in") && stderr.contains("belongs to root"),
+        "{stderr}"
+    );
+    let readable = |args: &[&str]| {
+        let found = as_nobody("find")
+            .args(args)
+            .arg("-readable")
+            .output()
+            .unwrap();
+        String::from_utf8_lossy(&found.stdout).into_owned()
+    };
+    assert_eq!(
+        readable(&[out.to_str().unwrap()]),
+        "",
+        "run files readable by nobody"
+    );
+    let ipc = read_json(&out.join("ipc.json"));
+    let ipc_dir = ipc["ipc_dir"].as_str().expect("the run's IPC folder");
+    assert_eq!(
+        readable(&[ipc_dir]),
+        "",
+        "the run's IPC folder readable by nobody"
+    );
+    let prefix = ServiceNames::new(ipc["prefix"].as_str().unwrap())
+        .unwrap()
+        .file_prefix();
+    assert!(
+        !shm_files_of(&prefix).is_empty(),
+        "the run has files in /dev/shm"
+    );
+    let pattern = format!("{prefix}*");
+    assert_eq!(
+        readable(&["/dev/shm", "-maxdepth", "1", "-name", &pattern]),
+        "",
+        "shared memory of the run readable by nobody"
+    );
+    // SAFETY: kill(2) on our own child's pid.
+    unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+    let run = wait_with_limit(child, LIMIT);
+    // Nothing of the refused request reached the run.
+    let summary = summary_of(&out, &run);
+    assert_eq!(
+        summary["faults"],
+        serde_json::json!([]),
+        "{}",
+        summary["faults"]
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Issue 28: the folder of a run's iceoryx2 files must be the run user's own, closed to
+/// others. A folder open to others, or (as root) one pre-created by another uid, is refused
+/// before the run starts, naming the folder and why.
+#[test]
+fn an_ipc_folder_another_user_could_touch_is_refused() {
+    let dir = fresh_dir("ipc-dir");
+    let (scenario, _) = write_scenario(&dir, &["run.duration_s=1"]);
+    let ipc_dir = dir.join("ipc");
+    std::fs::create_dir(&ipc_dir).unwrap();
+    let mut cases = vec![(0o755, None, "has mode 755")];
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } == 0 {
+        cases.push((0o700, Some(65534), "belongs to uid 65534"));
+    }
+    for (mode, owner, said) in cases {
+        std::fs::set_permissions(&ipc_dir, std::fs::Permissions::from_mode(mode)).unwrap();
+        if let Some(uid) = owner {
+            std::os::unix::fs::chown(&ipc_dir, Some(uid), Some(uid)).unwrap();
+        }
+        let out = dir.join("run");
+        let output = std::process::Command::new(dimu_exe())
+            .arg("run")
+            .arg(&scenario)
+            .arg("--out")
+            .arg(&out)
+            .env("DIMU_IPC_DIR", &ipc_dir)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(!output.status.success(), "the run started: {stderr}");
+        assert!(
+            stderr.contains(&format!("the IPC folder {}", ipc_dir.display()))
+                && stderr.contains(said),
+            "{stderr}"
+        );
+        let _ = std::fs::remove_dir_all(&out);
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
 }

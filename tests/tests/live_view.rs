@@ -100,3 +100,60 @@ fn a_foxglove_client_receives_the_estimates_while_the_run_goes_on() {
     let log = std::fs::read_to_string(out.join("logs/live_view.log")).expect("its log");
     assert!(log.contains("stopped (SIGINT or SIGTERM)"), "{log}");
 }
+
+/// Issues 27 and 28: a client that offers only the published name of the protocol
+/// (`foxglove.websocket.v1`: older Foxglove apps, Lichtblick, PlotJuggler) gets it and
+/// receives `/estimate`; a page of another origin is refused (403) before any data, while
+/// the Foxglove web app's origin and this machine's are let in.
+#[test]
+fn old_clients_get_in_and_foreign_pages_do_not() {
+    let dir = fresh_dir("live-view-gate");
+    let port = free_port();
+    let port_setting = format!("pipeline.live_view_port={port}");
+    let (scenario, _) = write_scenario(
+        &dir,
+        &["pipeline.time_scale=2", "run.duration_s=6", &port_setting],
+    );
+    let out = dir.join("run");
+    let run = start_run(&scenario, &out);
+    let old_name = ["foxglove.websocket.v1"];
+    let mut client = Client::connect_offering(port, Duration::from_secs(60), &old_name, None)
+        .expect("a client offering the old name only");
+    assert_eq!(client.protocol, "foxglove.websocket.v1");
+    let estimate = client.channel("/estimate").expect("advertised").id;
+    client.subscribe(1, estimate).expect("subscribed");
+    let started = Instant::now();
+    let mut received = 0;
+    while received == 0 && started.elapsed() < LIMIT {
+        match client.next().expect("the protocol") {
+            Event::Data(d) => {
+                let v: Value = serde_json::from_slice(&d.payload).expect("a JSON estimate");
+                assert!(v["sample_index"].is_u64(), "{v}");
+                received += 1;
+            }
+            Event::Closed => break,
+            Event::Text(_) | Event::Idle => {}
+        }
+    }
+    assert!(received > 0, "no estimate for the old protocol's client");
+    let refused = Client::connect_offering(
+        port,
+        Duration::from_secs(5),
+        &["foxglove.sdk.v1"],
+        Some("https://evil.example"),
+    )
+    .err()
+    .expect("a foreign page refused");
+    assert!(refused.contains("403"), "{refused}");
+    for origin in ["https://app.foxglove.dev", "http://localhost:5173"] {
+        Client::connect_offering(
+            port,
+            Duration::from_secs(5),
+            &["foxglove.sdk.v1"],
+            Some(origin),
+        )
+        .unwrap_or_else(|e| panic!("{origin} refused: {e}"));
+    }
+    drop(client);
+    summary_of_run_with_sidecar(run, &out, LIMIT, "live_view");
+}

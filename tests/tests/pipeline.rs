@@ -303,13 +303,21 @@ fn sigterm_mid_run_shuts_down_cleanly_and_keeps_the_record() {
 }
 
 /// Every topic's last message, flagged the end of the run, reached the recorder, and every
-/// topic has as many messages as the estimates: the run ended on one sample.
+/// topic has as many messages as the estimates, counting those the recorder saw go by
+/// unrecorded (lost to its queue or dropped: a real-time run on a stalled machine loses
+/// some): the run ended on one sample.
 fn assert_every_topic_ended(summary: &Value) {
     let topics = summary["recorder"]["topics"].as_object().expect("topics");
-    let estimates = &topics["estimate"]["recorded"];
+    let seen = |t: &Value| {
+        ["recorded", "lost", "dropped"]
+            .iter()
+            .map(|k| t[*k].as_u64().unwrap_or(0))
+            .sum::<u64>()
+    };
+    let estimates = seen(&topics["estimate"]);
     for (name, t) in topics {
         assert_eq!(t["end_of_run"], true, "{name}: {t}");
-        assert_eq!(&t["recorded"], estimates, "{name}: {t}");
+        assert_eq!(seen(t), estimates, "{name}: {t}");
     }
 }
 
@@ -356,10 +364,11 @@ fn a_run_until_stopped_ends_well_on_sigterm() {
     no_leftovers(&out, &summary);
 }
 
-/// What a flight needs whatever became of its recording: completed, every sample through
-/// the filter, nothing left in /dev/shm.
+/// What a flight needs whatever became of its recording: completed, not failed (a recorder
+/// that left makes it degraded), every sample through the filter.
 fn assert_flight_complete(summary: &Value, samples: u64) {
-    assert_eq!(summary["success"], true, "{}", summary["ending"]);
+    let failures = &summary["verdict_reasons"]["failures"];
+    assert_eq!(failures, &Value::Array(vec![]), "{}", summary["ending"]);
     assert_eq!(summary["ending"], "completed");
     assert_eq!(summary["flight_samples_lost"], 0);
     for (stage, s) in summary["stages"].as_object().expect("stages") {
@@ -457,8 +466,12 @@ fn a_run_on_a_small_disk_completes_its_flight() {
 }
 
 /// An 8 s lockstep run at 5x whose recorder crashes (SIGKILL) 3 s in; its folder and
-/// summary.
-fn run_with_a_recorder_crash(test: &str, overrides: &[&str]) -> (std::path::PathBuf, Value) {
+/// summary, once its exit status was checked to be `exit_status`.
+fn run_with_a_recorder_crash(
+    test: &str,
+    overrides: &[&str],
+    exit_status: i32,
+) -> (std::path::PathBuf, Value) {
     let dir = fresh_dir(test);
     let mut all = vec![
         "run.duration_s=8",
@@ -473,7 +486,13 @@ fn run_with_a_recorder_crash(test: &str, overrides: &[&str]) -> (std::path::Path
     let out = dir.join("run");
     let output = wait_with_limit(start_run(&scenario, &out), LIMIT);
     let summary = read_json(&out.join("summary.json"));
-    assert!(output.status.success(), "{}", summary["ending"]);
+    assert_eq!(
+        output.status.code(),
+        Some(exit_status),
+        "{} {}",
+        summary["ending"],
+        summary["verdict_reasons"]
+    );
     (out, summary)
 }
 
@@ -485,6 +504,7 @@ fn a_restarted_recorder_closes_the_part_its_predecessor_left() {
     let (out, summary) = run_with_a_recorder_crash(
         "recorder-restarted",
         &["pipeline.recorder.restart=on-failure"],
+        0,
     );
     assert_flight_complete(&summary, 8_001);
     assert_eq!(summary["restarts"][0]["process"], "recorder");
@@ -514,11 +534,19 @@ fn a_restarted_recorder_closes_the_part_its_predecessor_left() {
 }
 
 /// The recorder is off the flight path: killed mid-run and not restarted, the flight goes on
-/// to its end, in lockstep too (the clock stops waiting for its credits).
+/// to its end, in lockstep too (the clock stops waiting for its credits). The run is then
+/// degraded (exit status 3), not completed: its recording ends early.
 #[test]
 fn the_flight_goes_on_when_the_recorder_dies() {
     let _one = exclusive();
-    let (out, summary) = run_with_a_recorder_crash("recorder-dies", &[]);
+    let (out, summary) =
+        run_with_a_recorder_crash("recorder-dies", &["verdict.max_silence_s=1"], 3);
+    assert_eq!(summary["verdict"], "degraded");
+    let degradations = summary["verdict_reasons"]["degradations"].to_string();
+    assert!(
+        degradations.contains("the recorder left the run (killed by signal 9"),
+        "{degradations}"
+    );
     assert_flight_complete(&summary, 8_001);
     let left = &summary["processes_left"]["recorder"];
     let at = left["at_sample"].as_u64().expect("the recorder left");
@@ -562,12 +590,13 @@ fn two_runs_at_once_do_not_collide() {
     let mut fingerprints = Vec::new();
     for (child, out) in runs {
         let output = wait_with_limit(child, LIMIT);
+        let summary = read_json(&out.join("summary.json"));
         assert!(
             output.status.success(),
-            "{}",
+            "{} {}",
+            summary["verdict_reasons"],
             String::from_utf8_lossy(&output.stderr)
         );
-        let summary = read_json(&out.join("summary.json"));
         // Every estimate of this run, and none of the other's, reached this run's recorder.
         let estimate = &summary["recorder"]["topics"]["estimate"];
         let seen = estimate["recorded"].as_u64().unwrap() + estimate["lost"].as_u64().unwrap();
@@ -621,6 +650,11 @@ fn a_killed_filter_is_restarted_and_resumes_from_its_last_estimate() {
             "run.duration_s=30",
             "pipeline.time_scale=2",
             "pipeline.filter={ core = 1, fifo_priority = 70, restart = \"on-failure\" }",
+            // At twice real time a restart of 200 ms is 0.4 s without an estimate (1.3 % of
+            // this run); the test is about the resume, so a loaded machine's slower restart
+            // is allowed.
+            "verdict.max_silence_s=5",
+            "verdict.min_estimate_share=0.8",
         ],
     );
     let out = dir.join("run");
@@ -632,12 +666,13 @@ fn a_killed_filter_is_restarted_and_resumes_from_its_last_estimate() {
     std::thread::sleep(Duration::from_secs(5));
     signal_process(&out, "filter", libc::SIGKILL);
     let output = wait_with_limit(child, LIMIT);
+    let summary = read_json(&out.join("summary.json"));
     assert!(
         output.status.success(),
-        "{}",
+        "{} {}",
+        summary["verdict_reasons"],
         String::from_utf8_lossy(&output.stderr)
     );
-    let summary = read_json(&out.join("summary.json"));
     assert_eq!(summary["ending"], "completed");
     let restarts = summary["restarts"].as_array().expect("restarts");
     assert_eq!(restarts.len(), 1, "{restarts:?}");
@@ -661,4 +696,75 @@ fn a_killed_filter_is_restarted_and_resumes_from_its_last_estimate() {
     );
     assert_compensation_helps(&summary);
     no_leftovers(&out, &summary);
+}
+
+/// The iceoryx2 root folder and file prefix of the run in `out`, from the configuration
+/// it writes for iceoryx2's tools (`config/iceoryx2.toml`).
+fn iceoryx_root_and_prefix(out: &std::path::Path) -> (std::path::PathBuf, String) {
+    let text = std::fs::read_to_string(out.join("config/iceoryx2.toml")).unwrap();
+    let value = |key: &str| {
+        text.lines()
+            .find_map(|l| l.trim().strip_prefix(key)?.trim().strip_prefix('='))
+            .map(|v| v.trim().trim_matches('"').to_string())
+            .unwrap_or_else(|| panic!("no {key} in config/iceoryx2.toml"))
+    };
+    (value("root-path").into(), value("prefix"))
+}
+
+/// Issue 28: a restarted filter that cannot rejoin the pipeline (its services removed
+/// under the run, as another local user could) is not a success. The run says why: the
+/// filter did not run again, and the estimates stopped.
+#[test]
+fn a_filter_that_cannot_rejoin_fails_the_run_and_says_why() {
+    let _one = exclusive();
+    let dir = fresh_dir("cannot-rejoin");
+    let (scenario, _) = write_scenario(
+        &dir,
+        &[
+            "run.duration_s=8",
+            "pipeline.filter.restart=on-failure",
+            "verdict.max_silence_s=1",
+        ],
+    );
+    let mut text = std::fs::read_to_string(&scenario).unwrap();
+    text.push_str("\n[[fault]]\nprocess = \"filter\"\nkind = \"crash\"\nstart_s = 4\n");
+    std::fs::write(&scenario, text).unwrap();
+    let out = dir.join("run");
+    let child = start_run(&scenario, &out);
+    // The recorder's first estimates: every process has its ports and the run is on.
+    let estimates = out.join("estimates.csv");
+    let started = std::time::Instant::now();
+    while std::fs::metadata(&estimates).map_or(true, |m| m.len() == 0) {
+        assert!(started.elapsed() < LIMIT, "the run did not start");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let (root, prefix) = iceoryx_root_and_prefix(&out);
+    let mut removed = 0;
+    for entry in std::fs::read_dir(root.join("services")).unwrap().flatten() {
+        if entry.file_name().to_string_lossy().starts_with(&prefix) {
+            std::fs::remove_file(entry.path()).unwrap();
+            removed += 1;
+        }
+    }
+    assert!(
+        removed > 0,
+        "no service files of the run under {}",
+        root.display()
+    );
+    let output = wait_with_limit(child, LIMIT);
+    let summary = read_json(&out.join("summary.json"));
+    assert_eq!(
+        output.status.code(),
+        Some(1),
+        "{}",
+        summary["verdict_reasons"]
+    );
+    assert_eq!(summary["success"], false);
+    assert_eq!(summary["verdict"], "failed");
+    let failures = summary["verdict_reasons"]["failures"].to_string();
+    assert!(
+        failures.contains("estimate was silent for") && failures.contains("filter"),
+        "{failures}"
+    );
+    assert_eq!(summary["restarts"][0]["process"], "filter");
 }

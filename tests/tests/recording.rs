@@ -19,7 +19,14 @@ const RUN: [&str; 3] = [
     "pipeline.lockstep=true",
 ];
 
+/// `dimu replay RECORDING --json`: its JSON and whether it exited 0.
 fn replay(recording: &Path, overrides: &[&str]) -> (Value, bool) {
+    let (json, status) = replay_status(recording, overrides);
+    (json, status == Some(0))
+}
+
+/// As [`replay`], with the exit status.
+fn replay_status(recording: &Path, overrides: &[&str]) -> (Value, Option<i32>) {
     let mut command = Command::new(dimu_exe());
     command.arg("replay").arg(recording).arg("--json");
     for o in overrides {
@@ -33,7 +40,7 @@ fn replay(recording: &Path, overrides: &[&str]) -> (Value, bool) {
             String::from_utf8_lossy(&output.stderr)
         )
     });
-    (json, output.status.success())
+    (json, output.status.code())
 }
 
 /// `dimu simulate --mcap` writes a recording for `dimu replay` (its help says so): replayed,
@@ -178,10 +185,35 @@ fn a_pipeline_recording_replays_bit_for_bit_and_shows_what_a_changed_gate_does()
     assert_eq!(damage.file_bytes, bytes.len() as u64 / 2);
     assert!(part.records.len() > full.records.len() / 3);
     assert_eq!(part.records[..], full.records[..part.records.len()]);
-    let (partial, ok) = replay(&cut, &[]);
-    assert!(ok, "{partial}");
+    // Exit status 4: incomplete, and consistent over what it holds (issue 27).
+    let (partial, status) = replay_status(&cut, &[]);
+    assert_eq!(status, Some(4), "{partial}");
+    assert_eq!(partial["recording"], "incomplete");
     assert!(partial["damage"].as_str().unwrap().contains("cut short"));
     assert!(partial["samples"].as_u64().unwrap() < samples);
+
+    // One byte flipped inside a chunk: the chunk's check says so, nothing of it is taken for
+    // data, and replay exits 5 (damaged) naming it; before, it replayed the flipped byte
+    // and blamed the filter ("the first differs at sample ...", exit 1).
+    let mut flipped = bytes.clone();
+    flipped[bytes.len() / 2] ^= 0x01;
+    let damaged = dir.join("flipped.mcap");
+    std::fs::write(&damaged, &flipped).unwrap();
+    let (report, status) = replay_status(&damaged, &[]);
+    assert_eq!(status, Some(5), "{report}");
+    assert_eq!(report["recording"], "damaged");
+    let said = report["damage"].as_str().unwrap();
+    // The chunk is named by its offset (its CRC fails, or zstd's own check refuses its
+    // records) and skipped; the other chunks are read.
+    assert!(
+        said.contains("DAMAGED") && said.contains("the chunk at byte") && said.contains("skipped"),
+        "{said}"
+    );
+    let read = report["samples"].as_u64().unwrap();
+    assert!(
+        read > samples * 9 / 10 && read < samples,
+        "{read} of {samples} samples read"
+    );
 
     // An independent implementation (the `mcap` Python package), where it is installed
     // (.ci/run installs it and sets DIMU_REQUIRE_PYTHON_MCAP).

@@ -63,8 +63,10 @@ pub struct Loaded {
     pub samples: Vec<SensorSampleMsg>,
     pub estimates: BTreeMap<u64, RecordedEstimate>,
     pub attitudes: BTreeMap<u64, AttitudeMsg>,
-    /// What was lost at the end of a file cut short.
+    /// What was lost at the end of a file cut short, or after a part that could not be read.
     pub damage: Option<String>,
+    /// The damage is inside the file (a chunk failed its CRC), not only a missing end.
+    pub corrupt: bool,
 }
 
 #[derive(Default)]
@@ -134,19 +136,28 @@ pub fn load(path: &Path) -> Result<Loaded> {
         (path.to_owned(), is_mcap_file(path)?)
     };
     let mut collect = Collect::default();
+    let mut corrupt = false;
     let (source, scenario_toml, damage) = if is_mcap {
         let recording = scan_recording(&file, &mut |r| collect.take(r))?;
         let info = recording
             .info
             .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+        corrupt = recording.damage.as_ref().is_some_and(|d| d.corrupt);
         let damage = recording.damage.map(|d| {
-            format!(
-                "the file is cut short: {} of its {} bytes read, {} lost after the last complete record ({})",
-                d.intact_bytes,
-                d.file_bytes,
-                d.lost_bytes(),
-                d.reason
-            )
+            if d.corrupt {
+                format!(
+                    "the file is DAMAGED: {} (a file of {} bytes)",
+                    d.reason, d.file_bytes
+                )
+            } else {
+                format!(
+                    "the file is cut short: {} of its {} bytes read, {} lost after the last complete record ({})",
+                    d.intact_bytes,
+                    d.file_bytes,
+                    d.lost_bytes(),
+                    d.reason
+                )
+            }
         });
         (info.source, info.scenario_toml, damage)
     } else {
@@ -175,6 +186,7 @@ pub fn load(path: &Path) -> Result<Loaded> {
         estimates: collect.estimates,
         attitudes: collect.attitudes,
         damage,
+        corrupt,
     })
 }
 

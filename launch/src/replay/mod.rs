@@ -67,6 +67,7 @@ fn run_pipeline(args: &ReplayArgs) -> Result<bool> {
         crate::run::Output::Text
     };
     crate::run::execute(&scenario, &dir, output)
+        .map(|verdict| verdict == dimu_core::verdict::RunVerdict::Completed)
 }
 
 /// `text` as a TOML string literal (for a `--set` value).
@@ -180,9 +181,31 @@ pub fn compare(loaded: &Loaded, scenario: &Scenario) -> Comparison {
     c
 }
 
-pub fn run(args: &ReplayArgs) -> Result<bool> {
+/// `dimu replay`'s exit statuses beyond 0 (bit for bit, the file whole) and 1 (differs,
+/// or could not be replayed): a script can tell a recording that is only incomplete from one
+/// that is damaged.
+pub mod status {
+    /// The file is cut short (no summary: its writer died), and every estimate and attitude
+    /// it holds is bit for bit the replayed one.
+    pub const INCOMPLETE: u8 = 4;
+    /// A part of the file failed its check (a chunk CRC) or could not be read: what follows
+    /// it was not compared.
+    pub const DAMAGED: u8 = 5;
+}
+
+/// The exit status of a replay that `identical` (or not) over what `loaded` held.
+fn exit_status(loaded: &Loaded, identical: bool) -> u8 {
+    match (&loaded.damage, loaded.corrupt, identical) {
+        (Some(_), true, _) => status::DAMAGED,
+        (_, _, false) => 1,
+        (Some(_), false, true) => status::INCOMPLETE,
+        (None, _, true) => 0,
+    }
+}
+
+pub fn run(args: &ReplayArgs) -> Result<u8> {
     if args.pipeline {
-        return run_pipeline(args);
+        return run_pipeline(args).map(|completed| u8::from(!completed));
     }
     let loaded = load(&args.recording)?;
     let scenario = Scenario::from_toml_str(
@@ -218,6 +241,7 @@ pub fn run(args: &ReplayArgs) -> Result<bool> {
             "recorded_by": loaded.source,
             "overrides": args.overrides,
             "damage": loaded.damage,
+            "recording": if loaded.corrupt { "damaged" } else if loaded.damage.is_some() { "incomplete" } else { "whole" },
             "samples": c.samples,
             "estimates_compared": c.estimates_compared,
             "estimates_identical": c.estimates_identical,
@@ -239,7 +263,10 @@ pub fn run(args: &ReplayArgs) -> Result<bool> {
         print_text(&loaded, &c, &settings);
     }
     // With the recorded settings anything but identical is a failure of replay.
-    Ok(c.identical() || !args.overrides.is_empty())
+    Ok(exit_status(
+        &loaded,
+        c.identical() || !args.overrides.is_empty(),
+    ))
 }
 
 fn print_text(loaded: &Loaded, c: &Comparison, settings: &str) {
@@ -250,7 +277,7 @@ fn print_text(loaded: &Loaded, c: &Comparison, settings: &str) {
         loaded.source
     );
     if let Some(damage) = &loaded.damage {
-        println!("The recording is incomplete: {damage}.");
+        println!("Recording: {damage}.");
     }
     let first = |d: Option<u64>| {
         d.map_or(String::new(), |i| {

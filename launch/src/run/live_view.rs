@@ -11,7 +11,9 @@ pub const LIVE_VIEW: SidecarKind = SidecarKind {
     log: "live_view",
 };
 /// Where it listens: this machine only.
-const BIND: &str = "127.0.0.1";
+fn bind() -> String {
+    std::net::Ipv4Addr::from(super::ports::LIVE_VIEW_BIND).to_string()
+}
 
 /// A live view started for a run.
 pub struct LiveView {
@@ -33,12 +35,7 @@ impl LiveView {
         if port == 0 {
             return None;
         }
-        let args = [
-            "--port".into(),
-            port.to_string(),
-            "--bind".into(),
-            BIND.into(),
-        ];
+        let args = ["--port".into(), port.to_string(), "--bind".into(), bind()];
         let why = format!("pipeline.live_view_port = {port}");
         Some(LiveView {
             port,
@@ -48,7 +45,7 @@ impl LiveView {
 
     pub fn stop(self) -> LiveViewOutcome {
         LiveViewOutcome {
-            url: format!("ws://{BIND}:{}", self.port),
+            url: format!("ws://{}:{}", bind(), self.port),
             warning: self.sidecar.stop(),
         }
     }

@@ -2,12 +2,14 @@
 //! and prioritised as the scenario places it), waits until all are ready, runs the scenario,
 //! supervises, shuts everything down cleanly, and reports latencies and estimates.
 
+mod delivery;
 mod fault_desk;
 pub mod fault_report;
 mod forensics;
 mod forensics_plot;
 pub mod health;
 mod live_view;
+mod ports;
 mod probe;
 mod processes;
 mod report;
@@ -18,6 +20,7 @@ mod telemetry;
 use crate::common::{self, ScenarioArgs};
 use anyhow::{Context, Result};
 use dimu_core::scenario::Scenario;
+use dimu_core::verdict::RunVerdict;
 use dimu_runtime::idle::CpuDmaLatencyHold;
 use dimu_runtime::ipc::{
     IpcNode, RunFiles, ServiceNames, leftover_run_files, remove_stale_runs, restrict_run_files,
@@ -63,10 +66,10 @@ pub enum Output {
     Silent,
 }
 
-pub fn run(args: &ScenarioArgs) -> Result<bool> {
+pub fn run(args: &ScenarioArgs) -> Result<RunVerdict> {
     private_umask();
     let scenario = args.load()?;
-    // Before anything is created: a core the launcher may not use is refused.
+    // Before anything is created: a core the launcher may not use, or a port taken, is refused.
     check_cores(&scenario)?;
     let default_out = PathBuf::from("runs").join(format!("run-{}", run_id()));
     let dir = args.output_dir_at(args.out.clone().unwrap_or(default_out), &scenario)?;
@@ -79,8 +82,8 @@ pub fn run(args: &ScenarioArgs) -> Result<bool> {
 }
 
 /// Runs the pipeline on `scenario` with its files in `dir` (which holds `scenario.toml`);
-/// returns whether it succeeded.
-pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> {
+/// returns its verdict ([`dimu_core::verdict`]).
+pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<RunVerdict> {
     private_umask();
     check_cores(scenario)?;
     let mut warnings = Vec::new();
@@ -90,8 +93,12 @@ pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> 
     let names = ServiceNames::owned_by_this_process(&format!("dimu/{}", run_id()))?;
     common::write_file(
         &dir.join("ipc.json"),
-        &serde_json::json!({ "prefix": names.prefix(), "launcher_pid": std::process::id() })
-            .to_string(),
+        &serde_json::json!({
+            "prefix": names.prefix(),
+            "launcher_pid": std::process::id(),
+            "ipc_dir": names.ipc_dir(),
+        })
+        .to_string(),
     )?;
     // For iceoryx2's own tools: `cd <run> && iox2 service list`.
     write_tool_config(&names, dir).context("writing the run's iceoryx2 configuration")?;
@@ -140,6 +147,7 @@ pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> 
         .unwrap_or_default();
     supervisor.finish_faults();
     let exits = supervisor.shut_down();
+    let (run_samples, deliveries) = supervisor.deliveries();
     // Whatever became of the motor process, its drives end at rest.
     safe_motor_drives(scenario);
     let restarts = supervisor.restarts().to_vec();
@@ -171,6 +179,8 @@ pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<bool> 
         dir,
         ending: &ending,
         exits: &exits,
+        run_samples,
+        deliveries: &deliveries,
         restarts: &restarts,
         leftovers: &leftovers,
         steal_ms_per_core: &steal_ms_per_core,
@@ -195,14 +205,16 @@ fn private_umask() {
     }
 }
 
-/// Refuses a placement on a core that is not there or that the launcher may not use.
+/// Refuses a placement on a core that is not there or that the launcher may not use, and a
+/// port of the run that is taken ([`ports`]).
 fn check_cores(scenario: &Scenario) -> Result<()> {
     let allowed = placeable_cores().context("reading the launcher's CPU affinity")?;
     check_placement_cores(scenario, &allowed)?;
+    ports::check_ports(scenario)?;
     Ok(())
 }
 
-/// Removes what the runs of killed launchers left in /dev/shm and /tmp/iceoryx2.
+/// Removes what the runs of killed launchers left in /dev/shm and the private IPC folder.
 fn sweep_stale_runs(warnings: &mut Vec<String>) {
     let sweep = remove_stale_runs();
     for (prefix, pid) in &sweep.removed_runs {

@@ -10,6 +10,7 @@ use anyhow::{Context, Result};
 use dimu_core::fingerprint::{FINGERPRINT_SEED, chain_fingerprint};
 use dimu_core::offline::OfflineRun;
 use dimu_core::scenario::Scenario;
+use dimu_core::verdict::{OtherFindings, RunVerdict, TopicDelivery, Verdict, judge};
 use dimu_runtime::graph::ProcessId;
 use dimu_runtime::latency::{StageSummary, read_summary};
 use dimu_runtime::pipeline::setup::SetupReport;
@@ -21,6 +22,10 @@ pub struct Inputs<'a> {
     pub dir: &'a Path,
     pub ending: &'a Ending,
     pub exits: &'a [ProcessEnd],
+    /// The samples the run's clock made.
+    pub run_samples: u64,
+    /// What each flight topic delivered to the launcher.
+    pub deliveries: &'a [TopicDelivery],
     pub restarts: &'a [Restart],
     pub leftovers: &'a [PathBuf],
     /// The hypervisor's steal per core while the run ran, ms (empty where unreadable).
@@ -76,12 +81,66 @@ fn doctor_findings(doctor: &Value) -> Vec<String> {
         .collect()
 }
 
-/// Prints the report and writes `summary.json`; returns whether the run succeeded.
-pub fn report(inputs: &Inputs) -> Result<bool> {
+/// What else than the deliveries makes the run failed or degraded: how it ended, its
+/// leftovers; a sidecar, the recorder.
+fn other_findings(inputs: &Inputs, ending: &str, recorder: Option<&Value>) -> OtherFindings {
+    let mut found = OtherFindings::default();
+    if !matches!(inputs.ending, Ending::Completed | Ending::Stopped { .. }) {
+        found.failures.push(format!("the run {ending}"));
+    }
+    if !inputs.leftovers.is_empty() {
+        found.failures.push(format!(
+            "it left {} files in shared memory",
+            inputs.leftovers.len()
+        ));
+    }
+    let sidecars = [
+        inputs.live_view.and_then(|v| v.warning.as_ref()),
+        inputs.telemetry.and_then(|t| t.warning.as_ref()),
+    ];
+    found
+        .degradations
+        .extend(sidecars.into_iter().flatten().cloned());
+    for p in inputs.exits {
+        if let Some(k) = p.left_at_sample {
+            found.degradations.push(format!(
+                "the {} left the run ({}) at about sample {k}",
+                p.name, p.exit
+            ));
+        }
+    }
+    if let Some(stopped) = recording_stopped(recorder)
+        && stopped["cause"] == "write_failed"
+    {
+        found.degradations.push(format!(
+            "the recording stopped at sample {}: {}",
+            stopped["from_sample"],
+            stopped["detail"].as_str().unwrap_or("a write failed")
+        ));
+    }
+    found
+}
+
+/// The report's first line: how the run ended and its verdict, with the reasons.
+fn verdict_line(ending: &str, verdict: &Verdict, ended_well: bool) -> String {
+    match verdict.verdict {
+        RunVerdict::Completed => format!("Run {ending}."),
+        RunVerdict::Degraded => format!(
+            "Run {ending}, but DEGRADED: {}.",
+            verdict.degradations.join("; ")
+        ),
+        RunVerdict::Failed if ended_well => {
+            format!("Run {ending}, but FAILED: {}.", verdict.failures.join("; "))
+        }
+        RunVerdict::Failed => format!("Run FAILED: {}.", verdict.failures.join("; ")),
+    }
+}
+
+/// Prints the report and writes `summary.json`; returns the run's verdict.
+pub fn report(inputs: &Inputs) -> Result<RunVerdict> {
     let stages = read_stages(&inputs.dir.join("latency"));
     let recorder = read_recorder_summary(inputs.dir);
     let ended_well = matches!(inputs.ending, Ending::Completed | Ending::Stopped { .. });
-    let success = ended_well && inputs.leftovers.is_empty();
     // A full disk does not cost the report: what cannot be written is named, and the report
     // still goes to stdout.
     let mut unwritten: Vec<String> = Vec::new();
@@ -111,6 +170,14 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         }
         Ending::Timeout(what) => format!("stopped: {what}"),
     };
+    let verdict = judge(
+        &inputs.scenario.verdict,
+        inputs.run_samples,
+        dimu_runtime::graph::ESTIMATE.name(),
+        inputs.deliveries,
+        other_findings(inputs, &ending, recorder.as_ref()),
+    );
+    let success = verdict.verdict == RunVerdict::Completed;
     let deadline_keys: Vec<String> = ProcessId::ALL
         .into_iter()
         .filter(|p| p.spec().has_deadline)
@@ -172,6 +239,9 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
         "faults": faults,
         "ending": ending,
         "success": success,
+        "verdict": verdict.verdict,
+        "verdict_reasons": {"failures": verdict.failures, "degradations": verdict.degradations},
+        "delivery": {"run_samples": inputs.run_samples, "topics": inputs.deliveries, "settings": inputs.scenario.verdict},
         "scenario": {"duration_s": duration_json(&inputs.scenario.run), "sample_rate_hz": inputs.scenario.run.sample_rate_hz, "seed": inputs.scenario.run.seed, "time_scale": inputs.scenario.pipeline.time_scale},
         "filter_deadline_ns": stages.iter().find(|(n, _)| n == "filter_estimate").and_then(|(_, s)| s.deadline_ns),
         "filter_deadline_misses": filter_misses,
@@ -213,13 +283,13 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
     match inputs.output {
         super::Output::Json => {
             println!("{}", serde_json::to_string_pretty(&summary)?);
-            return Ok(success);
+            return Ok(verdict.verdict);
         }
-        super::Output::Silent => return Ok(success),
+        super::Output::Silent => return Ok(verdict.verdict),
         super::Output::Text => {}
     }
 
-    println!("Run {ending}.\n");
+    println!("{}\n", verdict_line(&ending, &verdict, ended_well));
     print_latency(&stages);
     super::forensics::print(&forensics);
     if let Some(p) = inputs.probe {
@@ -375,7 +445,7 @@ pub fn report(inputs: &Inputs) -> Result<bool> {
          (`iox2` from this folder)",
         inputs.dir.display(),
     );
-    Ok(success)
+    Ok(verdict.verdict)
 }
 
 /// `(process_stage, summary)` for every latency JSON, in a stable order.

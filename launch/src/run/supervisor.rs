@@ -1,12 +1,14 @@
 //! Starting, watching and stopping the pipeline's processes.
 
 use super::Ending;
+use super::delivery::DeliveryWatch;
 use super::fault_desk::{Action, FaultDesk};
 use anyhow::{Context, Result};
 use dimu_core::scenario::{ProcessConfig, RestartPolicy, Scenario};
+use dimu_core::verdict::TopicDelivery;
 use dimu_runtime::faults::schedule::scheduled;
 use dimu_runtime::faults::{Detection, FaultSpec};
-use dimu_runtime::graph::{self, ProcessId, control_topic};
+use dimu_runtime::graph::{ProcessId, control_topic};
 use dimu_runtime::ipc::{IpcNode, ServiceNames, TopicPublisher, TopicSubscriber, monotonic_now_ns};
 use dimu_runtime::messages::{ControlMsg, EstimateMsg, StatusMsg, control, process_state};
 use dimu_runtime::pipeline::resume::ResumePoint;
@@ -60,6 +62,9 @@ struct Supervised {
     resend_faults: bool,
     /// Off the flight path, died and not restarted: the run's sample then.
     left_at_sample: Option<u64>,
+    /// Restarted and not running again yet: by when it must be
+    /// ([`ProcessSpec::rejoin_patience`](dimu_runtime::graph::ProcessSpec::rejoin_patience)).
+    rejoin_by: Option<Instant>,
 }
 
 /// One restart of a process, for the report.
@@ -177,13 +182,19 @@ pub struct Supervisor<'n> {
     control: TopicPublisher<ControlMsg>,
     spawner: Spawner,
     dir: PathBuf,
-    /// The filter's estimates, the last one kept for a restarted filter to resume from.
-    estimates: TopicSubscriber<EstimateMsg>,
-    last_estimate: Option<Box<EstimateMsg>>,
+    /// Every flight topic as the launcher hears it: the verdict's deliveries, and the last
+    /// estimate, kept for a restarted filter to resume from.
+    delivery: DeliveryWatch,
+    /// The sample time of the run's sample 0 (START's), ns.
+    start_time_ns: Option<u64>,
     restarts: Vec<Restart>,
     run_started: Option<Instant>,
     last_sample_index: u64,
     time_scale: f64,
+    /// One sample period of wall-clock time, ns.
+    wall_period_ns: u64,
+    /// The longest silence of a flight topic the verdict allows, s of sample time.
+    max_silence_s: f64,
     /// Wall-clock time the run may take before it is declared stuck.
     /// How long the run may take to end; none in lockstep, which load may slow without
     /// limit (a hung process is the heartbeat watchdog's, a stuck consumer the sim's
@@ -230,6 +241,7 @@ impl<'n> Supervisor<'n> {
                 prefix: names.prefix().to_string(),
                 run_dir: dir.to_path_buf(),
                 resume: None,
+                ipc_dir: Some(names.ipc_dir().to_path_buf()),
             },
         };
         std::fs::create_dir_all(dir.join("logs"))
@@ -251,12 +263,13 @@ impl<'n> Supervisor<'n> {
                 heartbeat_lost: false,
                 resend_faults: false,
                 left_at_sample: None,
+                rejoin_by: None,
             });
         }
         write_pids(dir, &processes)?;
         let cores = processes.iter().map(|p| (p.id, p.placement.core)).collect();
         let faults = FaultDesk::new(node, scenario.timing(), cores)?;
-        let estimates = TopicSubscriber::new(node, graph::ESTIMATE.name(), &qos)?;
+        let delivery = DeliveryWatch::new(node)?;
         let bar = if quiet {
             ProgressBar::hidden()
         } else if scenario.run.until_stopped() {
@@ -280,12 +293,14 @@ impl<'n> Supervisor<'n> {
             control,
             spawner,
             dir: dir.to_path_buf(),
-            estimates,
-            last_estimate: None,
+            delivery,
+            start_time_ns: None,
             restarts: Vec::new(),
             run_started: None,
             last_sample_index: 0,
             time_scale: scenario.pipeline.time_scale,
+            wall_period_ns: scenario.timing().wall_period_ns,
+            max_silence_s: scenario.verdict.max_silence_s,
             run_limit: (!scenario.pipeline.lockstep && !scenario.run.until_stopped())
                 .then(|| scenario.timing().wall_duration(scenario.run.duration_s) + RUN_MARGIN),
             stopping: None,
@@ -310,13 +325,18 @@ impl<'n> Supervisor<'n> {
     }
 
     /// Pings systemd's watchdog when due: while starting up unconditionally, once running
-    /// only if no deadline was missed since the last ping and every process is heard.
+    /// only if no deadline was missed since the last ping, every process is heard and no
+    /// flight topic has been silent for longer than the verdict allows.
     fn feed_watchdog(&mut self, running: bool) {
         let misses = self.deadline_misses();
         let all_heard = self
             .processes
             .iter()
-            .all(|p| p.exit.is_none() && !p.heartbeat_lost);
+            .all(|p| p.exit.is_none() && !p.heartbeat_lost)
+            && self
+                .delivery
+                .silent_now(self.max_silence_s, self.time_scale)
+                .is_none();
         let Some(watchdog) = &mut self.watchdog else {
             return;
         };
@@ -355,6 +375,7 @@ impl<'n> Supervisor<'n> {
             std::thread::sleep(Duration::from_millis(5));
         }
         let start_time_ns = monotonic_now_ns() + START_LEAD.as_nanos() as u64;
+        self.start_time_ns = Some(start_time_ns);
         if let Err(e) = self.faults.schedule(&self.scheduled_faults, start_time_ns) {
             return Ending::Timeout(format!("could not hand out the scenario's faults: {e:#}"));
         }
@@ -415,6 +436,8 @@ impl<'n> Supervisor<'n> {
                 .all(|p| p.last.state == process_state::FINISHED || p.left_at_sample.is_some());
             if recorder_done || all_done {
                 self.bar.finish_and_clear();
+                // Every process has finished: what they published last is queued.
+                let _ = self.delivery.poll();
                 return match self.stopping {
                     None => Ending::Completed,
                     Some((_, at_sample)) if self.until_stopped => Ending::Stopped { at_sample },
@@ -477,13 +500,11 @@ impl<'n> Supervisor<'n> {
         {
             return Some(Ending::Interrupted);
         }
-        // Only the newest is kept (a restarted filter resumes from it): one copy per poll.
-        let mut newest = None;
-        while let Ok(Some(estimate)) = self.estimates.take() {
-            newest = Some(estimate);
-        }
-        if let Some(estimate) = newest {
-            **self.last_estimate.get_or_insert_with(Box::default) = estimate.to_owned_copy();
+        // Only the newest estimate is kept (a restarted filter resumes from it).
+        if let Err(e) = self.delivery.poll() {
+            return Some(Ending::Timeout(format!(
+                "the launcher could not read the flight topics: {e}"
+            )));
         }
         if self.run_started.is_some() {
             self.poll_faults();
@@ -501,6 +522,23 @@ impl<'n> Supervisor<'n> {
                 if p.id.spec().clock {
                     self.last_sample_index = status.last_sample_index;
                 }
+            }
+            if p.last.state == process_state::RUNNING {
+                p.rejoin_by = None;
+            }
+            if let Some(by) = p.rejoin_by
+                && now > by
+                && p.exit.is_none()
+            {
+                // Heartbeats alone do not make a process part of the run again: one cut
+                // off from its topics beats but never runs (issue 28).
+                return Some(Ending::ProcessDied {
+                    name: p.name,
+                    detail: format!(
+                        "was restarted but did not rejoin the run within {:.1} s",
+                        p.id.spec().rejoin_patience().as_secs_f64()
+                    ),
+                });
             }
             if p.resend_faults && p.last.state >= process_state::READY {
                 p.resend_faults = false;
@@ -538,7 +576,7 @@ impl<'n> Supervisor<'n> {
                 }
                 if p.last.state != process_state::FINISHED {
                     let index =
-                        current_index(self.last_estimate.as_deref(), self.last_sample_index);
+                        current_index(self.delivery.newest_estimate(), self.last_sample_index);
                     self.faults.detected(p.id, Detection::ProcessExit, index);
                 }
                 if p.last.state == process_state::FINISHED {
@@ -599,7 +637,7 @@ impl<'n> Supervisor<'n> {
 
     /// Hands out live faults, applies the process faults that are due, collects events.
     fn poll_faults(&mut self) {
-        let index = current_index(self.last_estimate.as_deref(), self.last_sample_index);
+        let index = current_index(self.delivery.newest_estimate(), self.last_sample_index);
         let processes = &self.processes;
         let pid_of = |id: ProcessId| {
             processes
@@ -660,7 +698,7 @@ impl<'n> Supervisor<'n> {
         let mut resume = None;
         let mut resumed_from_sample = None;
         if id.spec().resumes
-            && let Some(estimate) = &self.last_estimate
+            && let Some(estimate) = self.delivery.newest_estimate()
         {
             let path = self
                 .dir
@@ -679,12 +717,31 @@ impl<'n> Supervisor<'n> {
         p.resend_faults = true;
         p.last = StatusMsg::default();
         p.restart_at = None;
+        p.rejoin_by = Some(Instant::now() + id.spec().rejoin_patience());
         p.restarts += 1;
         if let Some(event) = self.restarts.iter_mut().rev().find(|r| r.process == name) {
             event.restarted_s = run_s;
             event.resumed_from_sample = resumed_from_sample;
         }
         write_pids(&self.dir, &self.processes)
+    }
+
+    /// Each flight topic's delivery from the run's start to its last sample (none if it
+    /// never started), and the samples the run's clock made.
+    pub fn deliveries(&self) -> (u64, Vec<TopicDelivery>) {
+        let clock = self.processes.iter().find(|p| p.id.spec().clock);
+        let (samples, last_index) =
+            clock.map_or((0, 0), |p| (p.last.samples, p.last.last_sample_index));
+        let Some(start_ns) = self.start_time_ns else {
+            return (samples, Vec::new());
+        };
+        let scheduled_end_ns = start_ns + last_index * self.wall_period_ns;
+        let end_ns = self
+            .delivery
+            .last_sample_time_ns()
+            .map_or(scheduled_end_ns, |last| last.max(scheduled_end_ns));
+        let deliveries = self.delivery.deliveries(start_ns, end_ns, self.time_scale);
+        (samples, deliveries)
     }
 
     /// The restarts so far.
@@ -789,6 +846,7 @@ mod tests {
                 prefix: "dimu/test".into(),
                 run_dir: dir.to_path_buf(),
                 resume: None,
+                ipc_dir: None,
             },
         }
     }

@@ -18,6 +18,7 @@
 
 pub mod args;
 pub mod feed;
+pub mod gate;
 pub mod server;
 
 use args::LiveViewArgs;
@@ -43,7 +44,10 @@ pub fn main() -> ExitCode {
 pub fn run(args: &LiveViewArgs) -> Result<(), String> {
     let (ipc, scenario) = read_run(&args.run_dir)?;
     let (node, sources) = attach("live_view", &ipc, &scenario)?;
-    let mut server = LiveServer::start(&args.bind, args.port)?;
+    let allowed = gate::AllowedOrigins {
+        extra: scenario.pipeline.live_view_origins.clone(),
+    };
+    let mut server = LiveServer::start(&args.bind, args.port, allowed)?;
     let port = server.port();
     let url = format!("ws://{}:{port}", args.bind);
     let info = serde_json::json!({ "url": url, "bind": args.bind, "port": port, "pid": std::process::id() });

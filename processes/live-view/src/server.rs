@@ -1,6 +1,9 @@
-//! The Foxglove WebSocket server (`foxglove` crate, subprotocol `foxglove.websocket.v1`):
-//! one JSON channel per viewable channel, with its JSON schema.
+//! The Foxglove WebSocket server (`foxglove` crate, subprotocol `foxglove.sdk.v1`, and
+//! `foxglove.websocket.v1` through the gate): one JSON channel per viewable channel, with
+//! its JSON schema. The server listens on an ephemeral loopback port; clients reach it
+//! through [`crate::gate`] on the public address.
 
+use crate::gate::AllowedOrigins;
 use dimu_recording::mcap::ViewMessage;
 use dimu_recording::mcap::view::{JSON_ENCODING, JSON_SCHEMA_ENCODING, VIEW_CHANNELS};
 use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
@@ -15,11 +18,16 @@ pub const CLIENT_BACKLOG_MESSAGES: usize = 256;
 /// How long the clients have to take their close frames at the end.
 pub const CLOSE_WAIT: Duration = Duration::from_secs(1);
 
+/// Where the server itself listens: only the gate talks to it.
+const UPSTREAM_HOST: &str = "127.0.0.1";
+
 pub struct LiveServer {
     /// Owned here: the server and the channels hold it weakly (dropped, the server would
     /// advertise nothing).
     _context: Arc<Context>,
     handle: foxglove::WebSocketServerHandle,
+    /// The public port: the gate's ([`crate::gate`]), in front of the server's own.
+    port: u16,
     channels: Vec<Arc<RawChannel>>,
     /// Messages handed to the server (for subscribed channels), and skipped (no subscriber).
     pub sent: u64,
@@ -27,8 +35,9 @@ pub struct LiveServer {
 }
 
 impl LiveServer {
-    /// Binds `bind:port` (port 0: any free one) and advertises the viewable channels.
-    pub fn start(bind: &str, port: u16) -> Result<LiveServer, String> {
+    /// Binds `bind:port` (port 0: any free one) with the gate, which lets in the origins
+    /// `allowed` ([`crate::gate`]), and advertises the viewable channels.
+    pub fn start(bind: &str, port: u16, allowed: AllowedOrigins) -> Result<LiveServer, String> {
         let context = Context::new();
         let mut channels = Vec::new();
         for c in VIEW_CHANNELS {
@@ -45,22 +54,25 @@ impl LiveServer {
         let handle = WebSocketServer::new()
             .name("dimu live view")
             .context(&context)
-            .bind(bind, port)
+            .bind(UPSTREAM_HOST, 0)
             .message_backlog_size(CLIENT_BACKLOG_MESSAGES)
             .start_blocking()
-            .map_err(|e| format!("serving the live view on {bind}:{port}: {e}"))?;
+            .map_err(|e| format!("starting the live view's server: {e}"))?;
+        let upstream = std::net::SocketAddr::from(([127, 0, 0, 1], handle.port()));
+        let port = crate::gate::open(bind, port, upstream, allowed)?;
         Ok(LiveServer {
             _context: context,
             handle,
+            port,
             channels,
             sent: 0,
             unsubscribed: 0,
         })
     }
 
-    /// The port it listens on.
+    /// The port it listens on (the gate's).
     pub fn port(&self) -> u16 {
-        self.handle.port()
+        self.port
     }
 
     /// Hands `m` to the clients subscribed to its channel, stamped on the run's clock (as in

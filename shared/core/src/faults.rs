@@ -897,9 +897,27 @@ pub fn deserialize_numbered<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<Fault
 
 /// Checks a scenario's faults: each by the one set of rules, and each with its start time
 /// (a scheduled fault needs one); the error names the table's number and the field.
-pub fn check_scheduled(faults: &[Fault], run_duration_s: f64) -> Result<(), FaultError> {
+pub fn check_scheduled(
+    faults: &[Fault],
+    run_duration_s: f64,
+    devices_simulated: bool,
+) -> Result<(), FaultError> {
     for (i, fault) in faults.iter().enumerate() {
         fault.validate().map_err(|e| e.in_table(i + 1))?;
+        // The simulator strikes a device fault: real devices it does not feed have none.
+        if !devices_simulated && let Fault::Device(d) = fault {
+            return Err(FaultError::new(
+                "device",
+                format!(
+                    "{} is a real device here ([hardware] without simulator_feeds_devices): \
+                     the simulator that applies device faults does not make its readings, so \
+                     the fault would never happen",
+                    d.device.name()
+                ),
+            )
+            .about(fault.label())
+            .in_table(i + 1));
+        }
         let Some(start_s) = fault.start_s() else {
             return Err(FaultError::new(
                 "start_s",
@@ -935,6 +953,42 @@ mod tests {
             "faults.toml",
             &[],
         )
+    }
+
+    /// Issue 28: a fault that can never happen is refused, naming it: beyond the run's end,
+    /// or on a real device that the simulator (which applies device faults) does not feed.
+    #[test]
+    fn a_fault_that_can_never_happen_is_refused_by_name() {
+        let late = "[[fault]]\nprocess = \"filter\"\nkind = \"crash\"\nstart_s = 100\n";
+        let five_s = ["run.duration_s=5".to_string()];
+        let error = Scenario::from_toml_str(
+            &format!("{DEFAULT_SCENARIO_TOML}\n{late}"),
+            "late.toml",
+            &five_s,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            error.contains("process filter crash")
+                && error.contains("100 s is not before the run's end (5 s)"),
+            "{error}"
+        );
+        let devices = include_str!("../../scenarios/linux-devices.toml");
+        let fault =
+            "[[fault]]\ndevice = \"imu_a\"\naxis = \"z\"\nkind = \"bias_step\"\nstart_s = 1\n";
+        let error = Scenario::from_toml_str(&format!("{devices}\n{fault}"), "real.toml", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            error.contains("imu_a z bias_step") && error.contains("real device"),
+            "{error}"
+        );
+        // Fed by the simulator (the fake tree's runs), the same fault happens.
+        let fed = format!("{devices}\n{fault}").replace(
+            "[hardware]\n",
+            "[hardware]\nsimulator_feeds_devices = true\n",
+        );
+        Scenario::from_toml_str(&fed, "fed.toml", &[]).expect("a fed device may be faulted");
     }
 
     #[test]

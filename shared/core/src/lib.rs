@@ -43,3 +43,4 @@ pub mod state;
 pub mod telemetry;
 pub mod timing;
 pub mod units;
+pub mod verdict;

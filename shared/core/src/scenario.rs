@@ -9,6 +9,7 @@ pub use crate::devices::hardware::HardwareConfig;
 use crate::faults::Fault;
 pub use crate::recording::RecordingConfig;
 pub use crate::telemetry::{TelemetryConfig, TelemetryTopic};
+pub use crate::verdict::VerdictConfig;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fmt;
@@ -45,6 +46,10 @@ pub struct Scenario {
     /// own and 16 MB kept free.
     #[serde(default, skip_serializing_if = "is_default")]
     pub recording: RecordingConfig,
+    /// What a run must deliver to be called completed ([`crate::verdict`]); omitted, the
+    /// defaults (estimates for 95 % of the samples, no flight topic silent for 1 s).
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub verdict: VerdictConfig,
     /// Faults, the `[[fault]]` tables, each read and checked by the one fault parser
     /// ([`crate::faults`]): a device fault strikes one part of the hardware, and the
     /// simulator applies it (`devices::faults`); a pipeline fault names a topic or a
@@ -88,6 +93,10 @@ pub struct PipelineConfig {
     /// (`dimu-live-view`, an extra subscriber at normal priority in a process of its own, on
     /// 127.0.0.1); 0: no live view.
     pub live_view_port: u16,
+    /// Page origins beside this machine's that may open the live view from a browser
+    /// (`dimu-live-view` refuses any other `Origin` with 403; clients that are not browsers
+    /// send none). Default: the Foxglove web app.
+    pub live_view_origins: Vec<String>,
     /// Samples of per-sample forensics each flight process keeps (the last ones, in a
     /// preallocated ring; every missed deadline is kept apart as well); 0: off.
     pub forensics_samples: usize,
@@ -189,11 +198,16 @@ impl Default for PipelineConfig {
             hold_cpu_dma_latency: false,
             replay_from: None,
             live_view_port: 0,
+            live_view_origins: default_live_view_origins(),
             forensics_samples: 65_536,
             probe: false,
             placements: BTreeMap::new(),
         }
     }
+}
+
+fn default_live_view_origins() -> Vec<String> {
+    vec!["https://app.foxglove.dev".into()]
 }
 
 /// The sample count of a run until stopped: a quarter of the range (2^62 on a 64-bit
@@ -626,9 +640,12 @@ impl Scenario {
         for (name, p) in &s.pipeline.placements {
             p.validate(name)?;
         }
-        crate::faults::check_scheduled(&s.faults, s.run.duration_s)?;
+        let devices_simulated =
+            !s.hardware.sensors_on_hardware() || s.hardware.simulator_feeds_devices;
+        crate::faults::check_scheduled(&s.faults, s.run.duration_s, devices_simulated)?;
         s.telemetry.validate()?;
         s.recording.validate()?;
+        s.verdict.validate()?;
         Ok(())
     }
 }

@@ -65,6 +65,10 @@ pub struct TelemetryConfig {
     pub connect: Vec<String>,
     /// Zenoh endpoints the telemetry listens on, for a ground station to connect to.
     pub listen: Vec<String>,
+    /// Accepts endpoints beyond this machine (not loopback): the link has neither
+    /// encryption nor authentication, so anyone on that network may read the flight's
+    /// estimates (or pose as its ground). Off, such an endpoint is refused.
+    pub allow_plaintext: bool,
 }
 
 impl Default for TelemetryConfig {
@@ -76,6 +80,7 @@ impl Default for TelemetryConfig {
             key_prefix: "dimu/vehicle".into(),
             connect: Vec::new(),
             listen: vec!["tcp/127.0.0.1:7447".into()],
+            allow_plaintext: false,
         }
     }
 }
@@ -112,8 +117,27 @@ impl TelemetryConfig {
             }
         }
         for endpoint in &self.listen {
-            if let Some(problem) = endpoint_problem(endpoint) {
+            if let Some(problem) = endpoint_problem(endpoint).or_else(|| listen_problem(endpoint)) {
                 return invalid("telemetry.listen", format!("`{endpoint}` {problem}"));
+            }
+        }
+        if !self.allow_plaintext {
+            let beyond = |list: &[String]| list.iter().find(|e| !loopback(e)).cloned();
+            for (field, list) in [
+                ("telemetry.listen", &self.listen),
+                ("telemetry.connect", &self.connect),
+            ] {
+                if let Some(endpoint) = beyond(list) {
+                    return invalid(
+                        field,
+                        format!(
+                            "`{endpoint}` reaches beyond this machine, and the ground link is \
+                             neither encrypted nor authenticated (no TLS is built in): anyone on \
+                             that network could read the flight or pose as its ground. Set \
+                             telemetry.allow_plaintext = true to accept that on a network you trust"
+                        ),
+                    );
+                }
             }
         }
         if self.enabled && self.connect.is_empty() && self.listen.is_empty() {
@@ -142,15 +166,45 @@ fn key_prefix_problem(prefix: &str) -> Option<&'static str> {
 }
 
 /// Why `endpoint` is not a TCP endpoint `tcp/HOST:PORT`, if it is not (the link is built
-/// with Zenoh's TCP transport only).
+/// with Zenoh's TCP transport only). A host written as dotted numbers must be an IPv4
+/// address (`999.1.1.1` is none).
 pub fn endpoint_problem(endpoint: &str) -> Option<&'static str> {
     let Some(address) = endpoint.strip_prefix("tcp/") else {
         return Some("is not `tcp/HOST:PORT` (the only transport built in)");
     };
     match address.rsplit_once(':') {
-        Some((host, port)) if !host.is_empty() && port.parse::<u16>().is_ok() => None,
+        Some((host, port)) if !host.is_empty() && port.parse::<u16>().is_ok() => {
+            let dotted = host.bytes().all(|b| b.is_ascii_digit() || b == b'.');
+            (dotted && host.parse::<std::net::Ipv4Addr>().is_err())
+                .then_some("has a host of dotted numbers that is no IPv4 address")
+        }
         _ => Some("has no HOST:PORT after `tcp/`"),
     }
+}
+
+/// The socket address a listen endpoint `tcp/IP:PORT` binds (`[IPv6]:PORT` too), if its host
+/// is an address: a listen endpoint binds one of this machine's addresses.
+pub fn listen_address(endpoint: &str) -> Option<std::net::SocketAddr> {
+    endpoint.strip_prefix("tcp/")?.parse().ok()
+}
+
+/// Whether `endpoint` stays on this machine: a loopback address, or `localhost`.
+fn loopback(endpoint: &str) -> bool {
+    let Some(address) = endpoint.strip_prefix("tcp/") else {
+        return false;
+    };
+    if let Ok(socket) = address.parse::<std::net::SocketAddr>() {
+        return socket.ip().is_loopback();
+    }
+    address
+        .rsplit_once(':')
+        .is_some_and(|(host, _)| host.eq_ignore_ascii_case("localhost"))
+}
+
+fn listen_problem(endpoint: &str) -> Option<&'static str> {
+    listen_address(endpoint)
+        .is_none()
+        .then_some("does not name an IP address to listen on (`tcp/127.0.0.1:7447`, `tcp/0.0.0.0:7447`, `tcp/[::1]:7447`)")
 }
 
 #[cfg(test)]
@@ -179,14 +233,16 @@ mod tests {
 
     #[test]
     fn bad_values_are_named() {
-        let with = |f: &dyn Fn(&mut TelemetryConfig)| {
+        let validated = |f: &dyn Fn(&mut TelemetryConfig)| {
             let mut c = TelemetryConfig {
                 enabled: true,
                 ..TelemetryConfig::default()
             };
             f(&mut c);
-            c.validate().unwrap_err().to_string()
+            c.validate()
         };
+        let with = |f: &dyn Fn(&mut TelemetryConfig)| validated(f).unwrap_err().to_string();
+        let with_ok = |f: &dyn Fn(&mut TelemetryConfig)| validated(f).is_ok();
         let e = with(&|c| c.rate_hz = 0.0);
         assert!(
             e.contains("telemetry.rate_hz") && e.contains("(0, 1000]"),
@@ -197,6 +253,33 @@ mod tests {
             e.contains("telemetry.key_prefix") && e.contains("wildcard"),
             "{e}"
         );
+        let e = with(&|c| c.listen = vec!["tcp/999.1.1.1:7447".into()]);
+        assert!(
+            e.contains("telemetry.listen") && e.contains("no IPv4 address"),
+            "{e}"
+        );
+        let e = with(&|c| c.connect = vec!["tcp/999.1.1.1:7447".into()]);
+        assert!(e.contains("telemetry.connect"), "{e}");
+        let e = with(&|c| c.listen = vec!["tcp/ground.local:7447".into()]);
+        assert!(e.contains("an IP address to listen on"), "{e}");
+        assert!(with_ok(&|c| c.listen = vec!["tcp/[::1]:7447".into()]));
+        assert!(with_ok(&|c| c.connect = vec!["tcp/localhost:7447".into()]));
+        // Beyond this machine only when plaintext is accepted in so many words.
+        let e = with(&|c| c.listen = vec!["tcp/0.0.0.0:7447".into()]);
+        assert!(
+            e.contains("telemetry.listen") && e.contains("allow_plaintext = true"),
+            "{e}"
+        );
+        let e = with(&|c| c.connect = vec!["tcp/ground.local:7447".into()]);
+        assert!(
+            e.contains("telemetry.connect") && e.contains("beyond"),
+            "{e}"
+        );
+        assert!(with_ok(&|c| {
+            c.listen = vec!["tcp/0.0.0.0:7447".into()];
+            c.connect = vec!["tcp/ground.local:7447".into()];
+            c.allow_plaintext = true;
+        }));
         let e = with(&|c| c.key_prefix = "dimu/".into());
         assert!(e.contains("empty chunk"), "{e}");
         let e = with(&|c| c.connect = vec!["udp/1.2.3.4:7447".into()]);

@@ -61,7 +61,7 @@ pub fn attach(
         Some(c) => dimu_runtime::log_line!("{who}: normal priority on core {} ({})", c.core, c.why),
         None => dimu_runtime::log_line!("{who}: normal priority, not pinned"),
     }
-    let names = ServiceNames::new(&ipc.prefix).map_err(|e| format!("{IPC_FILE}: {e}"))?;
+    let names = ipc.names().map_err(|e| format!("{IPC_FILE}: {e}"))?;
     let node = IpcNode::new(who, names).map_err(|e| e.to_string())?;
     let sources = subscribe_all(&node, &lagging_qos())
         .map_err(|e| format!("subscribing to the run's topics: {e}"))?;
@@ -134,6 +134,19 @@ pub struct RunIpc {
     pub prefix: String,
     /// The launcher of the run: when it is gone, so is the run.
     pub launcher_pid: Option<u32>,
+    /// The run's private folder of iceoryx2 files (absent in runs before it was recorded).
+    pub ipc_dir: Option<std::path::PathBuf>,
+}
+
+impl RunIpc {
+    /// The run's service names, with its iceoryx2 files where the run keeps them.
+    pub fn names(&self) -> Result<ServiceNames, dimu_runtime::ipc::IpcError> {
+        let names = ServiceNames::new(&self.prefix)?;
+        Ok(match &self.ipc_dir {
+            Some(dir) => names.in_dir(dir),
+            None => names,
+        })
+    }
 }
 
 /// The file the launcher writes into the run folder.
@@ -150,9 +163,11 @@ pub fn parse_ipc(path: &Path, text: &str) -> Result<RunIpc, String> {
     let launcher_pid = v["launcher_pid"]
         .as_u64()
         .and_then(|p| u32::try_from(p).ok());
+    let ipc_dir = v["ipc_dir"].as_str().map(std::path::PathBuf::from);
     Ok(RunIpc {
         prefix,
         launcher_pid,
+        ipc_dir,
     })
 }
 
@@ -256,9 +271,13 @@ mod tests {
             ipc,
             RunIpc {
                 prefix: "dimu/1-2-0".into(),
-                launcher_pid: Some(42)
+                launcher_pid: Some(42),
+                ipc_dir: None,
             }
         );
+        let text = r#"{"prefix":"dimu/1-2-0","launcher_pid":42,"ipc_dir":"/tmp/dimu-7"}"#;
+        let names = parse_ipc(path, text).unwrap().names().unwrap();
+        assert_eq!(names.ipc_dir(), Path::new("/tmp/dimu-7"));
         let e = parse_ipc(path, "{}").unwrap_err();
         assert!(e.contains("/r/ipc.json") && e.contains("prefix"), "{e}");
         assert!(

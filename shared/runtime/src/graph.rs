@@ -261,6 +261,19 @@ pub struct ProcessSpec {
     pub default_placement: DefaultPlacement,
 }
 
+impl ProcessSpec {
+    /// How long a restarted process may take to run again (to publish a RUNNING heartbeat)
+    /// before the run stops: its heartbeat patience and the time to start a process, its
+    /// IPC node and its ports ([`RESTART_ALLOWANCE`]).
+    pub fn rejoin_patience(&self) -> Duration {
+        self.heartbeat_patience + RESTART_ALLOWANCE
+    }
+}
+
+/// Starting a process again before it can beat: its executable, its IPC node and ports
+/// (a restart takes about 100 ms on a quiet machine, seconds under qemu).
+pub const RESTART_ALLOWANCE: Duration = Duration::from_secs(2);
+
 /// Heartbeats come every 100 ms; a flight process silent for this long has lost its own.
 const FLIGHT_PATIENCE: Duration = Duration::from_millis(500);
 
@@ -452,8 +465,17 @@ pub const SIDECARS: [SidecarSpec; 2] = [
     },
 ];
 
-/// What the launcher itself reads: the estimate (a restarted filter resumes from the last).
-pub const LAUNCHER_INPUTS: &[TopicId] = &[T::Estimate];
+/// The topics the run's verdict asks not to fall silent ([`dimu_core::verdict`]): the
+/// hardware loop (device frames in, motor commands out) and the flight's products (the
+/// estimate, the attitude). Not the sensor sample: the filter answers every one with an
+/// estimate, so its silence is the estimate's, and a seventh reader on it would raise every
+/// topic's subscriber budget ([`SUBSCRIBER_BUDGET`]: 10 MiB more shared memory per run).
+/// Not the truth: a flight has none.
+pub const FLIGHT_TOPICS: &[TopicId] = &[T::DeviceFrame, T::MotorCommand, T::Estimate, T::Attitude];
+
+/// What the launcher itself reads: every flight topic, for the verdict (and the estimate:
+/// a restarted filter resumes from the last).
+pub const LAUNCHER_INPUTS: &[TopicId] = FLIGHT_TOPICS;
 
 /// Subscribers a process may leave behind on a topic while it is restarted (its dead
 /// predecessor not cleaned up yet), plus one for a diagnostic tool.

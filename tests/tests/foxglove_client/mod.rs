@@ -3,10 +3,10 @@
 //! `advertise`, subscribes, and reads `messageData` (opcode 0x01: u32 subscription id, u64
 //! log time in ns, then the payload).
 //!
-//! It offers the protocol under both its names, as the Foxglove app does: the published
-//! `foxglove.websocket.v1`, and `foxglove.sdk.v1`, the same protocol under the name the
-//! `foxglove` crate's server (0.30) accepts; that server answers any other offer, the old name
-//! alone included, with 400 Bad Request.
+//! By default it offers the protocol under both its names, as the Foxglove app does: the
+//! published `foxglove.websocket.v1`, and `foxglove.sdk.v1`, the same protocol under the name
+//! the `foxglove` crate's server (0.30) accepts; the live view's gate speaks the old name to
+//! a client that offers only it ([`Client::connect_offering`]).
 
 #![allow(dead_code)]
 
@@ -61,6 +61,17 @@ impl Client {
     /// Connects to `127.0.0.1:port`, retrying until `limit` (the server may not be up
     /// yet), and reads `serverInfo` and the channels advertised with it.
     pub fn connect(port: u16, limit: Duration) -> Result<Client, String> {
+        Client::connect_offering(port, limit, &SUBPROTOCOLS, None)
+    }
+
+    /// As [`Client::connect`], offering `protocols` only and sending `origin` as a browser
+    /// would.
+    pub fn connect_offering(
+        port: u16,
+        limit: Duration,
+        protocols: &[&str],
+        origin: Option<&str>,
+    ) -> Result<Client, String> {
         let started = Instant::now();
         let stream = loop {
             match TcpStream::connect(("127.0.0.1", port)) {
@@ -79,8 +90,13 @@ impl Client {
             .map_err(|e| e.to_string())?;
         request.headers_mut().insert(
             "Sec-WebSocket-Protocol",
-            SUBPROTOCOLS.join(", ").parse().expect("a header value"),
+            protocols.join(", ").parse().expect("a header value"),
         );
+        if let Some(origin) = origin {
+            request
+                .headers_mut()
+                .insert("Origin", origin.parse().expect("a header value"));
+        }
         let (socket, response) =
             tungstenite::client(request, stream).map_err(|e| format!("handshake: {e}"))?;
         let protocol = response
@@ -89,7 +105,7 @@ impl Client {
             .and_then(|v| v.to_str().ok())
             .unwrap_or_default()
             .to_string();
-        if !SUBPROTOCOLS.contains(&protocol.as_str()) {
+        if !protocols.contains(&protocol.as_str()) {
             return Err(format!("the server chose subprotocol {protocol:?}"));
         }
         let mut client = Client {

@@ -25,14 +25,19 @@ pub enum ReadError {
     NotMcap { path: PathBuf },
 }
 
-/// What was lost at the end of a recording that was cut short.
+/// What was lost of a recording: the end of one cut short, or what follows a part that
+/// could not be read (a chunk whose CRC does not match its bytes).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Damage {
     pub file_bytes: u64,
-    /// Bytes up to the end of the last complete record: everything before is read.
+    /// Bytes up to the end of the last complete record: everything before is read, unless
+    /// `corrupt`.
     pub intact_bytes: u64,
     /// What stopped the reading.
     pub reason: String,
+    /// A record inside the file failed its check (a chunk CRC) or could not be read, so what
+    /// follows it was not read: the file is damaged, not only cut short.
+    pub corrupt: bool,
 }
 
 impl Damage {
@@ -113,6 +118,143 @@ fn intact_prefix(bytes: &[u8]) -> Option<(usize, bool)> {
     Some((at, false))
 }
 
+const OP_CHUNK: u8 = 0x06;
+
+/// A chunk of the file that failed its check: where it is and why.
+#[derive(Debug, Clone, PartialEq)]
+struct BadChunk {
+    /// The chunk record's first byte and its length, opcode and length field included.
+    offset: usize,
+    length: usize,
+    why: String,
+}
+
+/// Every chunk among the top-level records of `prefix` whose records do not hash to its
+/// `uncompressed_crc` (or do not decompress): checked before anything of it is read, since
+/// the mcap crate checks a chunk's CRC only after it has yielded the chunk's messages.
+/// Compressions other than the writer's (zstd) and none are left to the mcap crate.
+fn bad_chunks(prefix: &[u8]) -> Vec<BadChunk> {
+    let mut bad = Vec::new();
+    let mut at = MAGIC.len();
+    let u64_at = |b: &[u8], i: usize| {
+        b.get(i..i + 8)
+            .map(|s| u64::from_le_bytes(s.try_into().expect("8")))
+    };
+    let u32_at = |b: &[u8], i: usize| {
+        b.get(i..i + 4)
+            .map(|s| u32::from_le_bytes(s.try_into().expect("4")))
+    };
+    while at + RECORD_FRAME_BYTES <= prefix.len() {
+        let op = prefix[at];
+        let Some(length) = u64_at(prefix, at + 1).and_then(|l| usize::try_from(l).ok()) else {
+            break;
+        };
+        let body_start = at + RECORD_FRAME_BYTES;
+        let Some(body) = body_start
+            .checked_add(length)
+            .and_then(|end| prefix.get(body_start..end))
+        else {
+            break;
+        };
+        if op == OP_CHUNK
+            && let Some(why) = chunk_problem(body, u64_at, u32_at)
+        {
+            bad.push(BadChunk {
+                offset: at,
+                length: RECORD_FRAME_BYTES + length,
+                why,
+            });
+        }
+        at = body_start + length;
+    }
+    bad
+}
+
+/// Why a chunk record's body (start and end times, uncompressed size and CRC, compression,
+/// records) fails its check, if it does.
+fn chunk_problem(
+    body: &[u8],
+    u64_at: impl Fn(&[u8], usize) -> Option<u64>,
+    u32_at: impl Fn(&[u8], usize) -> Option<u32>,
+) -> Option<String> {
+    let malformed = || Some("its header is malformed".to_string());
+    let (Some(size), Some(crc), Some(name_len)) =
+        (u64_at(body, 16), u32_at(body, 24), u32_at(body, 28))
+    else {
+        return malformed();
+    };
+    let name_end = 32 + name_len as usize;
+    let Some(compression) = body.get(32..name_end) else {
+        return malformed();
+    };
+    let Some(records_len) = u64_at(body, name_end).and_then(|l| usize::try_from(l).ok()) else {
+        return malformed();
+    };
+    let Some(records) = body.get(name_end + 8..).and_then(|r| r.get(..records_len)) else {
+        return malformed();
+    };
+    if crc == 0 {
+        return None;
+    }
+    let decompressed;
+    let uncompressed: &[u8] = match compression {
+        b"" => records,
+        b"zstd" => match usize::try_from(size)
+            .ok()
+            .map(|n| zstd::bulk::decompress(records, n))
+        {
+            Some(Ok(bytes)) => {
+                decompressed = bytes;
+                &decompressed
+            }
+            Some(Err(e)) => return Some(format!("its records do not decompress ({e})")),
+            None => return malformed(),
+        },
+        _ => return None,
+    };
+    let calculated = crc32fast::hash(uncompressed);
+    (calculated != crc).then(|| {
+        format!("its CRC fails (recorded {crc:08X}, its records hash to {calculated:08X})")
+    })
+}
+
+/// `prefix` without the chunks in `bad` (whole top-level records: the rest still reads).
+fn without(prefix: &[u8], bad: &[BadChunk]) -> Vec<u8> {
+    let mut kept = Vec::with_capacity(prefix.len());
+    let mut from = 0;
+    for b in bad {
+        kept.extend_from_slice(&prefix[from..b.offset]);
+        from = b.offset + b.length;
+    }
+    kept.extend_from_slice(&prefix[from..]);
+    kept
+}
+
+/// Marks the recording damaged inside (`corrupt`) by `what`: the first reason, or added to
+/// what was already found after `joiner`.
+fn mark_corrupt(
+    damage: &mut Option<Damage>,
+    file_bytes: usize,
+    intact: usize,
+    what: String,
+    joiner: &str,
+) {
+    match damage {
+        Some(d) => {
+            d.corrupt = true;
+            d.reason = format!("{}; {joiner} {what}", d.reason);
+        }
+        None => {
+            *damage = Some(Damage {
+                file_bytes: file_bytes as u64,
+                intact_bytes: intact as u64,
+                reason: what,
+                corrupt: true,
+            })
+        }
+    }
+}
+
 /// The recording in `bytes`, every record kept; None if they are not MCAP.
 pub fn parse_recording(bytes: &[u8]) -> Option<Recording> {
     let mut records = Vec::new();
@@ -128,9 +270,31 @@ pub fn parse_recording_with(bytes: &[u8], each: &mut dyn FnMut(Record)) -> Optio
         file_bytes: bytes.len() as u64,
         intact_bytes: intact as u64,
         reason: "the file ends inside a record (cut short before its summary was written)".into(),
+        corrupt: false,
     });
-    let prefix = &bytes[..intact];
+    // A damaged chunk is named by its offset and left out: every other chunk is read.
+    let bad = bad_chunks(&bytes[..intact]);
+    let cleaned;
+    let prefix = if bad.is_empty() {
+        &bytes[..intact]
+    } else {
+        let named: Vec<String> = bad
+            .iter()
+            .map(|b| {
+                format!(
+                    "the chunk at byte {} ({} bytes): {}",
+                    b.offset, b.length, b.why
+                )
+            })
+            .collect();
+        let skipped = format!("{}; skipped, the other chunks read", named.join("; "));
+        mark_corrupt(&mut damage, bytes.len(), intact, skipped, "and");
+        cleaned = without(&bytes[..intact], &bad);
+        &cleaned[..]
+    };
     let options = enumset::enum_set!(mcap::read::Options::IgnoreEndMagic);
+    // Every chunk's CRC is checked as it is read: a flipped byte is damage, never data.
+    let message_options = options | mcap::read::Options::ValidateChunkCrcs;
 
     let mut info = Err(format!("no `{RUN_METADATA}` metadata record"));
     if let Ok(reader) = mcap::read::LinearReader::new_with_options(prefix, options) {
@@ -149,20 +313,18 @@ pub fn parse_recording_with(bytes: &[u8], each: &mut dyn FnMut(Record)) -> Optio
         .iter()
         .map(|&t| (super::raw_topic(t), t))
         .collect();
-    match mcap::MessageStream::new_with_options(prefix, options) {
+    match mcap::MessageStream::new_with_options(prefix, message_options) {
         Ok(stream) => {
             for message in stream {
                 let message = match message {
                     Ok(m) => m,
                     Err(e) => {
-                        damage.get_or_insert_with(|| Damage {
-                            file_bytes: bytes.len() as u64,
-                            intact_bytes: intact as u64,
-                            reason: String::new(),
-                        });
-                        if let Some(d) = damage.as_mut() {
-                            d.reason = format!("{}; then: {e}", d.reason);
-                        }
+                        let what = if damage.is_none() {
+                            format!("{e}; nothing after it was read")
+                        } else {
+                            e.to_string()
+                        };
+                        mark_corrupt(&mut damage, bytes.len(), intact, what, "then:");
                         break;
                     }
                 };
@@ -191,6 +353,7 @@ pub fn parse_recording_with(bytes: &[u8], each: &mut dyn FnMut(Record)) -> Optio
                 file_bytes: bytes.len() as u64,
                 intact_bytes: intact as u64,
                 reason: e.to_string(),
+                corrupt: true,
             })
         }
     }
@@ -290,6 +453,47 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         dir
+    }
+
+    /// A byte flipped in an uncompressed chunk (no decompression to notice it) is found by
+    /// the chunk's CRC: the file is damaged, and nothing of the chunk is read as data.
+    #[test]
+    fn a_flipped_byte_fails_its_chunks_crc() {
+        let mut bytes = std::io::Cursor::new(Vec::new());
+        {
+            let mut writer = mcap::WriteOptions::new()
+                .compression(None)
+                .create(&mut bytes)
+                .unwrap();
+            let channel = writer
+                .add_channel(0, "/raw/x", "application/octet-stream", &Default::default())
+                .unwrap();
+            let header = |sequence| mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence,
+                log_time: 0,
+                publish_time: 0,
+            };
+            writer
+                .write_to_known_channel(&header(0), b"sixteen bytes ok")
+                .unwrap();
+            writer.finish().unwrap();
+        }
+        let mut bytes = bytes.into_inner();
+        assert!(parse_recording(&bytes).unwrap().damage.is_none());
+        let at = bytes
+            .windows(16)
+            .position(|w| w == b"sixteen bytes ok")
+            .expect("the message in the file");
+        bytes[at] ^= 0x01;
+        let damage = parse_recording(&bytes).unwrap().damage.expect("damaged");
+        assert!(damage.corrupt, "{damage:?}");
+        assert!(
+            damage.reason.contains("its CRC fails") && damage.reason.contains("skipped"),
+            "{damage:?}"
+        );
+        // Nothing of the damaged chunk was read as data.
+        assert_eq!(parse_recording(&bytes).unwrap().channels.len(), 0);
     }
 
     #[test]

@@ -97,12 +97,14 @@ pub struct StaleSweep {
 /// ([`ServiceNames::owner_pid`]) whose owner pid is no longer running and none of whose
 /// iceoryx2 nodes is alive. A run without an owner in its name is never touched.
 pub fn remove_stale_runs() -> StaleSweep {
-    let root = PathBuf::from(
-        iceoryx2::prelude::Config::default()
-            .global
-            .root_path()
-            .to_string(),
-    );
+    let ipc_dir = super::private_dir::default_ipc_dir();
+    if let Err(e) = super::private_dir::ensure_private_dir(&ipc_dir) {
+        return StaleSweep {
+            problems: vec![e.to_string()],
+            ..StaleSweep::default()
+        };
+    }
+    let root = PathBuf::from(super::private_dir::iceoryx_root(&ipc_dir));
     let dirs = run_file_dirs(&root);
     sweep_stale_runs(&dirs, &pid_running, &|prefix| {
         live_nodes_of(prefix).unwrap_or(true)
@@ -166,7 +168,8 @@ pub fn pid_running(pid: u32) -> bool {
 /// Whether the run with iceoryx2 file prefix `prefix` has a live node; the dead ones are
 /// cleaned up by iceoryx2 on the way.
 fn live_nodes_of(prefix: &str) -> Result<bool, IpcError> {
-    let mut config = iceoryx2::prelude::Config::default();
+    // A run of this user's folder with the file prefix `prefix`.
+    let mut config = ServiceNames::new("dimu/sweep")?.iceoryx_config()?;
     config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| IpcError::InvalidName {
         name: prefix.to_owned(),
         reason: format!("{e:?}"),
@@ -216,10 +219,7 @@ pub fn restrict_run_files(names: &ServiceNames) -> std::io::Result<Vec<PathBuf>>
 /// Files (and folders) directly in `dir` whose names start with `prefix`, recursively removed.
 pub fn leftover_run_files(names: &ServiceNames) -> Vec<std::path::PathBuf> {
     let prefix = names.file_prefix();
-    let root = names
-        .iceoryx_config()
-        .map(|c| std::path::PathBuf::from(c.global.root_path().to_string()))
-        .unwrap_or_else(|_| "/tmp/iceoryx2".into());
+    let root = std::path::PathBuf::from(super::private_dir::iceoryx_root(names.ipc_dir()));
     run_file_dirs(&root)
         .iter()
         .filter_map(|dir| std::fs::read_dir(dir).ok())

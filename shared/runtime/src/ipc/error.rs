@@ -124,6 +124,14 @@ pub enum IpcError {
         source: BoxError,
     },
 
+    /// The folder of the run's iceoryx2 files is not private to this user
+    /// ([`super::ensure_private_dir`]).
+    #[error("the IPC folder {} {reason}", path.display())]
+    UnsafeIpcDir {
+        path: std::path::PathBuf,
+        reason: String,
+    },
+
     /// The run's iceoryx2 configuration file for iceoryx2's tools could not be written or read.
     #[error("the iceoryx2 configuration file {}: {reason}", path.display())]
     ToolConfig {
@@ -147,6 +155,7 @@ impl IpcError {
             | IpcError::Node { .. }
             | IpcError::Wait { .. }
             | IpcError::Cleanup { .. }
+            | IpcError::UnsafeIpcDir { .. }
             | IpcError::ToolConfig { .. } => None,
         }
     }

@@ -13,7 +13,7 @@
 //! * [`Waiter`]: sleeps until any of several subscribers has data ([`WakeMode::Event`]) or spins
 //!   on them ([`WakeMode::BusyPoll`]), and reports SIGINT/SIGTERM as [`WaitOutcome::Terminate`].
 //! * [`cleanup_dead_nodes`]: removes what killed processes left in `/dev/shm` and
-//!   `/tmp/iceoryx2`.
+//!   the run's private IPC folder ([`default_ipc_dir`]).
 //!
 //! Messages implement [`Message`]; derive [`ZeroCopySend`] (re-exported here, so processes need
 //! no direct iceoryx2 dependency) with `#[repr(C)]` and a versioned `#[type_name("...")]`.
@@ -24,6 +24,7 @@ mod header;
 mod message;
 mod naming;
 mod node;
+mod private_dir;
 mod qos;
 mod termination;
 mod tool_config;
@@ -39,6 +40,7 @@ pub use header::{Header, monotonic_now_ns};
 pub use message::{Message, registered_type_name};
 pub use naming::{ServiceNames, owner_of_file};
 pub use node::IpcNode;
+pub use private_dir::{IPC_DIR_ENV, default_ipc_dir, ensure_private_dir};
 pub use qos::TopicQos;
 pub use tool_config::{TOOL_CONFIG_FILE, services_seen_through, write_tool_config};
 pub use topic::{CopiedBytes, Loan, Received, TopicPublisher, TopicSubscriber, copied_bytes};

@@ -6,14 +6,19 @@
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
+use std::path::{Path, PathBuf};
+
 use iceoryx2::prelude::{Config, FileName, SemanticString, ServiceName};
 
+use super::private_dir::{default_ipc_dir, ensure_private_dir, iceoryx_root};
 use super::{IpcError, monotonic_now_ns};
 
-/// Builds the service names of one run.
+/// Builds the service names of one run, and where its iceoryx2 files go.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub struct ServiceNames {
     prefix: String,
+    /// The private folder of the run's iceoryx2 files ([`super::private_dir`]).
+    ipc_dir: PathBuf,
 }
 
 impl ServiceNames {
@@ -22,11 +27,29 @@ impl ServiceNames {
     /// The prefix is one or more `/`-separated non-empty segments of printable ASCII without
     /// spaces; leading or trailing `/` are rejected rather than silently fixed, so that every
     /// process given the same string builds the same names.
+    ///
+    /// Its iceoryx2 files go to this user's private folder ([`default_ipc_dir`]);
+    /// [`Self::in_dir`] names another.
     pub fn new(prefix: &str) -> Result<Self, IpcError> {
         validate_path(prefix)?;
         Ok(Self {
             prefix: prefix.to_owned(),
+            ipc_dir: default_ipc_dir(),
         })
+    }
+
+    /// The same names, with the run's iceoryx2 files in `dir` (the run's `ipc.json` says
+    /// which folder a run uses).
+    pub fn in_dir(self, dir: &Path) -> Self {
+        Self {
+            ipc_dir: dir.to_path_buf(),
+            ..self
+        }
+    }
+
+    /// The private folder of the run's iceoryx2 files.
+    pub fn ipc_dir(&self) -> &Path {
+        &self.ipc_dir
     }
 
     /// A prefix no other run or test on this machine uses: `"{base}/{ns}-{n}/pid{pid}"`, from
@@ -83,9 +106,19 @@ impl ServiceNames {
         }
     }
 
-    /// The iceoryx2 configuration of this run: the default one with [`Self::file_prefix`].
+    /// The iceoryx2 configuration of this run: the default one with [`Self::file_prefix`],
+    /// its root in the run's private folder (made if missing, refused unless private:
+    /// [`ensure_private_dir`]).
     pub fn iceoryx_config(&self) -> Result<Config, IpcError> {
+        ensure_private_dir(&self.ipc_dir)?;
         let mut config = Config::default();
+        let root = iceoryx_root(&self.ipc_dir);
+        let root_path =
+            iceoryx2::prelude::Path::new(root.as_bytes()).map_err(|e| IpcError::UnsafeIpcDir {
+                path: self.ipc_dir.clone(),
+                reason: format!("is no path iceoryx2 takes ({e:?})"),
+            })?;
+        config.global.set_root_path(&root_path);
         config.global.prefix =
             FileName::new(self.file_prefix().as_bytes()).map_err(|e| IpcError::InvalidName {
                 name: self.file_prefix(),

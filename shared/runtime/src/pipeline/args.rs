@@ -12,16 +12,19 @@ pub struct ProcessArgs {
     pub run_dir: PathBuf,
     /// A restarted filter resumes from this estimate file (see `pipeline::resume`).
     pub resume: Option<PathBuf>,
+    /// The run's private folder of iceoryx2 files (`crate::ipc::default_ipc_dir` if none).
+    pub ipc_dir: Option<PathBuf>,
 }
 
 impl ProcessArgs {
     pub const USAGE: &'static str =
-        "usage: <process> --prefix <service prefix> --run-dir <run folder>";
+        "usage: <process> --prefix <service prefix> --run-dir <run folder> [--ipc-dir <folder>]";
 
     pub fn parse(args: impl IntoIterator<Item = String>) -> Result<ProcessArgs, String> {
         let mut prefix = None;
         let mut run_dir = None;
         let mut resume = None;
+        let mut ipc_dir = None;
         let mut args = args.into_iter();
         while let Some(arg) = args.next() {
             let mut value = |name: &str| {
@@ -32,6 +35,7 @@ impl ProcessArgs {
                 "--prefix" => prefix = Some(value("--prefix")?),
                 "--run-dir" => run_dir = Some(PathBuf::from(value("--run-dir")?)),
                 "--resume" => resume = Some(PathBuf::from(value("--resume")?)),
+                "--ipc-dir" => ipc_dir = Some(PathBuf::from(value("--ipc-dir")?)),
                 other => return Err(format!("unknown argument `{other}`; {}", Self::USAGE)),
             }
         }
@@ -39,6 +43,7 @@ impl ProcessArgs {
             prefix: prefix.ok_or_else(|| format!("--prefix is missing; {}", Self::USAGE))?,
             run_dir: run_dir.ok_or_else(|| format!("--run-dir is missing; {}", Self::USAGE))?,
             resume,
+            ipc_dir,
         })
     }
 
@@ -52,6 +57,9 @@ impl ProcessArgs {
         ];
         if let Some(resume) = &self.resume {
             args.extend(["--resume".into(), resume.display().to_string()]);
+        }
+        if let Some(dir) = &self.ipc_dir {
+            args.extend(["--ipc-dir".into(), dir.display().to_string()]);
         }
         args
     }
@@ -67,9 +75,12 @@ mod tests {
             prefix: "dimu/r1".into(),
             run_dir: "/tmp/r1".into(),
             resume: None,
+            ipc_dir: None,
         };
         assert_eq!(ProcessArgs::parse(args.to_args()).unwrap(), args);
         args.resume = Some("/tmp/r1/resume.json".into());
+        assert_eq!(ProcessArgs::parse(args.to_args()).unwrap(), args);
+        args.ipc_dir = Some("/tmp/dimu-1000".into());
         assert_eq!(ProcessArgs::parse(args.to_args()).unwrap(), args);
         assert!(
             ProcessArgs::parse(["--prefix".into()])

@@ -166,7 +166,11 @@ impl ProcessContext {
                 super::setup::setup_dir(&args.run_dir).display()
             );
         }
-        let node = Rc::new(IpcNode::new(name, ServiceNames::new(&args.prefix)?)?);
+        let mut names = ServiceNames::new(&args.prefix)?;
+        if let Some(dir) = &args.ipc_dir {
+            names = names.in_dir(dir);
+        }
+        let node = Rc::new(IpcNode::new(name, names)?);
         // After the real-time setup: the ring's pages are locked as they are touched.
         let scenario_forensics_samples = scenario.pipeline.forensics_samples;
         let qos = pipeline_qos();
