@@ -221,3 +221,100 @@ fn with_no_ground_station_the_run_is_unchanged() {
         .unwrap_or_else(|| panic!("no count of published messages: {log}"));
     assert!(published > 0, "it published into the void, dropping: {log}");
 }
+
+/// `launch/scripts/ground-certs.sh DIR`: the README's recipe, run as a user would.
+fn make_certificates(dir: &Path) {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch/scripts/ground-certs.sh");
+    let made = Command::new("bash")
+        .arg(&script)
+        .arg(dir)
+        .output()
+        .expect("running ground-certs.sh (needs openssl)");
+    assert!(
+        made.status.success(),
+        "{}",
+        String::from_utf8_lossy(&made.stderr)
+    );
+}
+
+/// `dimu-ground` over TLS, listening on `port` with `dir`'s ground certificate; returns
+/// once it listens and has subscribed.
+fn start_tls_ground(dir: &Path, port: u16, prefix: &str, csv: &Path) -> std::process::Child {
+    let file = |name: &str| dir.join(name).to_str().unwrap().to_string();
+    let mut station = Command::new(ground_exe())
+        .args(["--listen", &format!("tls/127.0.0.1:{port}")])
+        .args(["--tls-ca", &file("ca.pem")])
+        .args(["--tls-cert", &file("ground.pem")])
+        .args(["--tls-key", &file("ground.key")])
+        .args(["--key", &format!("{prefix}/**")])
+        .arg("--csv")
+        .arg(csv)
+        .args(["--until-end", "--duration", "60", "--no-table"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("starting dimu-ground");
+    let mut first = String::new();
+    BufReader::new(station.stderr.as_mut().expect("stderr"))
+        .read_line(&mut first)
+        .expect("the ground's first line");
+    assert!(first.contains("dimu ground:"), "{first}");
+    station
+}
+
+/// Issue 28: the ground link over TLS with mutual certificates, on the loopback. A ground
+/// holding a certificate of the vehicle's CA receives every decimated estimate; a ground
+/// whose certificate another CA signed receives nothing (the vehicle refuses it, and it
+/// refuses the vehicle), and the flight goes on unchanged.
+#[test]
+fn the_ground_link_over_tls_takes_only_a_ground_of_its_own_ca() {
+    let _one = exclusive();
+    let dir = fresh_dir("ground-tls");
+    let (ours, foreign) = (dir.join("tls"), dir.join("foreign"));
+    make_certificates(&ours);
+    make_certificates(&foreign);
+    let vehicle = |name: &str| ours.join(name).to_str().unwrap().to_string();
+    for (case, ground_certs, delivered) in [("own", &ours, true), ("foreign", &foreign, false)] {
+        let port = free_port();
+        let (prefix, mut settings) = telemetry_settings(&format!("tls-{case}"), port);
+        settings.retain(|s| !s.starts_with("telemetry.connect"));
+        settings.extend([
+            format!("telemetry.connect=[\"tls/127.0.0.1:{port}\"]"),
+            format!("telemetry.tls.ca_certificate={}", vehicle("ca.pem")),
+            format!("telemetry.tls.certificate={}", vehicle("vehicle.pem")),
+            format!("telemetry.tls.private_key={}", vehicle("vehicle.key")),
+        ]);
+        let settings: Vec<&str> = settings.iter().map(String::as_str).collect();
+        std::fs::create_dir_all(dir.join(case)).unwrap();
+        let (scenario, _) = write_scenario(&dir.join(case), &settings);
+        let csv = dir.join(format!("{case}.csv"));
+        let started = std::time::Instant::now();
+        let mut station = start_tls_ground(ground_certs, port, &prefix, &csv);
+        let out = dir.join(case).join("run");
+        let summary =
+            summary_of_run_with_sidecar(start_run(&scenario, &out), &out, LIMIT, "telemetry");
+        assert_eq!(summary["identical_to_offline"], true, "{case}");
+        eprintln!(
+            "{case}: the run ended {:.1} s after the ground started",
+            started.elapsed().as_secs_f64()
+        );
+        let estimates = |csv: &Path| {
+            read_ground_csv(csv)
+                .values()
+                .filter(|(key, _)| key == &format!("{prefix}/estimate"))
+                .count()
+        };
+        if delivered {
+            assert!(station.wait().expect("the ground ends").success());
+            let every = decimation(1000.0 * TIME_SCALE, RATE_HZ) as usize;
+            let samples = summary["recorder"]["estimates"].as_u64().unwrap() as usize;
+            assert_eq!(estimates(&csv), samples.div_ceil(every), "{case}");
+        } else {
+            // It waits for a run it never hears of: stopped here (Ctrl-C), after the run.
+            // SAFETY: kill(2) on our own child.
+            unsafe { libc::kill(station.id() as libc::pid_t, libc::SIGINT) };
+            station.wait().expect("the ground ends");
+            assert_eq!(estimates(&csv), 0, "a ground of another CA got estimates");
+        }
+    }
+}

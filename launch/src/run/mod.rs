@@ -205,12 +205,13 @@ fn private_umask() {
     }
 }
 
-/// Refuses a placement on a core that is not there or that the launcher may not use, and a
-/// port of the run that is taken ([`ports`]).
+/// Refuses a placement on a core that is not there or that the launcher may not use, a
+/// port of the run that is taken ([`ports`]), and TLS files of the ground link it cannot read.
 fn check_cores(scenario: &Scenario) -> Result<()> {
     let allowed = placeable_cores().context("reading the launcher's CPU affinity")?;
     check_placement_cores(scenario, &allowed)?;
     ports::check_ports(scenario)?;
+    telemetry::check_tls_files(&scenario.telemetry)?;
     Ok(())
 }
 

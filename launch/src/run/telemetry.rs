@@ -29,6 +29,23 @@ pub struct TelemetryOutcome {
     pub warning: Option<String>,
 }
 
+/// Refuses the run before it starts if the telemetry's TLS files cannot be read (the
+/// sidecar would only die at its first connection, the run degraded).
+pub fn check_tls_files(config: &TelemetryConfig) -> anyhow::Result<()> {
+    let Some(tls) = config.tls.as_ref().filter(|_| config.enabled) else {
+        return Ok(());
+    };
+    for (name, path) in tls.files() {
+        if let Err(e) = std::fs::File::open(path) {
+            anyhow::bail!(
+                "telemetry.tls.{name}: {} cannot be read: {e}",
+                path.display()
+            );
+        }
+    }
+    Ok(())
+}
+
 impl Telemetry {
     /// Starts the telemetry for the run in `dir` (none unless `config.enabled`).
     pub fn start(config: &TelemetryConfig, dir: &Path) -> Option<Telemetry> {

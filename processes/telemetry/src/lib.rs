@@ -54,7 +54,11 @@ pub fn run(args: &TelemetryArgs) -> Result<(), String> {
     let config = &scenario.telemetry;
     // Subscribed first: what the pipeline publishes while the session opens is queued.
     let (node, sources) = attach("telemetry", &ipc, &scenario)?;
-    let session = link::open(&config.connect, &config.listen)?;
+    let session = link::open(link::Endpoints {
+        connect: &config.connect,
+        listen: &config.listen,
+        tls: config.tls.as_ref(),
+    })?;
     let mut publishers = Vec::new();
     for &topic in &config.topics {
         let key = config.key(topic);

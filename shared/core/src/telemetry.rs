@@ -4,6 +4,7 @@
 
 use crate::scenario::ScenarioError;
 use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
 
 /// One kind of message the ground link can send, each under `<key_prefix>/<name>`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
@@ -61,14 +62,59 @@ pub struct TelemetryConfig {
     pub topics: Vec<TelemetryTopic>,
     /// Every key expression starts with it: `<key_prefix>/estimate`, ...
     pub key_prefix: String,
-    /// Zenoh endpoints the telemetry connects to (`tcp/HOST:PORT`; retried until reached).
+    /// Zenoh endpoints the telemetry connects to (`tcp/HOST:PORT`, or `tls/HOST:PORT` with
+    /// [`TelemetryConfig::tls`]; retried until reached).
     pub connect: Vec<String>,
     /// Zenoh endpoints the telemetry listens on, for a ground station to connect to.
     pub listen: Vec<String>,
-    /// Accepts endpoints beyond this machine (not loopback): the link has neither
+    /// Accepts `tcp/` endpoints beyond this machine (not loopback): plain TCP has neither
     /// encryption nor authentication, so anyone on that network may read the flight's
     /// estimates (or pose as its ground). Off, such an endpoint is refused.
     pub allow_plaintext: bool,
+    /// `[telemetry.tls]`: the link over TLS with mutual certificates. Every endpoint is then
+    /// `tls/HOST:PORT`, and each end proves itself with a certificate of the same CA.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tls: Option<TlsConfig>,
+}
+
+/// `[telemetry.tls]` (and `dimu ground --tls-ca/--tls-cert/--tls-key`): one end's identity on
+/// a TLS link with mutual authentication. Both ends trust one CA; each presents its own
+/// certificate, signed by it, whether it listens or connects; a connecting end checks that
+/// the listener's certificate names the host it dialled (its subjectAltName). PEM files,
+/// absolute paths (the run reads them from its own folder's copy of the scenario).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TlsConfig {
+    /// The CA certificate both ends' certificates are signed by.
+    pub ca_certificate: PathBuf,
+    /// This end's certificate.
+    pub certificate: PathBuf,
+    /// This end's private key (keep it 0600).
+    pub private_key: PathBuf,
+}
+
+impl TlsConfig {
+    /// Each file with the name of its setting, for errors.
+    pub fn files(&self) -> [(&'static str, &PathBuf); 3] {
+        [
+            ("ca_certificate", &self.ca_certificate),
+            ("certificate", &self.certificate),
+            ("private_key", &self.private_key),
+        ]
+    }
+
+    /// Why the files cannot be read as given, if they cannot: each must be an absolute path.
+    pub fn problem(&self) -> Option<String> {
+        self.files()
+            .into_iter()
+            .find(|(_, path)| !path.is_absolute())
+            .map(|(name, path)| {
+                format!(
+                    "{name} `{}` is not an absolute path (the run reads it from its own folder)",
+                    path.display()
+                )
+            })
+    }
 }
 
 impl Default for TelemetryConfig {
@@ -81,6 +127,7 @@ impl Default for TelemetryConfig {
             connect: Vec::new(),
             listen: vec!["tcp/127.0.0.1:7447".into()],
             allow_plaintext: false,
+            tls: None,
         }
     }
 }
@@ -111,17 +158,26 @@ impl TelemetryConfig {
                 format!("`{}` {problem}", self.key_prefix),
             );
         }
+        if let Some(problem) = self.tls.as_ref().and_then(TlsConfig::problem) {
+            return invalid("telemetry.tls", problem);
+        }
+        let tls = self.tls.is_some();
         for endpoint in &self.connect {
-            if let Some(problem) = endpoint_problem(endpoint) {
+            if let Some(problem) =
+                endpoint_problem(endpoint).or_else(|| transport_problem(endpoint, tls))
+            {
                 return invalid("telemetry.connect", format!("`{endpoint}` {problem}"));
             }
         }
         for endpoint in &self.listen {
-            if let Some(problem) = endpoint_problem(endpoint).or_else(|| listen_problem(endpoint)) {
+            if let Some(problem) = endpoint_problem(endpoint)
+                .or_else(|| transport_problem(endpoint, tls))
+                .or_else(|| listen_problem(endpoint))
+            {
                 return invalid("telemetry.listen", format!("`{endpoint}` {problem}"));
             }
         }
-        if !self.allow_plaintext {
+        if !self.allow_plaintext && !tls {
             let beyond = |list: &[String]| list.iter().find(|e| !loopback(e)).cloned();
             for (field, list) in [
                 ("telemetry.listen", &self.listen),
@@ -131,10 +187,11 @@ impl TelemetryConfig {
                     return invalid(
                         field,
                         format!(
-                            "`{endpoint}` reaches beyond this machine, and the ground link is \
-                             neither encrypted nor authenticated (no TLS is built in): anyone on \
-                             that network could read the flight or pose as its ground. Set \
-                             telemetry.allow_plaintext = true to accept that on a network you trust"
+                            "`{endpoint}` reaches beyond this machine, and plain TCP is neither \
+                             encrypted nor authenticated: anyone on that network could read the \
+                             flight or pose as its ground. Give [telemetry.tls] (tls/ endpoints, \
+                             mutual certificates), or set telemetry.allow_plaintext = true to \
+                             accept that on a network you trust"
                         ),
                     );
                 }
@@ -165,12 +222,20 @@ fn key_prefix_problem(prefix: &str) -> Option<&'static str> {
     }
 }
 
-/// Why `endpoint` is not a TCP endpoint `tcp/HOST:PORT`, if it is not (the link is built
-/// with Zenoh's TCP transport only). A host written as dotted numbers must be an IPv4
-/// address (`999.1.1.1` is none).
+/// The transports the link is built with: plain TCP, and TLS over TCP.
+const TRANSPORTS: [&str; 2] = ["tcp/", "tls/"];
+
+/// `endpoint` without its transport (`tcp/` or `tls/`), if it has one of them.
+fn address_of(endpoint: &str) -> Option<&str> {
+    TRANSPORTS.iter().find_map(|t| endpoint.strip_prefix(t))
+}
+
+/// Why `endpoint` is not an endpoint `tcp/HOST:PORT` or `tls/HOST:PORT`, if it is not (the
+/// link is built with Zenoh's TCP and TLS transports only). A host written as dotted
+/// numbers must be an IPv4 address (`999.1.1.1` is none).
 pub fn endpoint_problem(endpoint: &str) -> Option<&'static str> {
-    let Some(address) = endpoint.strip_prefix("tcp/") else {
-        return Some("is not `tcp/HOST:PORT` (the only transport built in)");
+    let Some(address) = address_of(endpoint) else {
+        return Some("is not `tcp/HOST:PORT` or `tls/HOST:PORT` (the transports built in)");
     };
     match address.rsplit_once(':') {
         Some((host, port)) if !host.is_empty() && port.parse::<u16>().is_ok() => {
@@ -178,19 +243,32 @@ pub fn endpoint_problem(endpoint: &str) -> Option<&'static str> {
             (dotted && host.parse::<std::net::Ipv4Addr>().is_err())
                 .then_some("has a host of dotted numbers that is no IPv4 address")
         }
-        _ => Some("has no HOST:PORT after `tcp/`"),
+        _ => Some("has no HOST:PORT after its transport"),
     }
 }
 
-/// The socket address a listen endpoint `tcp/IP:PORT` binds (`[IPv6]:PORT` too), if its host
-/// is an address: a listen endpoint binds one of this machine's addresses.
+/// Why `endpoint`'s transport does not match the link's, if it does not: with TLS set up
+/// every endpoint is `tls/` (a `tcp/` one would be a plaintext door beside it), without it
+/// none is (it has no certificate to offer).
+pub fn transport_problem(endpoint: &str, tls: bool) -> Option<&'static str> {
+    match (endpoint.starts_with("tls/"), tls) {
+        (false, true) => Some("is not `tls/`: with TLS set up, every endpoint of the link is"),
+        (true, false) => Some(
+            "is `tls/` without certificates ([telemetry.tls] or --tls-ca/--tls-cert/--tls-key)",
+        ),
+        _ => None,
+    }
+}
+
+/// The socket address a listen endpoint `tcp/IP:PORT` (or `tls/`) binds (`[IPv6]:PORT`
+/// too), if its host is an address: a listen endpoint binds one of this machine's addresses.
 pub fn listen_address(endpoint: &str) -> Option<std::net::SocketAddr> {
-    endpoint.strip_prefix("tcp/")?.parse().ok()
+    address_of(endpoint)?.parse().ok()
 }
 
 /// Whether `endpoint` stays on this machine: a loopback address, or `localhost`.
 fn loopback(endpoint: &str) -> bool {
-    let Some(address) = endpoint.strip_prefix("tcp/") else {
+    let Some(address) = address_of(endpoint) else {
         return false;
     };
     if let Ok(socket) = address.parse::<std::net::SocketAddr>() {
@@ -204,7 +282,7 @@ fn loopback(endpoint: &str) -> bool {
 fn listen_problem(endpoint: &str) -> Option<&'static str> {
     listen_address(endpoint)
         .is_none()
-        .then_some("does not name an IP address to listen on (`tcp/127.0.0.1:7447`, `tcp/0.0.0.0:7447`, `tcp/[::1]:7447`)")
+        .then_some("does not name an IP address to listen on (`tcp/127.0.0.1:7447`, `tls/0.0.0.0:7447`, `tcp/[::1]:7447`)")
 }
 
 #[cfg(test)]
@@ -295,5 +373,51 @@ mod tests {
         let e = with(&|c| c.listen.clear());
         assert!(e.contains("reach no one"), "{e}");
         assert_eq!(endpoint_problem("tcp/[::1]:7447"), None);
+    }
+
+    fn tls(ca: &str) -> Option<TlsConfig> {
+        Some(TlsConfig {
+            ca_certificate: ca.into(),
+            certificate: "/etc/dimu/vehicle.pem".into(),
+            private_key: "/etc/dimu/vehicle.key".into(),
+        })
+    }
+
+    #[test]
+    fn tls_endpoints_go_anywhere_and_only_with_certificates() {
+        let mut c = TelemetryConfig {
+            enabled: true,
+            listen: vec!["tls/0.0.0.0:7447".into()],
+            connect: vec!["tls/ground.local:7447".into()],
+            tls: tls("/etc/dimu/ca.pem"),
+            ..TelemetryConfig::default()
+        };
+        c.validate().unwrap();
+        assert_eq!(
+            listen_address("tls/0.0.0.0:7447"),
+            Some("0.0.0.0:7447".parse().unwrap())
+        );
+        // A plaintext door beside the TLS one is refused, whatever allow_plaintext says.
+        c.connect = vec!["tcp/127.0.0.1:7447".into()];
+        c.allow_plaintext = true;
+        let e = c.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("telemetry.connect") && e.contains("not `tls/`"),
+            "{e}"
+        );
+        c.connect.clear();
+        c.tls = tls("ca.pem");
+        let e = c.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("telemetry.tls")
+                && e.contains("ca_certificate `ca.pem` is not an absolute path"),
+            "{e}"
+        );
+        c.tls = None;
+        let e = c.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("telemetry.listen") && e.contains("without certificates"),
+            "{e}"
+        );
     }
 }

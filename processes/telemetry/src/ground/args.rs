@@ -1,6 +1,6 @@
 //! `dimu-ground`'s command line: a plain function of its inputs.
 
-use dimu_core::telemetry::endpoint_problem;
+use dimu_core::telemetry::{TlsConfig, endpoint_problem, transport_problem};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -26,10 +26,13 @@ pub struct GroundArgs {
     pub until_end: bool,
     /// Redraw the table (default: when standard output is a terminal).
     pub table: Option<bool>,
+    /// The ground's identity on `tls/` endpoints (`--tls-ca`, `--tls-cert`, `--tls-key`).
+    pub tls: Option<TlsConfig>,
 }
 
 impl GroundArgs {
     pub const USAGE: &'static str = "usage: dimu ground [--connect tcp/HOST:PORT]... [--listen tcp/HOST:PORT]... \
+         [--tls-ca CA.pem --tls-cert GROUND.pem --tls-key GROUND.key (then tls/HOST:PORT endpoints)] \
          [--key KEYEXPR (default dimu/**)] [--csv FILE] [--count N (estimates)] [--duration SECONDS] \
          [--until-end] [--table | --no-table]; with no endpoint it connects to tcp/127.0.0.1:7447";
 
@@ -43,7 +46,9 @@ impl GroundArgs {
             duration: None,
             until_end: false,
             table: None,
+            tls: None,
         };
+        let (mut ca, mut cert, mut key) = (None, None, None);
         let mut args = args.into_iter();
         while let Some(arg) = args.next() {
             let mut value = |name: &str| {
@@ -63,6 +68,9 @@ impl GroundArgs {
                     }
                 }
                 "--key" => a.key = value("--key")?,
+                "--tls-ca" => ca = Some(PathBuf::from(value(&arg)?)),
+                "--tls-cert" => cert = Some(PathBuf::from(value(&arg)?)),
+                "--tls-key" => key = Some(PathBuf::from(value(&arg)?)),
                 "--csv" => a.csv = Some(PathBuf::from(value("--csv")?)),
                 "--count" => {
                     let text = value("--count")?;
@@ -93,8 +101,34 @@ impl GroundArgs {
         if a.key.is_empty() {
             return Err(format!("--key is empty; {}", Self::USAGE));
         }
+        a.tls = match (ca, cert, key) {
+            (None, None, None) => None,
+            (Some(ca_certificate), Some(certificate), Some(private_key)) => {
+                // Relative paths are the ground's own: made absolute here, once.
+                let absolute = |p: PathBuf| std::path::absolute(&p).unwrap_or(p);
+                Some(TlsConfig {
+                    ca_certificate: absolute(ca_certificate),
+                    certificate: absolute(certificate),
+                    private_key: absolute(private_key),
+                })
+            }
+            _ => {
+                return Err(format!(
+                    "--tls-ca, --tls-cert and --tls-key go together; {}",
+                    Self::USAGE
+                ));
+            }
+        };
         if a.connect.is_empty() && a.listen.is_empty() {
-            a.connect.push(DEFAULT_CONNECT.into());
+            let default = DEFAULT_CONNECT.replacen("tcp/", "tls/", usize::from(a.tls.is_some()));
+            a.connect.push(default);
+        }
+        for (option, list) in [("--connect", &a.connect), ("--listen", &a.listen)] {
+            for endpoint in list {
+                if let Some(problem) = transport_problem(endpoint, a.tls.is_some()) {
+                    return Err(format!("{option} `{endpoint}` {problem}"));
+                }
+            }
         }
         Ok(a)
     }
@@ -158,5 +192,31 @@ mod tests {
                 .contains("--csv needs a value")
         );
         assert!(parse(&["--fast"]).unwrap_err().contains("`--fast`"));
+    }
+
+    #[test]
+    fn tls_takes_its_three_files_and_tls_endpoints() {
+        let tls = [
+            "--tls-ca",
+            "/c/ca.pem",
+            "--tls-cert",
+            "g.pem",
+            "--tls-key",
+            "/c/g.key",
+        ];
+        let a = parse(&tls).unwrap();
+        assert_eq!(a.connect, ["tls/127.0.0.1:7447"], "the default, over TLS");
+        let files = a.tls.expect("tls");
+        assert_eq!(files.ca_certificate, PathBuf::from("/c/ca.pem"));
+        assert!(files.certificate.is_absolute() && files.certificate.ends_with("g.pem"));
+        let e = parse(&[&tls[..], &["--connect", "tcp/10.0.0.2:7447"]].concat()).unwrap_err();
+        assert!(
+            e.contains("--connect `tcp/10.0.0.2:7447` is not `tls/`"),
+            "{e}"
+        );
+        let e = parse(&tls[..4]).unwrap_err();
+        assert!(e.contains("go together"), "{e}");
+        let e = parse(&["--connect", "tls/10.0.0.2:7447"]).unwrap_err();
+        assert!(e.contains("without certificates"), "{e}");
     }
 }

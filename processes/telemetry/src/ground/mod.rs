@@ -82,7 +82,11 @@ pub fn run(args: &GroundArgs) -> Result<String, String> {
         }
         None => None,
     };
-    let session = link::open(&args.connect, &args.listen)?;
+    let session = link::open(link::Endpoints {
+        connect: &args.connect,
+        listen: &args.listen,
+        tls: args.tls.as_ref(),
+    })?;
     let subscriber = session
         .declare_subscriber(args.key.clone())
         .wait()
