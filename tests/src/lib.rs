@@ -260,12 +260,13 @@ pub fn wait_for_file(path: &Path, limit: Duration) -> bool {
     false
 }
 
-/// The messages per channel of the MCAP file at `mcap`, as the `mcap` Python package reads it
-/// (an implementation independent of the Rust crate that wrote it: `tests/mcap_check.py`).
-/// None, with a note, where the package or python3 is missing, unless
-/// `DIMU_REQUIRE_PYTHON_MCAP` is set (`.ci/run` installs the package and sets it); a file
-/// that package cannot read fails the test.
-pub fn independent_mcap_counts(mcap: &Path) -> Option<Value> {
+/// The MCAP file at `mcap` as the `mcap` Python package reads it (an implementation
+/// independent of the Rust crate that wrote it: `tests/mcap_check.py`): `counts`, messages
+/// per channel, and `schema_valid` / `schema_invalid`, its `foxglove.*` messages checked by
+/// the `jsonschema` package against Foxglove's published schemas. None, with a note, where
+/// a package or python3 is missing, unless `DIMU_REQUIRE_PYTHON_MCAP` is set (`.ci/run`
+/// installs the packages and sets it); a file that package cannot read fails the test.
+pub fn independent_mcap_check(mcap: &Path) -> Option<Value> {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("mcap_check.py");
     let output = Command::new("python3").arg(&script).arg(mcap).output();
     let required = std::env::var_os("DIMU_REQUIRE_PYTHON_MCAP").is_some();

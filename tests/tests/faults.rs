@@ -344,6 +344,29 @@ fn filter_slow_loop() {
     filter_fault(FaultKind::SlowLoop, true);
 }
 
+/// Issue 27: garbled attitudes (NaN, non-unit quaternions) never reach a viewer as a
+/// rotation. Every `/tf` and `/log` message of the recording keeps to Foxglove's published
+/// schema (checked by the `jsonschema` package), and the garbled frames were left out.
+#[test]
+fn garbled_attitudes_keep_the_view_to_foxglove_schemas() {
+    let _one = exclusive();
+    let fault = FaultSpec::on_topic(
+        TopicId::Attitude,
+        FaultKind::Garbage,
+        FAULT_START_S,
+        FAULT_DURATION_S,
+    );
+    let target = fault.target();
+    let (out, summary) = run_with_fault("attitude-garbage", fault);
+    outcome(&summary, FaultKind::Garbage, &target);
+    let Some(check) = independent_mcap_check(&out.join("run.mcap")) else {
+        return;
+    };
+    assert_eq!(check["schema_invalid"], serde_json::json!({}), "{check}");
+    let valid = |topic: &str| check["schema_valid"][topic].as_u64().unwrap_or(0);
+    assert!(valid("/tf") > 0 && valid("/log") > 0, "{check}");
+}
+
 /// Every kind has its test above: a kind added to the library needs one here too.
 #[test]
 fn every_kind_is_tested() {

@@ -12,8 +12,19 @@ use std::time::{Duration, Instant};
 
 const LIMIT: Duration = Duration::from_secs(120);
 
+/// Two pipelines pinned to the same two cores would each starve the other's live view (a
+/// cold CI saw the first test's client come in after the last estimate): one at a time.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn exclusive() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
 #[test]
 fn a_foxglove_client_receives_the_estimates_while_the_run_goes_on() {
+    let _one = exclusive();
     let dir = fresh_dir("live-view");
     let port = free_port();
     let port_setting = format!("pipeline.live_view_port={port}");
@@ -107,6 +118,7 @@ fn a_foxglove_client_receives_the_estimates_while_the_run_goes_on() {
 /// the Foxglove web app's origin and this machine's are let in.
 #[test]
 fn old_clients_get_in_and_foreign_pages_do_not() {
+    let _one = exclusive();
     let dir = fresh_dir("live-view-gate");
     let port = free_port();
     let port_setting = format!("pipeline.live_view_port={port}");

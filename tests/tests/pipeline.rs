@@ -392,7 +392,14 @@ fn a_disk_budget_stops_the_recording_and_not_the_flight() {
     assert!(stopped["not_recorded"].as_u64().unwrap_or(0) > 0);
     let recorder = &summary["recorder"];
     assert_eq!(recorder["estimates"], 10_001, "counted, recorded or not");
-    assert_eq!(recorder["topics"]["estimate"]["recorded"], from);
+    // Estimates up to the stop: `from` is the sample of the first message not recorded, and
+    // the recorder takes six topics' queues in turn, so the estimates of a sample or two
+    // after it may have been written just before (a run here: from 425, 427 estimates).
+    let recorded = recorder["topics"]["estimate"]["recorded"].as_u64().unwrap();
+    assert!(
+        (from..from + 8).contains(&recorded),
+        "{recorded} estimates recorded, the first message not recorded of sample {from}"
+    );
     assert_eq!(summary["identical_to_offline"], true);
     let mcap = dimu_recording::mcap::read_recording(out.join("run.mcap")).expect("run.mcap");
     assert!(mcap.damage.is_none(), "{:?}", mcap.damage);
@@ -523,11 +530,11 @@ fn a_restarted_recorder_closes_the_part_its_predecessor_left() {
     let lost = topic["lost"].as_u64().unwrap();
     let recorded = topic["recorded"].as_u64().unwrap();
     assert_eq!(estimates as u64 + recorded + lost, 8_001, "{topic}");
-    if let Some(counts) = independent_mcap_counts(&part) {
+    if let Some(check) = independent_mcap_check(&part) {
         assert_eq!(
-            counts["/raw/estimate"].as_u64(),
+            check["counts"]["/raw/estimate"].as_u64(),
             Some(estimates as u64),
-            "{counts}"
+            "{check}"
         );
     }
     no_leftovers(&out, &summary);

@@ -221,9 +221,12 @@ fn a_pipeline_recording_replays_bit_for_bit_and_shows_what_a_changed_gate_does()
 }
 
 fn independent_reader_agrees(mcap: &Path, samples: u64) {
-    let Some(counts) = independent_mcap_counts(mcap) else {
+    let Some(check) = independent_mcap_check(mcap) else {
         return;
     };
+    assert_eq!(check["schema_invalid"], serde_json::json!({}), "{check}");
+    assert!(check["schema_valid"]["/tf"].as_u64() > Some(0), "{check}");
+    let counts = &check["counts"];
     for topic in [
         "device_frame",
         "truth",

@@ -2,6 +2,12 @@
 //! display units, decimated. Foxglove reads `foxglove.FrameTransforms` (the 3D panel's
 //! frames) and `foxglove.Log` (the log panel) by their schema names; the estimate and latency
 //! channels plot field by field (`/estimate.states.bias_b_x_deg_h.error`).
+//!
+//! The two `foxglove.*` schemas are Foxglove's own, as published (`schemas/foxglove/`,
+//! from `@foxglove/schemas`), and every message of them keeps to them: a body frame whose
+//! quaternion is no rotation (not finite, or its norm off 1 by more than
+//! [`UNIT_TOLERANCE`]: a garbled attitude) is left out of its `/tf` message, which then
+//! holds the frames that are; the raw `attitude` channel still records what was published.
 
 use crate::join::Row;
 use dimu_core::state::STATES;
@@ -96,17 +102,39 @@ pub fn estimate_view(row: &Row, time_ns: u64) -> Value {
     })
 }
 
-/// The body frame as integrated (compensated and raw) in the reference frame.
+/// How far from 1 a quaternion's norm may be for it to be drawn as a rotation. The attitude
+/// process keeps its quaternions unit to about 1e-15; anything further off is not one of its.
+pub const UNIT_TOLERANCE: f64 = 1e-6;
+
+/// The body frame as integrated (compensated and raw) in the reference frame; a frame whose
+/// quaternion is no rotation is left out.
 pub fn attitude_frames(attitude: &AttitudeMsg, time_ns: u64) -> Value {
-    json!({ "transforms": [
-        frame(BODY_FRAME, attitude.compensated_wxyz, time_ns),
-        frame(BODY_RAW_FRAME, attitude.raw_wxyz, time_ns),
-    ]})
+    frames(
+        &[
+            (BODY_FRAME, attitude.compensated_wxyz),
+            (BODY_RAW_FRAME, attitude.raw_wxyz),
+        ],
+        time_ns,
+    )
 }
 
 /// The true body frame in the reference frame.
 pub fn truth_frames(truth: &TruthMsg, time_ns: u64) -> Value {
-    json!({ "transforms": [frame(BODY_TRUTH_FRAME, truth.attitude_wxyz, time_ns)] })
+    frames(&[(BODY_TRUTH_FRAME, truth.attitude_wxyz)], time_ns)
+}
+
+fn frames(children: &[(&str, [f64; 4])], time_ns: u64) -> Value {
+    let transforms: Vec<Value> = children
+        .iter()
+        .filter_map(|&(child, wxyz)| Some(frame(child, rotation(wxyz)?, time_ns)))
+        .collect();
+    json!({ "transforms": transforms })
+}
+
+/// `wxyz` as a unit rotation (renormalised), if it is one to [`UNIT_TOLERANCE`].
+pub fn rotation(wxyz: [f64; 4]) -> Option<[f64; 4]> {
+    let norm = wxyz.iter().map(|c| c * c).sum::<f64>().sqrt();
+    ((norm - 1.0).abs() <= UNIT_TOLERANCE).then(|| wxyz.map(|c| c / norm))
 }
 
 fn frame(child: &str, [w, x, y, z]: [f64; 4], time_ns: u64) -> Value {
@@ -115,7 +143,7 @@ fn frame(child: &str, [w, x, y, z]: [f64; 4], time_ns: u64) -> Value {
         "parent_frame_id": REFERENCE_FRAME,
         "child_frame_id": child,
         "translation": { "x": 0.0, "y": 0.0, "z": 0.0 },
-        "rotation": { "x": finite(x), "y": finite(y), "z": finite(z), "w": finite(w) },
+        "rotation": { "x": x, "y": y, "z": z, "w": w },
     })
 }
 
@@ -204,46 +232,18 @@ fn estimate_schema() -> Value {
     })
 }
 
+/// `foxglove.FrameTransforms` as Foxglove publishes it.
 fn frame_transforms_schema() -> Value {
-    let vector = json!({ "type": "object", "properties": { "x": { "type": "number" }, "y": { "type": "number" }, "z": { "type": "number" } } });
-    let quaternion = json!({ "type": "object", "properties": { "x": { "type": "number" }, "y": { "type": "number" }, "z": { "type": "number" }, "w": { "type": "number" } } });
-    json!({
-        "title": "foxglove.FrameTransforms",
-        "description": "An array of FrameTransform messages",
-        "type": "object",
-        "properties": {
-            "transforms": {
-                "type": "array",
-                "items": {
-                    "title": "foxglove.FrameTransform",
-                    "type": "object",
-                    "properties": {
-                        "timestamp": time_schema(),
-                        "parent_frame_id": { "type": "string" },
-                        "child_frame_id": { "type": "string" },
-                        "translation": vector,
-                        "rotation": quaternion,
-                    },
-                },
-            },
-        },
-    })
+    official(include_str!("../../schemas/foxglove/FrameTransforms.json"))
 }
 
+/// `foxglove.Log` as Foxglove publishes it.
 fn log_schema() -> Value {
-    json!({
-        "title": "foxglove.Log",
-        "description": "A log message",
-        "type": "object",
-        "properties": {
-            "timestamp": time_schema(),
-            "level": { "type": "integer", "enum": [0, 1, 2, 3, 4, 5] },
-            "message": { "type": "string" },
-            "name": { "type": "string" },
-            "file": { "type": "string" },
-            "line": { "type": "integer", "minimum": 0 },
-        },
-    })
+    official(include_str!("../../schemas/foxglove/Log.json"))
+}
+
+fn official(text: &str) -> Value {
+    serde_json::from_str(text).expect("the embedded schema is JSON (a test reads each)")
 }
 
 fn latency_schema() -> Value {
@@ -297,7 +297,8 @@ mod tests {
     #[test]
     fn frames_carry_the_quaternion_in_foxglove_order() {
         let a = AttitudeMsg {
-            compensated_wxyz: [0.5, 0.1, 0.2, 0.3],
+            compensated_wxyz: [0.8, 0.0, 0.0, 0.6],
+            raw_wxyz: [1.0, 0.0, 0.0, 0.0],
             ..Default::default()
         };
         let v = attitude_frames(&a, 1_500_000_000);
@@ -305,8 +306,9 @@ mod tests {
         assert_eq!(t["child_frame_id"], BODY_FRAME);
         assert_eq!(
             (t["rotation"]["w"].as_f64(), t["rotation"]["z"].as_f64()),
-            (Some(0.5), Some(0.3))
+            (Some(0.8), Some(0.6))
         );
+        assert_eq!(v["transforms"][1]["child_frame_id"], BODY_RAW_FRAME);
         assert_eq!(
             (
                 t["timestamp"]["sec"].as_u64(),
@@ -314,6 +316,50 @@ mod tests {
             ),
             (Some(1), Some(500_000_000))
         );
+    }
+
+    /// A garbled attitude never reaches a viewer as a rotation: NaN, a zero quaternion and
+    /// one of norm 2 are left out, one a little off unit is renormalised.
+    #[test]
+    fn a_frame_that_is_no_rotation_is_left_out() {
+        for bad in [[f64::NAN, 0.0, 0.0, 1.0], [0.0; 4], [2.0, 0.0, 0.0, 0.0]] {
+            let a = AttitudeMsg {
+                compensated_wxyz: bad,
+                raw_wxyz: [1.0, 0.0, 0.0, 0.0],
+                ..Default::default()
+            };
+            let v = attitude_frames(&a, 0);
+            let transforms = v["transforms"].as_array().unwrap();
+            assert_eq!(transforms.len(), 1, "{bad:?}: {v}");
+            assert_eq!(transforms[0]["child_frame_id"], BODY_RAW_FRAME);
+        }
+        let [w, ..] = rotation([1.0 + 5e-7, 0.0, 0.0, 0.0]).unwrap();
+        assert_eq!(w, 1.0);
+        assert_eq!(rotation([1.0 + 2e-6, 0.0, 0.0, 0.0]), None);
+    }
+
+    /// The `foxglove.*` schemas are Foxglove's published ones (what a strict viewer checks):
+    /// every field required, `level` one of the named levels.
+    #[test]
+    fn the_foxglove_schemas_are_the_official_ones() {
+        let frames = frame_transforms_schema();
+        let item = &frames["properties"]["transforms"]["items"];
+        assert_eq!(
+            item["required"],
+            json!([
+                "timestamp",
+                "parent_frame_id",
+                "child_frame_id",
+                "translation",
+                "rotation"
+            ])
+        );
+        let log = log_schema();
+        assert_eq!(
+            log["required"],
+            json!(["timestamp", "level", "message", "name", "file", "line"])
+        );
+        assert_eq!(log["properties"]["level"]["oneOf"][3]["title"], "WARNING");
     }
 
     #[test]
