@@ -215,6 +215,28 @@ fn a_pipeline_recording_replays_bit_for_bit_and_shows_what_a_changed_gate_does()
         "{read} of {samples} samples read"
     );
 
+    // The first chunk's length field broken (the summary intact): the walk from record to
+    // record would end there, but the summary's chunk index gives the chunk's length, so
+    // the file is read whole, every sample compared, and still reported damaged.
+    let mut broken = bytes.clone();
+    let length_at = |at: usize| u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap());
+    let mut chunk = 8; // past the magic: the first chunk among the top-level records
+    while bytes[chunk] != 0x06 {
+        chunk += 9 + length_at(chunk) as usize;
+    }
+    broken[chunk + 1..chunk + 9].copy_from_slice(&(1u64 << 40).to_le_bytes());
+    let damaged = dir.join("broken-length.mcap");
+    std::fs::write(&damaged, &broken).unwrap();
+    let (report, status) = replay_status(&damaged, &[]);
+    assert_eq!(status, Some(5), "{report}");
+    let said = report["damage"].as_str().unwrap();
+    assert!(
+        said.contains(&format!("the chunk at byte {chunk} has a broken length"))
+            && said.contains("chunk index"),
+        "{said}"
+    );
+    assert_eq!(report["samples"].as_u64(), Some(samples), "read whole");
+
     // An independent implementation (the `mcap` Python package), where it is installed
     // (.ci/run installs it and sets DIMU_REQUIRE_PYTHON_MCAP).
     independent_reader_agrees(&mcap, samples);

@@ -189,7 +189,8 @@ pub mod status {
     /// it holds is bit for bit the replayed one.
     pub const INCOMPLETE: u8 = 4;
     /// A part of the file failed its check (a chunk CRC) or could not be read: what follows
-    /// it was not compared.
+    /// it was not compared. (A chunk whose broken length the summary's index mended is
+    /// damage too, though everything in it is compared.)
     pub const DAMAGED: u8 = 5;
 }
 

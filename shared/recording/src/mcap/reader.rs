@@ -119,6 +119,77 @@ fn intact_prefix(bytes: &[u8]) -> Option<(usize, bool)> {
 }
 
 const OP_CHUNK: u8 = 0x06;
+const OP_CHUNK_INDEX: u8 = 0x08;
+/// A footer record: opcode, length, then summary start, summary offset start and CRC.
+const FOOTER_RECORD_BYTES: usize = RECORD_FRAME_BYTES + 8 + 8 + 4;
+
+/// A chunk whose length field was broken, rewritten from the summary's chunk index.
+#[derive(Debug, Clone, PartialEq)]
+struct RepairedChunk {
+    offset: usize,
+    /// The chunk record's length as the index gives it, opcode and length field included.
+    length: usize,
+    /// What the length field said.
+    broken: u64,
+}
+
+/// `bytes` with every chunk length field that disagrees with the summary's chunk index
+/// rewritten from the index, if the file has an intact footer and summary and one does:
+/// the chunk's records are intact, only the walk from record to record was broken (a
+/// corrupted length would otherwise cut the file short there). None: nothing to repair.
+fn repair_chunk_lengths(bytes: &[u8]) -> Option<(Vec<u8>, Vec<RepairedChunk>)> {
+    let u64_at = |i: usize| {
+        bytes
+            .get(i..i + 8)
+            .map(|s| u64::from_le_bytes(s.try_into().expect("8")))
+    };
+    if !bytes.ends_with(&MAGIC) {
+        return None;
+    }
+    let footer = bytes.len().checked_sub(MAGIC.len() + FOOTER_RECORD_BYTES)?;
+    if bytes[footer] != OP_FOOTER {
+        return None;
+    }
+    let summary_start = usize::try_from(u64_at(footer + RECORD_FRAME_BYTES)?).ok()?;
+    if summary_start == 0 || summary_start > footer {
+        return None;
+    }
+    let mut repaired = Vec::new();
+    let mut at = summary_start;
+    while at + RECORD_FRAME_BYTES <= footer {
+        let length = usize::try_from(u64_at(at + 1)?).ok()?;
+        let body = at + RECORD_FRAME_BYTES;
+        if bytes[at] == OP_CHUNK_INDEX {
+            let offset = usize::try_from(u64_at(body + 16)?).ok()?;
+            let chunk_length = usize::try_from(u64_at(body + 24)?).ok()?;
+            let fits = chunk_length > RECORD_FRAME_BYTES
+                && offset
+                    .checked_add(chunk_length)
+                    .is_some_and(|end| end <= summary_start);
+            let field = u64_at(offset + 1)?;
+            if fits
+                && bytes[offset] == OP_CHUNK
+                && field != (chunk_length - RECORD_FRAME_BYTES) as u64
+            {
+                repaired.push(RepairedChunk {
+                    offset,
+                    length: chunk_length,
+                    broken: field,
+                });
+            }
+        }
+        at = body.checked_add(length)?;
+    }
+    if repaired.is_empty() {
+        return None;
+    }
+    let mut copy = bytes.to_vec();
+    for r in &repaired {
+        let field = ((r.length - RECORD_FRAME_BYTES) as u64).to_le_bytes();
+        copy[r.offset + 1..r.offset + RECORD_FRAME_BYTES].copy_from_slice(&field);
+    }
+    Some((copy, repaired))
+}
 
 /// A chunk of the file that failed its check: where it is and why.
 #[derive(Debug, Clone, PartialEq)]
@@ -265,6 +336,11 @@ pub fn parse_recording(bytes: &[u8]) -> Option<Recording> {
 
 /// The recording in `bytes`, each record handed to `each`; None if they are not MCAP.
 pub fn parse_recording_with(bytes: &[u8], each: &mut dyn FnMut(Record)) -> Option<Recording> {
+    if !bytes.starts_with(&MAGIC) {
+        return None;
+    }
+    let repair = repair_chunk_lengths(bytes);
+    let bytes = repair.as_ref().map_or(bytes, |(copy, _)| &copy[..]);
     let (intact, complete) = intact_prefix(bytes)?;
     let mut damage = (!complete).then(|| Damage {
         file_bytes: bytes.len() as u64,
@@ -272,6 +348,22 @@ pub fn parse_recording_with(bytes: &[u8], each: &mut dyn FnMut(Record)) -> Optio
         reason: "the file ends inside a record (cut short before its summary was written)".into(),
         corrupt: false,
     });
+    if let Some((_, repaired)) = &repair {
+        let named: Vec<String> = repaired
+            .iter()
+            .map(|r| {
+                format!(
+                    "the chunk at byte {} has a broken length ({}, where its record is {} bytes long)",
+                    r.offset, r.broken, r.length
+                )
+            })
+            .collect();
+        let what = format!(
+            "{}; read by the summary's chunk index, its records intact",
+            named.join("; ")
+        );
+        mark_corrupt(&mut damage, bytes.len(), bytes.len(), what, "and");
+    }
     // A damaged chunk is named by its offset and left out: every other chunk is read.
     let bad = bad_chunks(&bytes[..intact]);
     let cleaned;
@@ -494,6 +586,55 @@ mod tests {
         );
         // Nothing of the damaged chunk was read as data.
         assert_eq!(parse_recording(&bytes).unwrap().channels.len(), 0);
+    }
+
+    /// A chunk whose length field is broken (here: past the end of the file) in a file
+    /// whose summary is intact is read whole through the summary's chunk index, and the
+    /// file is still reported damaged, naming the chunk.
+    #[test]
+    fn a_broken_chunk_length_is_read_through_the_index() {
+        let mut bytes = std::io::Cursor::new(Vec::new());
+        {
+            let mut writer = mcap::WriteOptions::new()
+                .compression(None)
+                .create(&mut bytes)
+                .unwrap();
+            let channel = writer
+                .add_channel(0, "/raw/x", "application/octet-stream", &Default::default())
+                .unwrap();
+            for sequence in 0..3 {
+                let header = mcap::records::MessageHeader {
+                    channel_id: channel,
+                    sequence,
+                    log_time: u64::from(sequence),
+                    publish_time: 0,
+                };
+                writer
+                    .write_to_known_channel(&header, b"sixteen bytes ok")
+                    .unwrap();
+            }
+            writer.finish().unwrap();
+        }
+        let mut bytes = bytes.into_inner();
+        // The first top-level record after the header is the chunk.
+        let header_length = u64::from_le_bytes(bytes[9..17].try_into().unwrap()) as usize;
+        let chunk = MAGIC.len() + RECORD_FRAME_BYTES + header_length;
+        assert_eq!(bytes[chunk], OP_CHUNK);
+        bytes[chunk + 1..chunk + 9].copy_from_slice(&(1u64 << 40).to_le_bytes());
+        let read = parse_recording(&bytes).unwrap();
+        assert_eq!(read.channels["/raw/x"].messages, 3, "every message read");
+        let damage = read.damage.expect("damaged all the same");
+        assert!(damage.corrupt, "{damage:?}");
+        assert!(
+            damage
+                .reason
+                .contains(&format!("the chunk at byte {chunk} has a broken length"))
+                && damage.reason.contains("chunk index"),
+            "{damage:?}"
+        );
+        // Without the summary (the file cut before it), the same chunk cuts the file there.
+        let cut = &bytes[..bytes.len() - 40];
+        assert_eq!(parse_recording(cut).unwrap().channels.len(), 0);
     }
 
     #[test]
