@@ -547,10 +547,9 @@ mod tests {
         dir
     }
 
-    /// A byte flipped in an uncompressed chunk (no decompression to notice it) is found by
-    /// the chunk's CRC: the file is damaged, and nothing of the chunk is read as data.
-    #[test]
-    fn a_flipped_byte_fails_its_chunks_crc() {
+    /// A small file of `messages` messages of 16 bytes on one channel, in uncompressed chunks
+    /// (no decompression to notice a damaged byte first).
+    fn uncompressed_mcap(messages: u32) -> Vec<u8> {
         let mut bytes = std::io::Cursor::new(Vec::new());
         {
             let mut writer = mcap::WriteOptions::new()
@@ -560,18 +559,27 @@ mod tests {
             let channel = writer
                 .add_channel(0, "/raw/x", "application/octet-stream", &Default::default())
                 .unwrap();
-            let header = |sequence| mcap::records::MessageHeader {
-                channel_id: channel,
-                sequence,
-                log_time: 0,
-                publish_time: 0,
-            };
-            writer
-                .write_to_known_channel(&header(0), b"sixteen bytes ok")
-                .unwrap();
+            for sequence in 0..messages {
+                let header = mcap::records::MessageHeader {
+                    channel_id: channel,
+                    sequence,
+                    log_time: u64::from(sequence),
+                    publish_time: 0,
+                };
+                writer
+                    .write_to_known_channel(&header, b"sixteen bytes ok")
+                    .unwrap();
+            }
             writer.finish().unwrap();
         }
-        let mut bytes = bytes.into_inner();
+        bytes.into_inner()
+    }
+
+    /// A byte flipped in an uncompressed chunk (no decompression to notice it) is found by
+    /// the chunk's CRC: the file is damaged, and nothing of the chunk is read as data.
+    #[test]
+    fn a_flipped_byte_fails_its_chunks_crc() {
+        let mut bytes = uncompressed_mcap(1);
         assert!(parse_recording(&bytes).unwrap().damage.is_none());
         let at = bytes
             .windows(16)
@@ -593,29 +601,7 @@ mod tests {
     /// file is still reported damaged, naming the chunk.
     #[test]
     fn a_broken_chunk_length_is_read_through_the_index() {
-        let mut bytes = std::io::Cursor::new(Vec::new());
-        {
-            let mut writer = mcap::WriteOptions::new()
-                .compression(None)
-                .create(&mut bytes)
-                .unwrap();
-            let channel = writer
-                .add_channel(0, "/raw/x", "application/octet-stream", &Default::default())
-                .unwrap();
-            for sequence in 0..3 {
-                let header = mcap::records::MessageHeader {
-                    channel_id: channel,
-                    sequence,
-                    log_time: u64::from(sequence),
-                    publish_time: 0,
-                };
-                writer
-                    .write_to_known_channel(&header, b"sixteen bytes ok")
-                    .unwrap();
-            }
-            writer.finish().unwrap();
-        }
-        let mut bytes = bytes.into_inner();
+        let mut bytes = uncompressed_mcap(3);
         // The first top-level record after the header is the chunk.
         let header_length = u64::from_le_bytes(bytes[9..17].try_into().unwrap()) as usize;
         let chunk = MAGIC.len() + RECORD_FRAME_BYTES + header_length;
