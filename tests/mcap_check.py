@@ -3,7 +3,8 @@ Rust crate that wrote it): every message of every channel, decompressed, counted
 Every message of a `foxglove.*` channel is validated with the `jsonschema` package against
 Foxglove's published schema (`shared/recording/schemas/foxglove/`), and the schema the file
 carries must be that one; every `/tf` quaternion must be unit (a viewer draws rotations). Prints JSON: `counts` (messages per topic), `schema_valid`
-(messages validated per topic), `schema_invalid` (per topic: how many, the first errors).
+(messages validated per topic), `schema_invalid` (per topic: how many, the first errors),
+`frames` (`/tf` transforms per child frame).
 Exit 3 if a package is not installed, 1 if the file is bad."""
 import json
 import pathlib
@@ -32,7 +33,7 @@ def validator(schema):
     return validators[schema.id]
 
 
-counts, valid, invalid = {}, {}, {}
+counts, valid, invalid, frames = {}, {}, {}, {}
 with open(sys.argv[1], "rb") as f:
     reader = make_reader(f)
     for schema, channel, message in reader.iter_messages():
@@ -47,6 +48,7 @@ with open(sys.argv[1], "rb") as f:
             if schema.name == "foxglove.FrameTransforms" and not errors:
                 # Valid, but a viewer draws only rotations: every quaternion unit.
                 for t in value["transforms"]:
+                    frames[t["child_frame_id"]] = frames.get(t["child_frame_id"], 0) + 1
                     r = t["rotation"]
                     norm = (r["x"] ** 2 + r["y"] ** 2 + r["z"] ** 2 + r["w"] ** 2) ** 0.5
                     if abs(norm - 1.0) > 1e-9:
@@ -58,4 +60,4 @@ with open(sys.argv[1], "rb") as f:
                     bad["first"].append(f"log time {message.log_time}: {errors[0]}")
             else:
                 valid[topic] = valid.get(topic, 0) + 1
-print(json.dumps({"counts": counts, "schema_valid": valid, "schema_invalid": invalid}))
+print(json.dumps({"counts": counts, "schema_valid": valid, "schema_invalid": invalid, "frames": frames}))

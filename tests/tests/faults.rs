@@ -346,7 +346,8 @@ fn filter_slow_loop() {
 
 /// Issue 27: garbled attitudes (NaN, non-unit quaternions) never reach a viewer as a
 /// rotation. Every `/tf` and `/log` message of the recording keeps to Foxglove's published
-/// schema (checked by the `jsonschema` package), and the garbled frames were left out.
+/// schema (checked by the `jsonschema` package), the garbled frames were left out, and the
+/// log says so.
 #[test]
 fn garbled_attitudes_keep_the_view_to_foxglove_schemas() {
     let _one = exclusive();
@@ -364,7 +365,13 @@ fn garbled_attitudes_keep_the_view_to_foxglove_schemas() {
     };
     assert_eq!(check["schema_invalid"], serde_json::json!({}), "{check}");
     let valid = |topic: &str| check["schema_valid"][topic].as_u64().unwrap_or(0);
+    // The log says that frames were left out, whatever else the run flagged.
     assert!(valid("/tf") > 0 && valid("/log") > 0, "{check}");
+    let frames = |child: &str| check["frames"][child].as_u64().unwrap_or(0);
+    assert!(
+        frames("body") > 0 && frames("body") < frames("body_truth"),
+        "the garbled attitudes' frames are left out, the others drawn: {check}"
+    );
 }
 
 /// Every kind has its test above: a kind added to the library needs one here too.

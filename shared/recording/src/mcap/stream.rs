@@ -25,37 +25,55 @@ pub struct ViewMessage {
     pub value: Value,
 }
 
-/// A stretch of samples carrying one flag, reported once as it begins and once as it ends.
+/// What makes a sample part of an episode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Condition {
+    /// The record carries this flag.
+    Flag(u32),
+    /// A shown attitude that is no rotation (NaN, not of unit norm): its frames are left
+    /// out of `/tf`, and the log says so, since a viewer sees only a frame that stops moving.
+    NoRotation,
+}
+
+/// A stretch of samples meeting one condition, reported once as it begins and once as it
+/// ends.
 #[derive(Debug, Clone, Copy)]
 struct Episode {
     topic: TopicId,
-    flag: u32,
+    condition: Condition,
     /// Who speaks in the log, and what the flag means.
     name: &'static str,
     what: &'static str,
     since: Option<u64>,
 }
 
-const EPISODES: [Episode; 3] = [
+const EPISODES: [Episode; 4] = [
     Episode {
         topic: TopicId::SensorSample,
-        flag: flags::SUSPECT,
+        condition: Condition::Flag(flags::SUSPECT),
         name: "acquisition",
         what: "flagged suspect",
         since: None,
     },
     Episode {
         topic: TopicId::Estimate,
-        flag: flags::REFUSED,
+        condition: Condition::Flag(flags::REFUSED),
         name: "filter",
         what: "refused",
         since: None,
     },
     Episode {
         topic: TopicId::Attitude,
-        flag: flags::DEGRADED,
+        condition: Condition::Flag(flags::DEGRADED),
         name: "attitude",
         what: "integrated degraded",
+        since: None,
+    },
+    Episode {
+        topic: TopicId::Attitude,
+        condition: Condition::NoRotation,
+        name: "view",
+        what: "left out of /tf (the attitude is no rotation)",
         since: None,
     },
 ];
@@ -66,7 +84,7 @@ const EPISODES: [Episode; 3] = [
 pub struct ViewStream {
     period_ns: f64,
     view_every: u64,
-    episodes: [Episode; 3],
+    episodes: [Episode; 4],
     /// Per second of the run, per topic: microseconds from the sample instant to publish.
     latency: BTreeMap<u64, PerTopic<Option<Histogram<u64>>>>,
     /// Truth, estimate and attitude of one sample, joined for the estimate channel.
@@ -138,7 +156,11 @@ impl ViewStream {
         if let Some(row) = row {
             self.row(&row, out);
         }
-        self.follow_episodes(kind, index, record.flags(), t, out);
+        let no_rotation = match record {
+            RecordView::Attitude(m) if shown => Some(!view::is_rotation(m)),
+            _ => None,
+        };
+        self.follow_episodes(kind, index, record.flags(), no_rotation, t, out);
         let header = *record.header();
         if header.publish_time_ns > 0 && header.sample_time_ns > 0 {
             self.add_latency(
@@ -176,6 +198,7 @@ impl ViewStream {
         kind: TopicId,
         index: u64,
         bits: u32,
+        no_rotation: Option<bool>,
         t: u64,
         out: &mut Vec<ViewMessage>,
     ) {
@@ -184,7 +207,15 @@ impl ViewStream {
             if e.topic != kind {
                 continue;
             }
-            match (e.since, bits & e.flag != 0) {
+            let holds = match e.condition {
+                Condition::Flag(flag) => bits & flag != 0,
+                // Decided by shown samples only: the others are on no frame anyway.
+                Condition::NoRotation => match no_rotation {
+                    Some(holds) => holds,
+                    None => continue,
+                },
+            };
+            match (e.since, holds) {
                 (None, true) => {
                     self.episodes[i].since = Some(index);
                     let text = format!(
@@ -379,6 +410,47 @@ mod tests {
                 .unwrap()
                 .contains("from 20")
         );
+    }
+
+    #[test]
+    fn an_attitude_that_is_no_rotation_is_left_out_of_the_frames_and_said_in_the_log() {
+        let mut stream = ViewStream::new(1000.0, 10);
+        let mut out = Vec::new();
+        let attitude = |i: u64, w: f64| {
+            Record::from(AttitudeMsg {
+                sample_index: i,
+                compensated_wxyz: [w, 0.0, 0.0, 0.0],
+                raw_wxyz: [1.0, 0.0, 0.0, 0.0],
+                ..Default::default()
+            })
+        };
+        for (i, w) in [(0, 1.0), (10, f64::NAN), (15, 1.0), (20, 3.0), (30, 1.0)] {
+            stream.record(attitude(i, w).view(), &mut out);
+        }
+        let logs: Vec<&Value> = out
+            .iter()
+            .filter(|m| m.channel.topic == LOG_VIEW.topic)
+            .map(|m| &m.value)
+            .collect();
+        assert_eq!(logs.len(), 2, "{logs:?}");
+        assert_eq!(logs[0]["level"], level::WARNING);
+        assert_eq!(
+            logs[0]["message"],
+            "sample 10 left out of /tf (the attitude is no rotation) (and those after it, \
+             until a line says otherwise)"
+        );
+        // Sample 15 is not shown and decides nothing; sample 30 ends the episode.
+        assert_eq!(
+            logs[1]["message"],
+            "samples 10 to 29 left out of /tf (the attitude is no rotation) (20 samples); \
+             sample 30 is not"
+        );
+        let frames: Vec<usize> = out
+            .iter()
+            .filter(|m| m.channel.topic == FRAMES_VIEW.topic)
+            .map(|m| m.value["transforms"].as_array().map_or(0, Vec::len))
+            .collect();
+        assert_eq!(frames, [2, 1, 1, 2], "the body frame left out at 10 and 20");
     }
 
     #[test]

@@ -131,6 +131,11 @@ fn frames(children: &[(&str, [f64; 4])], time_ns: u64) -> Value {
     json!({ "transforms": transforms })
 }
 
+/// Whether both of the attitude's quaternions are rotations (else a frame is left out).
+pub fn is_rotation(attitude: &AttitudeMsg) -> bool {
+    rotation(attitude.compensated_wxyz).is_some() && rotation(attitude.raw_wxyz).is_some()
+}
+
 /// `wxyz` as a unit rotation (renormalised), if it is one to [`UNIT_TOLERANCE`].
 pub fn rotation(wxyz: [f64; 4]) -> Option<[f64; 4]> {
     let norm = wxyz.iter().map(|c| c * c).sum::<f64>().sqrt();
