@@ -214,6 +214,23 @@ fn a_pipeline_recording_replays_bit_for_bit_and_shows_what_a_changed_gate_does()
         read > samples * 9 / 10 && read < samples,
         "{read} of {samples} samples read"
     );
+    // Replay says exactly which samples it could not compare and why: the runs it lists
+    // sum to the samples the skipped chunk held, and the chunk's header gives its times.
+    assert!(said.contains("messages of "), "{said}");
+    let runs = report["not_compared"]
+        .as_array()
+        .expect("runs not compared");
+    let unreplayed: u64 = runs
+        .iter()
+        .filter(|r| {
+            r["why"]
+                .as_str()
+                .unwrap()
+                .contains("no recorded sensor sample")
+        })
+        .map(|r| r["to_sample"].as_u64().unwrap() - r["from_sample"].as_u64().unwrap() + 1)
+        .sum();
+    assert_eq!(unreplayed, samples - read, "{runs:?}");
 
     // The first chunk's length field broken (the summary intact): the walk from record to
     // record would end there, but the summary's chunk index gives the chunk's length, so

@@ -102,6 +102,76 @@ pub struct Comparison {
     pub last_replayed: Option<RecordedEstimate>,
     /// The last compared attitudes (compensated), and how far apart, rad.
     pub final_attitude_difference_rad: Option<f64>,
+    /// The samples between the recording's first and last that were not compared, in runs
+    /// of one reason.
+    pub not_compared: Vec<NotCompared>,
+}
+
+/// A run of samples replay could not compare, and why.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct NotCompared {
+    pub from_sample: u64,
+    pub to_sample: u64,
+    pub why: &'static str,
+}
+
+impl NotCompared {
+    pub fn samples(&self) -> u64 {
+        self.to_sample - self.from_sample + 1
+    }
+}
+
+/// Why a sample of the recording's span was not compared.
+mod why_not {
+    pub const NO_SAMPLE: &str = "no recorded sensor sample, so not replayed";
+    pub const NO_ESTIMATE_OR_ATTITUDE: &str = "no recorded estimate or attitude to compare with";
+    pub const NO_ESTIMATE: &str = "no recorded estimate to compare with";
+    pub const NO_ATTITUDE: &str = "no recorded attitude to compare with";
+}
+
+/// The samples from the first to the last `loaded` holds (of any topic) that cannot be
+/// compared in full: a damaged chunk left out, a cut, messages the run lost or dropped.
+pub fn not_compared(loaded: &Loaded) -> Vec<NotCompared> {
+    let first = [
+        loaded.samples.first().map(|s| s.sample_index),
+        loaded.estimates.keys().next().copied(),
+        loaded.attitudes.keys().next().copied(),
+    ];
+    let last = [
+        loaded.samples.last().map(|s| s.sample_index),
+        loaded.estimates.keys().next_back().copied(),
+        loaded.attitudes.keys().next_back().copied(),
+    ];
+    let (Some(first), Some(last)) = (
+        first.into_iter().flatten().min(),
+        last.into_iter().flatten().max(),
+    ) else {
+        return Vec::new();
+    };
+    let mut samples = loaded.samples.iter().map(|s| s.sample_index).peekable();
+    let mut runs: Vec<NotCompared> = Vec::new();
+    for index in first..=last {
+        while samples.next_if(|&s| s < index).is_some() {}
+        let replayed = samples.peek() == Some(&index);
+        let estimate = loaded.estimates.contains_key(&index);
+        let attitude = loaded.attitudes.contains_key(&index);
+        let why = match (replayed, estimate, attitude) {
+            (false, _, _) => why_not::NO_SAMPLE,
+            (true, false, false) => why_not::NO_ESTIMATE_OR_ATTITUDE,
+            (true, false, true) => why_not::NO_ESTIMATE,
+            (true, true, false) => why_not::NO_ATTITUDE,
+            (true, true, true) => continue,
+        };
+        match runs.last_mut() {
+            Some(run) if run.why == why && run.to_sample + 1 == index => run.to_sample = index,
+            _ => runs.push(NotCompared {
+                from_sample: index,
+                to_sample: index,
+                why,
+            }),
+        }
+    }
+    runs
 }
 
 impl Comparison {
@@ -172,6 +242,7 @@ pub fn compare(loaded: &Loaded, scenario: &Scenario) -> Comparison {
             }
         }
     }
+    c.not_compared = not_compared(loaded);
     c.final_attitude_difference_rad = last_attitudes.map(|(r, a)| {
         attitude_error_rad(
             &quaternion(a.compensated_wxyz),
@@ -238,12 +309,13 @@ pub fn run(args: &ReplayArgs) -> Result<u8> {
             .collect();
         let out = json!({
             "command": "replay",
-            "recording": loaded.path,
+            "file": loaded.path,
             "recorded_by": loaded.source,
             "overrides": args.overrides,
             "damage": loaded.damage,
             "recording": if loaded.corrupt { "damaged" } else if loaded.damage.is_some() { "incomplete" } else { "whole" },
             "samples": c.samples,
+            "not_compared": c.not_compared,
             "estimates_compared": c.estimates_compared,
             "estimates_identical": c.estimates_identical,
             "first_estimate_difference": c.first_estimate_difference,
@@ -270,6 +342,43 @@ pub fn run(args: &ReplayArgs) -> Result<u8> {
     ))
 }
 
+/// Runs of samples shown in full before the rest are summed up.
+const NOT_COMPARED_SHOWN: usize = 10;
+
+fn print_not_compared(runs: &[NotCompared]) {
+    if runs.is_empty() {
+        return;
+    }
+    let total: u64 = runs.iter().map(NotCompared::samples).sum();
+    let plural = if runs.len() == 1 { "" } else { "s" };
+    println!(
+        "Not compared: {total} samples in {} run{plural}:",
+        runs.len()
+    );
+    for run in runs.iter().take(NOT_COMPARED_SHOWN) {
+        let samples = match run.samples() {
+            1 => format!("sample {}", run.from_sample),
+            n => format!("samples {} to {} ({n})", run.from_sample, run.to_sample),
+        };
+        println!("  {samples}: {}", run.why);
+    }
+    if let Some(rest) = runs.get(NOT_COMPARED_SHOWN..).filter(|r| !r.is_empty()) {
+        let samples: u64 = rest.iter().map(NotCompared::samples).sum();
+        println!(
+            "  and {} runs more ({samples} samples): `--json` lists them all",
+            rest.len()
+        );
+    }
+    if let Some(gap) = runs.iter().find(|r| r.why == why_not::NO_SAMPLE) {
+        println!(
+            "  The replayed filter never saw the samples not replayed: from sample {} on, it \
+             cannot be bit for bit the recorded one (a gap in the recording, not a fault of \
+             the filter).",
+            gap.to_sample + 1
+        );
+    }
+}
+
 fn print_text(loaded: &Loaded, c: &Comparison, settings: &str) {
     println!(
         "Replayed {} samples of {} (recorded by {}) through the filter and the attitude, with {settings}.",
@@ -280,6 +389,7 @@ fn print_text(loaded: &Loaded, c: &Comparison, settings: &str) {
     if let Some(damage) = &loaded.damage {
         println!("Recording: {damage}.");
     }
+    print_not_compared(&c.not_compared);
     let first = |d: Option<u64>| {
         d.map_or(String::new(), |i| {
             format!("; the first differs at sample {i}")

@@ -6,6 +6,7 @@ use dimu_recording::RecordView;
 use dimu_recording::csv::decimation;
 use dimu_recording::mcap::view::VIEW_RATE_HZ;
 use dimu_recording::mcap::{ViewMessage, ViewStream};
+use std::time::Duration;
 
 /// Frames and estimates are shown every this many samples: [`VIEW_RATE_HZ`] of wall-clock
 /// time, whatever the run's speed (a run at 5x sends 50 estimates a second, each 100
@@ -13,6 +14,10 @@ use dimu_recording::mcap::{ViewMessage, ViewStream};
 pub fn view_every(sample_rate_hz: f64, time_scale: f64) -> u64 {
     decimation(sample_rate_hz * time_scale, VIEW_RATE_HZ)
 }
+
+/// How long (of the run's clock) the live view holds its messages to send them in log-time
+/// order: five frames at 50 Hz, short enough to look live (a recording holds a second).
+pub const LIVE_ORDER_HORIZON: Duration = Duration::from_millis(100);
 
 /// The records of one run, joined and turned into view messages.
 #[derive(Debug)]
@@ -24,7 +29,7 @@ pub struct LiveFeed {
 impl LiveFeed {
     pub fn new(sample_rate_hz: f64, view_every: u64) -> LiveFeed {
         LiveFeed {
-            stream: ViewStream::new(sample_rate_hz, view_every),
+            stream: ViewStream::new(sample_rate_hz, view_every, LIVE_ORDER_HORIZON),
             out: Vec::new(),
         }
     }
@@ -95,18 +100,28 @@ mod tests {
         for i in 0..=250 {
             sample(&mut feed, i, i == 250);
         }
+        let early: Vec<u64> = feed.drain().map(|m| m.log_time_ns).collect();
+        assert!(
+            early.iter().all(|&t| t + 100_000_000 <= 250_000_000),
+            "what is within the order horizon of the newest sample is held: {early:?}"
+        );
+        feed.finish();
         let out: Vec<ViewMessage> = feed.drain().collect();
         let estimates: Vec<u64> = out
             .iter()
             .filter(|m| m.channel.topic == ESTIMATE_VIEW.topic)
             .map(|m| m.value["sample_index"].as_u64().unwrap())
             .collect();
-        assert_eq!(estimates, [0, 100, 200, 250], "every 100th and the last");
+        assert_eq!(
+            estimates,
+            [200, 250],
+            "every 100th and the last, after the held"
+        );
         let frames = out
             .iter()
             .filter(|m| m.channel.topic == FRAMES_VIEW.topic)
             .count();
-        assert_eq!(frames, 8, "truth and attitude of each shown sample");
+        assert_eq!(frames, 4, "truth and attitude of each shown sample");
         assert_eq!(feed.drain().count(), 0, "drained");
         feed.note(250, 2, "stopped");
         let note: Vec<ViewMessage> = feed.drain().collect();

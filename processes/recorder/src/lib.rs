@@ -19,7 +19,7 @@ use dimu_runtime::faults::InputMonitor;
 use dimu_runtime::graph::{ProcessId, TopicId};
 use dimu_runtime::ipc::{BoxError, WakeSource, monotonic_now_ns};
 use dimu_runtime::pipeline::credits::LOCKSTEP_PATIENCE;
-use dimu_runtime::pipeline::sink::{Report, Sink};
+use dimu_runtime::pipeline::sink::{Drain, Report, Sink};
 use dimu_runtime::pipeline::{Progress, StageSetup, lagging_qos, run_sink};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -77,16 +77,16 @@ impl Sink for Intake {
 
     /// Takes every queued message of every topic. The attitude topic, which no flight
     /// process reads, is checked here.
-    fn drain(&mut self, inputs: &Inputs, report: Report<'_>) -> Result<(), BoxError> {
+    fn drain(&mut self, inputs: &Inputs, drain: &mut Drain<'_>) -> Result<(), BoxError> {
         for source in &inputs.0 {
             source.take_all(&mut |record| {
                 if let Record::Attitude(attitude) = &record {
                     let findings = self
                         .attitude_monitor
                         .observe(&**attitude, monotonic_now_ns());
-                    report(Some(TopicId::Attitude), findings, attitude.sample_index);
+                    drain.report(Some(TopicId::Attitude), findings, attitude.sample_index);
                 }
-                self.take(record);
+                self.take(record, &mut || drain.beat());
             })?;
         }
         Ok(())
@@ -175,7 +175,9 @@ impl Intake {
         }
     }
 
-    fn take(&mut self, record: Record) {
+    /// Counts `record` and queues it for the writer (in lockstep waiting for room, calling
+    /// `beat` meanwhile).
+    fn take(&mut self, record: Record, beat: &mut dyn FnMut()) {
         self.end.observe(&record, Instant::now());
         self.received += 1;
         self.last_sample_index = self.last_sample_index.max(record.sample_index());
@@ -183,7 +185,7 @@ impl Intake {
         let last = &mut self.last_index[record.kind()];
         *last = Some(last.map_or(record.sample_index(), |l| l.max(record.sample_index())));
         if self.lockstep {
-            self.queue.push_waiting(record, LOCKSTEP_PATIENCE);
+            self.queue.push_waiting(record, LOCKSTEP_PATIENCE, beat);
         } else {
             self.queue.push(record);
         }

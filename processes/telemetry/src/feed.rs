@@ -14,6 +14,7 @@ use dimu_recording::mcap::view::{LATENCY_VIEW, LOG_VIEW};
 use dimu_recording::mcap::{ViewMessage, ViewStream};
 use dimu_runtime::messages::{AttitudeMsg, EstimateMsg, flags};
 use serde_json::{Value, json};
+use std::time::Duration;
 
 /// Health goes once per this many wall-clock seconds.
 pub const HEALTH_PERIOD_S: f64 = 1.0;
@@ -76,7 +77,9 @@ impl TelemetryFeed {
             every: send_every(sample_rate_hz, time_scale, config.rate_hz),
             health_every: send_every(sample_rate_hz, time_scale, 1.0 / HEALTH_PERIOD_S),
             // Frames and estimates of the view stream are not sent: shown only at the end.
-            view: ViewStream::new(sample_rate_hz, u64::MAX),
+            // Nothing is held back for order (the ground wants it now): a late line is
+            // only restamped.
+            view: ViewStream::new(sample_rate_hz, u64::MAX, Duration::ZERO),
             health: Health::default(),
             records: 0,
             lost_in_queues: 0,

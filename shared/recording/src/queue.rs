@@ -80,24 +80,43 @@ impl RecordQueue {
     /// Queues `record` without blocking; false if it was dropped (queue full, or the writer
     /// thread has stopped: see [`is_closed`](Self::is_closed)).
     pub fn push(&mut self, record: Record) -> bool {
-        self.push_waiting(record, Duration::ZERO)
+        self.push_waiting(record, Duration::ZERO, &mut || {})
     }
 
     /// Queues `record`, waiting up to `patience` for room (a lockstep run, where the writer
-    /// sets the pace and nothing may be dropped); false if it was dropped all the same.
-    pub fn push_waiting(&mut self, record: Record, patience: Duration) -> bool {
+    /// sets the pace and nothing may be dropped) and calling `beat` every [`BEAT_PERIOD`]
+    /// meanwhile: a recorder waiting on its writer is busy, not hung (the launcher's
+    /// watchdog took one drain of such waits for a lost heartbeat). False if it was dropped
+    /// all the same.
+    pub fn push_waiting(
+        &mut self,
+        record: Record,
+        patience: Duration,
+        beat: &mut dyn FnMut(),
+    ) -> bool {
         let kind = record.kind();
         let Some(tx) = &self.tx else { return false };
-        match tx.send_timeout(Item::Record(record), patience) {
-            Ok(()) => true,
-            Err(SendTimeoutError::Timeout(_)) => {
-                self.dropped[kind] += 1;
-                false
-            }
-            Err(SendTimeoutError::Disconnected(_)) => {
-                self.closed = true;
-                self.dropped[kind] += 1;
-                false
+        let give_up = Instant::now() + patience;
+        let mut item = Item::Record(record);
+        loop {
+            let slice = give_up
+                .saturating_duration_since(Instant::now())
+                .min(BEAT_PERIOD);
+            match tx.send_timeout(item, slice) {
+                Ok(()) => return true,
+                Err(SendTimeoutError::Timeout(back)) if Instant::now() < give_up => {
+                    item = back;
+                    beat();
+                }
+                Err(SendTimeoutError::Timeout(_)) => {
+                    self.dropped[kind] += 1;
+                    return false;
+                }
+                Err(SendTimeoutError::Disconnected(_)) => {
+                    self.closed = true;
+                    self.dropped[kind] += 1;
+                    return false;
+                }
             }
         }
     }

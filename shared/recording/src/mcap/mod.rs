@@ -5,6 +5,7 @@
 //!   log, latency);
 //! * [`stream`]: [`ViewStream`], records and rows into those channels' messages, decimated
 //!   (what `run.mcap` and the live view show);
+//! * [`order`]: [`LogTimeOrder`], those messages in log-time order within each channel;
 //! * [`writer`]: [`McapRecorder`], a run into one file, chunked and zstd-compressed;
 //! * [`offline`]: [`OfflineRecorder`], the offline `simulate` into the same channels;
 //! * [`source`]: [`RecordedInput`], a recording's device frames as the pipeline's input;
@@ -13,12 +14,14 @@
 //!
 //! Channels: `/raw/<topic>` for every topic of the graph (the exact bytes of every
 //! message, what replay reads), `/estimate`, `/tf`, `/log`, `/latency`. Log times are the
-//! sample's time on the run's clock (`sample_index * period`); publish times the pipeline's
-//! monotonic clock where a message was published.
+//! sample's time on the run's clock (`sample_index * period`), never going back within a
+//! channel ([`order`]); publish times the pipeline's monotonic clock where a message was
+//! published.
 
 pub mod close;
 pub mod layout;
 pub mod offline;
+pub mod order;
 pub mod reader;
 pub mod source;
 pub mod stream;
@@ -27,9 +30,10 @@ pub mod writer;
 
 pub use close::{ClosedCut, close_cut_recording};
 pub use offline::OfflineRecorder;
+pub use order::LogTimeOrder;
 pub use reader::{Damage, ReadError, Recording, read_recording, scan_recording};
 pub use source::RecordedInput;
-pub use stream::{ViewMessage, ViewStream};
+pub use stream::{RECORDING_ORDER_HORIZON, ViewMessage, ViewStream};
 pub use writer::{McapCounts, McapRecorder, raw_topic};
 
 use std::collections::BTreeMap;

@@ -197,6 +197,8 @@ struct BadChunk {
     /// The chunk record's first byte and its length, opcode and length field included.
     offset: usize,
     length: usize,
+    /// Its header's first and last message log times (the samples it held), if readable.
+    log_times_ns: Option<(u64, u64)>,
     why: String,
 }
 
@@ -233,6 +235,7 @@ fn bad_chunks(prefix: &[u8]) -> Vec<BadChunk> {
             bad.push(BadChunk {
                 offset: at,
                 length: RECORD_FRAME_BYTES + length,
+                log_times_ns: u64_at(body, 0).zip(u64_at(body, 8)),
                 why,
             });
         }
@@ -373,8 +376,16 @@ pub fn parse_recording_with(bytes: &[u8], each: &mut dyn FnMut(Record)) -> Optio
         let named: Vec<String> = bad
             .iter()
             .map(|b| {
+                // Its header's times say which samples it held (log time: the sample's).
+                let held = b.log_times_ns.map_or(String::new(), |(from, to)| {
+                    format!(
+                        ", messages of {:.3} s to {:.3} s",
+                        from as f64 * 1e-9,
+                        to as f64 * 1e-9
+                    )
+                });
                 format!(
-                    "the chunk at byte {} ({} bytes): {}",
+                    "the chunk at byte {} ({} bytes{held}): {}",
                     b.offset, b.length, b.why
                 )
             })

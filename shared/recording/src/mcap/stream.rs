@@ -3,6 +3,7 @@
 //! into `run.mcap`, the live view (`dimu-live-view`) sends it to Foxglove: both show the
 //! same messages, built by the same code.
 
+use super::order::LogTimeOrder;
 use super::view::{
     self, ESTIMATE_VIEW, FRAMES_VIEW, LATENCY_VIEW, LOG_VIEW, LatencySummary, ViewChannel, level,
 };
@@ -15,6 +16,7 @@ use dimu_runtime::messages::flags;
 use hdrhistogram::Histogram;
 use serde_json::Value;
 use std::collections::BTreeMap;
+use std::time::Duration;
 
 /// One message of a viewable channel, stamped on the run's clock.
 #[derive(Debug, Clone)]
@@ -78,6 +80,10 @@ const EPISODES: [Episode; 4] = [
     },
 ];
 
+/// How long a recording holds view messages to put them in log-time order: longer than the
+/// recorder's bursts (it takes its topics in turn) on a loaded machine.
+pub const RECORDING_ORDER_HORIZON: Duration = Duration::from_secs(1);
+
 /// What the viewable channels show of one run: frames and estimates of every
 /// `view_every`-th sample (and the last), flag episodes as log lines, per-second latency
 /// percentiles.
@@ -90,13 +96,17 @@ pub struct ViewStream {
     /// Truth, estimate and attitude of one sample, joined for the estimate channel.
     join: SampleJoin,
     last_time_ns: u64,
+    /// What is emitted goes out in log-time order within each channel.
+    order: LogTimeOrder,
 }
 
 impl ViewStream {
     /// A run of `sample_rate_hz` whose frames and estimates are shown every `view_every`-th
     /// sample (at least 1): `decimation(sample_rate_hz, VIEW_RATE_HZ)` for 50 messages a
-    /// second of the run.
-    pub fn new(sample_rate_hz: f64, view_every: u64) -> ViewStream {
+    /// second of the run. Messages are held for `order_horizon` of the run's clock to be
+    /// put in log-time order ([`LogTimeOrder`]): [`RECORDING_ORDER_HORIZON`] for a file, less
+    /// for a live viewer, who would rather see it now.
+    pub fn new(sample_rate_hz: f64, view_every: u64, order_horizon: Duration) -> ViewStream {
         ViewStream {
             period_ns: 1e9 / sample_rate_hz,
             view_every: view_every.max(1),
@@ -104,7 +114,14 @@ impl ViewStream {
             latency: BTreeMap::new(),
             join: SampleJoin::new(DEFAULT_WINDOW),
             last_time_ns: 0,
+            order: LogTimeOrder::new(order_horizon),
         }
+    }
+
+    /// View messages that came later than the order horizon and were stamped with their
+    /// channel's last log time.
+    pub fn restamped(&self) -> u64 {
+        self.order.restamped()
     }
 
     /// The sample's time on the run's clock, ns: the log time of its messages.
@@ -119,11 +136,12 @@ impl ViewStream {
 
     fn emit(&mut self, out: &mut Vec<ViewMessage>, channel: ViewChannel, t: u64, value: Value) {
         self.last_time_ns = self.last_time_ns.max(t);
-        out.push(ViewMessage {
+        self.order.hold(ViewMessage {
             channel,
             log_time_ns: t,
             value,
         });
+        self.order.release(self.last_time_ns, out);
     }
 
     /// What `record` shows, appended to `out`: its frames (a shown sample's attitude or
@@ -322,6 +340,7 @@ impl ViewStream {
         while !self.latency.is_empty() {
             self.flush_latency_second(out);
         }
+        self.order.release_all(out);
     }
 }
 
@@ -346,7 +365,7 @@ mod tests {
 
     #[test]
     fn frames_and_estimates_come_every_view_every_samples_and_at_the_end() {
-        let mut stream = ViewStream::new(1000.0, 20);
+        let mut stream = ViewStream::new(1000.0, 20, Duration::ZERO);
         let mut out = Vec::new();
         for i in 0..45 {
             let flags = if i == 44 { flags::END_OF_RUN } else { 0 };
@@ -381,7 +400,7 @@ mod tests {
 
     #[test]
     fn a_flag_episode_is_told_as_it_begins_and_ends_and_closed_at_the_finish() {
-        let mut stream = ViewStream::new(1000.0, 1_000_000);
+        let mut stream = ViewStream::new(1000.0, 1_000_000, Duration::ZERO);
         let mut out = Vec::new();
         let sample = |i: u64, f: u32| {
             Record::from(SensorSampleMsg {
@@ -414,7 +433,7 @@ mod tests {
 
     #[test]
     fn an_attitude_that_is_no_rotation_is_left_out_of_the_frames_and_said_in_the_log() {
-        let mut stream = ViewStream::new(1000.0, 10);
+        let mut stream = ViewStream::new(1000.0, 10, Duration::ZERO);
         let mut out = Vec::new();
         let attitude = |i: u64, w: f64| {
             Record::from(AttitudeMsg {
@@ -455,7 +474,7 @@ mod tests {
 
     #[test]
     fn a_latency_second_is_summarised_once_two_seconds_later_arrived() {
-        let mut stream = ViewStream::new(1000.0, 1_000_000);
+        let mut stream = ViewStream::new(1000.0, 1_000_000, Duration::ZERO);
         let mut out = Vec::new();
         let sample = |i: u64, latency_us: u64| {
             Record::from(SensorSampleMsg {

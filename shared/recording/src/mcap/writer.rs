@@ -7,7 +7,7 @@
 //! [`ViewStream`] makes them (the live view sends the same stream to Foxglove).
 
 use super::layout::{LAYOUT_SCHEMA_ENCODING, RAW_MESSAGE_ENCODING, raw_schema_json};
-use super::stream::{ViewMessage, ViewStream};
+use super::stream::{RECORDING_ORDER_HORIZON, ViewMessage, ViewStream};
 use super::view::{self, JSON_ENCODING, JSON_SCHEMA_ENCODING, VIEW_RATE_HZ};
 use super::{RUN_METADATA, RecordingInfo};
 use crate::WRITE_CHUNK_BYTES;
@@ -31,6 +31,10 @@ pub struct McapCounts {
     pub raw_messages: u64,
     /// Messages of the viewable channels.
     pub view_messages: u64,
+    /// View messages that came later than the order horizon: written with their channel's
+    /// last log time, so that log time never goes back within a channel.
+    #[serde(default)]
+    pub view_restamped: u64,
     pub bytes: u64,
 }
 
@@ -136,6 +140,7 @@ impl McapRecorder {
             views: ViewStream::new(
                 info.sample_rate_hz,
                 decimation(info.sample_rate_hz, VIEW_RATE_HZ),
+                RECORDING_ORDER_HORIZON,
             ),
             pending: Vec::new(),
             counts: McapCounts::default(),
@@ -204,7 +209,10 @@ impl McapRecorder {
 
     /// What went in so far (bytes: as far as the file was written).
     pub fn counts(&self) -> McapCounts {
-        self.counts
+        McapCounts {
+            view_restamped: self.views.restamped(),
+            ..self.counts
+        }
     }
 
     /// Closes open flag episodes and latency seconds, writes the summary section and
@@ -212,6 +220,7 @@ impl McapRecorder {
     pub fn finish(mut self) -> Result<McapCounts, RecorderError> {
         self.views.finish(&mut self.pending);
         self.write_pending()?;
+        self.counts.view_restamped = self.views.restamped();
         self.writer
             .finish()
             .map_err(|e| mcap_error(&self.path, e))?;

@@ -13,6 +13,26 @@ use std::time::Duration;
 /// sample index.
 pub type Report<'a> = &'a mut dyn FnMut(Option<TopicId>, Findings, u64);
 
+/// What a sink may do inside a drain: report what its checks found, and beat while it waits
+/// (a lockstep recorder waits on its writer, for seconds on a loaded machine).
+pub struct Drain<'a> {
+    ctx: &'a mut ProcessContext,
+    /// The counters of the last step: a beat inside a drain repeats them.
+    progress: Progress,
+}
+
+impl Drain<'_> {
+    /// What the sink's checks found on `input` (None: its own) at `sample_index`.
+    pub fn report(&mut self, input: Option<TopicId>, findings: Findings, sample_index: u64) {
+        self.ctx.report(input, findings, sample_index);
+    }
+
+    /// A heartbeat (at most one a period) and the control commands, mid-drain.
+    pub fn beat(&mut self) {
+        self.ctx.runner_step(self.progress);
+    }
+}
+
 /// Why a run ended before the sink said it was done.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RunEnd {
@@ -36,7 +56,7 @@ pub trait Sink {
     /// What the runner waits on.
     fn wake_sources(inputs: &Self::Inputs) -> Vec<&dyn WakeSource>;
     /// Takes every message waiting in `inputs`.
-    fn drain(&mut self, inputs: &Self::Inputs, report: Report<'_>) -> Result<(), BoxError>;
+    fn drain(&mut self, inputs: &Self::Inputs, drain: &mut Drain<'_>) -> Result<(), BoxError>;
     /// Checks the inputs for silence at `now_ns` (monotonic).
     fn check_silence(&mut self, now_ns: u64, report: Report<'_>);
     /// The sample every input has been taken up to (the sink's lockstep credit).
@@ -70,9 +90,10 @@ pub(crate) fn serve_sink<S: Sink>(
     let stop = loop {
         match attached.wait(S::WAIT)? {
             WaitOutcome::Terminate => break S::Stop::from(RunEnd::Terminated),
-            WaitOutcome::Ready => sink.drain(&inputs, &mut |input, found, index| {
-                ctx.report(input, found, index)
-            })?,
+            WaitOutcome::Ready => {
+                let progress = sink.progress(&inputs);
+                sink.drain(&inputs, &mut Drain { ctx, progress })?
+            }
             WaitOutcome::Timeout => ctx.poll_control(),
         }
         if let Some(index) = sink.taken_up_to() {
@@ -94,9 +115,8 @@ pub(crate) fn serve_sink<S: Sink>(
         }
     };
     // Whatever is still in the inputs' queues.
-    sink.drain(&inputs, &mut |input, found, index| {
-        ctx.report(input, found, index)
-    })?;
+    let progress = sink.progress(&inputs);
+    sink.drain(&inputs, &mut Drain { ctx, progress })?;
     let last = sink.progress(&inputs);
     let progress = sink.finish(&inputs, stop, &mut || ctx.runner_step(last))?;
     ctx.finish(progress);
