@@ -47,7 +47,18 @@ impl ScenarioArgs {
 }
 
 pub fn write_file(path: &Path, text: &str) -> Result<()> {
-    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+    // Beside it, then renamed over it: a full disk leaves the old file or none, never a
+    // truncated one (an empty `summary.json` that no reader can parse).
+    let mut staged = path.as_os_str().to_owned();
+    staged.push(".partial");
+    let staged = std::path::PathBuf::from(staged);
+    let written = std::fs::write(&staged, text)
+        .and_then(|()| std::fs::rename(&staged, path))
+        .with_context(|| format!("writing {}", path.display()));
+    if written.is_err() {
+        let _ = std::fs::remove_file(&staged);
+    }
+    written
 }
 
 /// A progress bar on stderr; hidden when stderr is not a terminal or JSON is requested.

@@ -47,11 +47,13 @@ fn a_run_reports_its_misses_by_cause_and_the_causes_add_up() {
         by_cause["by_cause"].get("unrecorded").is_none(),
         "{by_cause}"
     );
+    // The worst misses are kept whole, at most the number the file states; every one is
+    // counted above, and the file says how many it left out.
     let misses = read_json(&out.join("forensics/misses.json"));
-    assert_eq!(
-        misses["misses"].as_array().map(Vec::len),
-        Some(total as usize)
-    );
+    let most = misses["misses_kept_at_most"].as_u64().expect("the bound");
+    let kept = misses["misses"].as_array().map_or(0, Vec::len) as u64;
+    assert_eq!(kept, total.min(most));
+    assert_eq!(misses["misses_left_out"].as_u64(), Some(total - kept));
     let svg = out.join("forensics_timeline.svg");
     assert_eq!(svg.exists(), total > 0);
     // The probe ran on both of the scenario's cores, for the length of the run.

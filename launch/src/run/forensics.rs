@@ -17,6 +17,11 @@ use std::path::Path;
 
 /// Misses drawn in the SVG timeline, the worst first.
 const PLOTTED_MISSES: usize = 6;
+/// Misses kept whole (with their timelines) for `misses.json`: the worst by end-to-end
+/// latency. Every miss is still classified and counted by cause and by process; a run with
+/// 87k misses had made a 35 MB file and 575 MB of launcher memory (issue 24), and on a small
+/// disk such a file took the room the report needed.
+pub const MISSES_KEPT: usize = 256;
 /// How far (in samples) an upstream record's index may be from the end's.
 const JOIN_REACH: u64 = 64;
 /// Samples either side of a miss whose records give the siblings' busy intervals.
@@ -63,7 +68,10 @@ pub struct Bar {
 /// Everything the report takes from the forensics.
 #[derive(Debug, Clone, Default)]
 pub struct Forensics {
+    /// The worst misses, at most [`MISSES_KEPT`], in sample order.
     pub misses: Vec<Miss>,
+    /// Misses classified from the records (each counted in `by_cause`, `by_process`).
+    pub classified: u64,
     /// Misses counted by the latency accounting (the total the causes add up to).
     pub total_misses: u64,
     pub by_cause: BTreeMap<&'static str, u64>,
@@ -246,28 +254,39 @@ pub fn analyse(
             )
             .map(us)
         });
-        out.misses.push(miss(
-            k,
-            sample_time_ns,
-            end,
-            &a,
-            &hops,
-            timeline,
-            probe_late_us,
-        ));
-    }
-    for m in &out.misses {
+        let m = miss(k, sample_time_ns, end, &a, &hops, timeline, probe_late_us);
         *out.by_cause.entry(m.cause.name()).or_default() += 1;
         let p = m.process.clone().unwrap_or_else(|| "-".into());
         *out.by_process.entry(p).or_default() += 1;
+        out.classified += 1;
+        keep_worst(&mut out.misses, m);
     }
+    out.misses.sort_by_key(|m| m.sample_index);
     // Misses counted but not recorded (forensics off, or a process's file lost).
-    let unrecorded = total_misses.saturating_sub(out.misses.len() as u64);
+    let unrecorded = total_misses.saturating_sub(out.classified);
     if unrecorded > 0 {
         *out.by_cause.entry(Cause::Unrecorded.name()).or_default() += unrecorded;
         *out.by_process.entry("-".into()).or_default() += unrecorded;
     }
     out
+}
+
+/// Adds `m` to `kept`, which holds at most [`MISSES_KEPT`]: the worst by end to end.
+fn keep_worst(kept: &mut Vec<Miss>, m: Miss) {
+    if kept.len() < MISSES_KEPT {
+        kept.push(m);
+        return;
+    }
+    let least = kept
+        .iter()
+        .enumerate()
+        .min_by(|(_, a), (_, b)| a.end_to_end_us.total_cmp(&b.end_to_end_us))
+        .map(|(i, _)| i);
+    if let Some(i) = least
+        && kept[i].end_to_end_us < m.end_to_end_us
+    {
+        kept[i] = m;
+    }
 }
 
 fn miss(
@@ -385,11 +404,17 @@ fn bars(hops: &[Hop<ProcessId>], busy: &[Busy<ProcessId>]) -> Vec<Bar> {
 /// returns the SVG's path if written.
 pub fn write(run_dir: &Path, f: &Forensics) -> Option<std::path::PathBuf> {
     let dir = forensics_dir(run_dir);
-    let body = json!({"summary": f.to_json(), "misses": f.misses});
+    let body = json!({
+        "summary": f.to_json(),
+        "misses_kept_at_most": MISSES_KEPT,
+        "misses_left_out": f.classified.saturating_sub(f.misses.len() as u64),
+        "misses": f.misses,
+    });
+    // One line: a person reads it with jq; the size matters on a small disk.
     if let Err(e) = std::fs::create_dir_all(&dir).and_then(|()| {
         std::fs::write(
             dir.join("misses.json"),
-            serde_json::to_string_pretty(&body).unwrap_or_default(),
+            serde_json::to_string(&body).unwrap_or_default(),
         )
     }) {
         dimu_runtime::log_line!("warning: forensics/misses.json not written: {e}");
