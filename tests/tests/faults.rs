@@ -101,6 +101,17 @@ fn run_with_fault(test: &str, fault: FaultSpec) -> (PathBuf, Value) {
         summary["faults"],
         tail(&output.stderr, 4000)
     );
+    // Whatever the fault did, what a viewer reads keeps to Foxglove's published schemas
+    // (issue 27: every fault's recording, checked by an independent reader).
+    if let Some(check) = independent_mcap_check(&out.join("run.mcap")) {
+        assert_eq!(
+            check["schema_invalid"],
+            serde_json::json!({}),
+            "{} {}: {check}",
+            fault.target(),
+            fault.kind.name()
+        );
+    }
     (out, summary)
 }
 
@@ -360,10 +371,10 @@ fn garbled_attitudes_keep_the_view_to_foxglove_schemas() {
     let target = fault.target();
     let (out, summary) = run_with_fault("attitude-garbage", fault);
     outcome(&summary, FaultKind::Garbage, &target);
+    // `run_with_fault` checked the schemas; here what the view left out and said.
     let Some(check) = independent_mcap_check(&out.join("run.mcap")) else {
         return;
     };
-    assert_eq!(check["schema_invalid"], serde_json::json!({}), "{check}");
     let valid = |topic: &str| check["schema_valid"][topic].as_u64().unwrap_or(0);
     // The log says that frames were left out, whatever else the run flagged.
     assert!(valid("/tf") > 0 && valid("/log") > 0, "{check}");
