@@ -52,6 +52,11 @@ fn rig_reading(test: &str, overrides: &[&str], read: CounterRead) -> Rig {
             .expect("fake counter");
     }
     tree.add_pwm_chip(2, &[0, 1]).expect("fake PWM chip");
+    // An ordinary PWM+DIR stage per platform: its direction GPIO.
+    let direction = |n: u32| {
+        let value = tree.add_gpio(n).expect("fake direction GPIO");
+        Some(value.display().to_string())
+    };
     let overrides = with_test_verdict(overrides);
     let mut scenario = Scenario::load(None, &overrides).expect("scenario");
     let imu = |name: &str| IioImuConfig {
@@ -67,13 +72,16 @@ fn rig_reading(test: &str, overrides: &[&str], read: CounterRead) -> Rig {
         counts_per_revolution: COUNTS_PER_REVOLUTION,
         zero_count: (COUNTS_PER_REVOLUTION / 2) as i64,
         read,
+        event: Default::default(),
+        event_channel: 0,
     };
     let motor = |channel| PwmMotorConfig {
         chip: 0,
         channel,
         period_ns: 1_000_000,
         max_accel_rad_s2: 20.0,
-        direction_path: None,
+        direction_path: direction(17 + channel),
+        sign_by_polarity: false,
     };
     scenario.hardware = HardwareConfig {
         sys_root: tree.sys_root().display().to_string(),

@@ -11,7 +11,7 @@ use dimu_core::devices::align::Aligner;
 use dimu_core::devices::hardware::CounterRead;
 use dimu_core::devices::{Device, DeviceReading};
 use dimu_core::scenario::Scenario;
-use dimu_drivers::counter::CounterEvent;
+use dimu_drivers::counter::{CounterEvent, is_reading_of};
 use dimu_drivers::record_stream::Readiness;
 use dimu_drivers::scenario::{EncoderInput, GyroInput, open_encoder, open_gyro};
 use dimu_runtime::faults::Findings;
@@ -68,6 +68,8 @@ struct Inputs {
     encoders: [EncoderInput; 2],
     read: [CounterRead; 2],
     counters: [Counter; 4],
+    /// Per encoder, events that were not readings of its watch.
+    unwatched_events: [u64; 2],
 }
 
 impl Inputs {
@@ -87,6 +89,7 @@ impl Inputs {
             encoders: [open_encoder(hw, enc_a)?, open_encoder(hw, enc_b)?],
             read: [enc_a.read, enc_b.read],
             counters: Device::ALL.map(|d| Counter::new(rate(d))),
+            unwatched_events: [0; 2],
         })
     }
 
@@ -137,9 +140,20 @@ impl Inputs {
                 }
                 continue;
             }
-            input.stream.drain(|bytes| {
+            let Some(stream) = &mut input.stream else {
+                continue;
+            };
+            let watch = input.watch;
+            let unwatched = &mut self.unwatched_events[i];
+            stream.drain(|bytes| {
                 if let Ok(record) = <&[u8; CounterEvent::SIZE]>::try_from(bytes) {
                     let event = CounterEvent::from_bytes(record);
+                    // Another watch's event, or a failed read of the count: no reading
+                    // (the alignment flags it missing).
+                    if !is_reading_of(&event, &watch) {
+                        *unwatched += 1;
+                        return;
+                    }
                     let t = clock.sample_ns(event.timestamp_ns as i64);
                     let seq = counter.seq(t);
                     others.push(scale.reading(device, seq, event.value, t));
@@ -147,6 +161,24 @@ impl Inputs {
             })?;
         }
         Ok(())
+    }
+}
+
+impl Drop for Inputs {
+    /// Says, once the run is over, what the encoders pushed that was not a reading.
+    fn drop(&mut self) {
+        for (device, n) in [Device::EncoderA, Device::EncoderB]
+            .into_iter()
+            .zip(self.unwatched_events)
+        {
+            if n > 0 {
+                dimu_runtime::log_line!(
+                    "acquisition: {}: {n} counter events were not readings of its watch \
+                     (another event or channel, or a failed read of the count): ignored",
+                    device.name()
+                );
+            }
+        }
     }
 }
 

@@ -15,7 +15,7 @@ use dimu_core::devices::hardware::{CounterEncoderConfig, HardwareConfig, IioImuC
 use crate::counter::{CounterDevice, CounterEvent, CounterWatch};
 use crate::error::{DriverError, Result};
 use crate::iio::{IioDevice, ScanLayout, TIMESTAMP};
-use crate::scenario::roots;
+use crate::scenario::{encoder_watch, roots};
 
 /// A non-blocking writer to a char device (FIFO or file).
 #[derive(Debug)]
@@ -119,6 +119,8 @@ pub struct EncoderFeed {
     counter: CounterDevice,
     rad_per_count: f64,
     zero_count: i64,
+    /// The watch the reader set up: its events carry it, as the kernel's do.
+    watch: CounterWatch,
 }
 
 impl EncoderFeed {
@@ -131,6 +133,7 @@ impl EncoderFeed {
             counter,
             rad_per_count: std::f64::consts::TAU / config.counts_per_revolution as f64,
             zero_count: config.zero_count,
+            watch: encoder_watch(config),
         })
     }
 
@@ -146,7 +149,7 @@ impl EncoderFeed {
         let event = CounterEvent {
             timestamp_ns: timestamp_ns.max(0) as u64,
             value: count,
-            watch: CounterWatch::default(),
+            watch: self.watch,
             status: 0,
         };
         self.sink.write(&event.to_bytes())?;

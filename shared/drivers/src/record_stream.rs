@@ -55,6 +55,11 @@ impl RecordStream {
         &self.path
     }
 
+    /// The open device (for its ioctls).
+    pub fn file(&self) -> &File {
+        &self.file
+    }
+
     /// Waits up to `timeout` for bytes to read (`poll(2)`).
     #[allow(unsafe_code)]
     pub fn wait(&self, timeout: Duration) -> Result<Readiness> {

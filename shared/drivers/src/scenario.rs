@@ -7,10 +7,12 @@ use std::path::{Path, PathBuf};
 
 use dimu_core::devices::Device;
 use dimu_core::devices::hardware::{
-    CounterEncoderConfig, HardwareConfig, IioChannels, IioImuConfig, PwmMotorConfig,
+    CounterEncoderConfig, CounterRead, HardwareConfig, IioChannels, IioImuConfig, PwmMotorConfig,
 };
 
-use crate::counter::{CounterDevice, CounterEvent, EncoderScale};
+use crate::counter::{
+    CounterDevice, CounterEvent, CounterWatch, EncoderScale, count_watch, set_up_watch,
+};
 use crate::error::{DriverError, Result};
 use crate::iio::{BufferConfig, GyroChannels, GyroKind, IioDevice};
 use crate::pwm::{Direction, MotorDrive, MotorDriveConfig, PwmChip};
@@ -73,22 +75,40 @@ pub struct EncoderInput {
     pub counter: CounterDevice,
     /// Counts to radians.
     pub scale: EncoderScale,
-    /// Its char device, read without blocking.
-    pub stream: RecordStream,
+    /// Its char device, read without blocking: only for `read = "events"`. The kernel lets
+    /// one reader open `/dev/counterN` at a time, so `read = "count"` leaves it closed for
+    /// another (`counter_chrdev_open`: EBUSY for a second open).
+    pub stream: Option<RecordStream>,
+    /// With `stream`: the watch whose events are readings.
+    pub watch: CounterWatch,
 }
 
-/// Finds the encoder's counter, enables count 0 and opens its event stream.
+/// Finds the encoder's counter, enables count 0 and, to read events, opens its char device.
 pub fn open_encoder(hw: &HardwareConfig, config: &CounterEncoderConfig) -> Result<EncoderInput> {
     let (sys, dev) = roots(hw);
     let counter = CounterDevice::find(&sys, &dev, &config.name)?;
     counter.count(0)?.enable()?;
     let scale = EncoderScale::new(config.counts_per_revolution as f64, config.zero_count)?;
-    let stream = RecordStream::open(counter.char_dev_path(), CounterEvent::SIZE)?;
+    let watch = encoder_watch(config);
+    let stream = match config.read {
+        CounterRead::Events => {
+            let stream = RecordStream::open(counter.char_dev_path(), CounterEvent::SIZE)?;
+            set_up_watch(stream.file(), stream.path(), &watch)?;
+            Some(stream)
+        }
+        CounterRead::Count => None,
+    };
     Ok(EncoderInput {
         counter,
         scale,
         stream,
+        watch,
     })
+}
+
+/// The watch of an encoder's readings: count 0's value on the scenario's event and channel.
+pub fn encoder_watch(config: &CounterEncoderConfig) -> CounterWatch {
+    count_watch(0, config.event, config.event_channel)
 }
 
 /// The gyro config of `device`.
@@ -117,6 +137,7 @@ fn drive_config(m: &PwmMotorConfig) -> MotorDriveConfig {
     MotorDriveConfig {
         period_ns: m.period_ns,
         max_command: m.max_accel_rad_s2,
+        // Validated: a direction GPIO, or the polarity where the scenario says so.
         direction: match &m.direction_path {
             Some(path) => Direction::Gpio(PathBuf::from(path)),
             None => Direction::Polarity,

@@ -8,10 +8,15 @@ use std::str::FromStr;
 
 use crate::error::{DriverError, Result};
 
-/// The attribute's text with surrounding whitespace (the kernel's trailing newline) removed.
+/// The attribute's text with surrounding whitespace (the kernel's trailing newline) and NULs
+/// removed. The kernel re-renders what it stores; a file of a fake tree holds what was
+/// written, and libiio writes C strings (`"0\0"`), which the kernel's parsers take as `0`.
 pub fn read_trimmed(path: &Path) -> Result<String> {
     fs::read_to_string(path)
-        .map(|s| s.trim().to_string())
+        .map(|s| {
+            s.trim_matches(|c: char| c.is_whitespace() || c == '\0')
+                .to_string()
+        })
         .map_err(|e| DriverError::io("read", path, e))
 }
 
@@ -76,4 +81,23 @@ pub fn first_existing(candidates: &[PathBuf]) -> Option<&PathBuf> {
 /// The numeric suffix of `name` after `prefix` (`iio:device3` → 3).
 pub fn index_after(name: &str, prefix: &str) -> Option<u32> {
     name.strip_prefix(prefix)?.parse().ok()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// What libiio's `iio_attr` leaves in a fake tree's file (a C string) reads as the
+    /// kernel would render it (issue 25: `read_bool` refused `"0\0"`).
+    #[test]
+    fn a_value_written_as_a_c_string_reads_as_the_kernel_renders_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("enable");
+        for (written, read) in [("0\0", false), ("1\n", true), ("1\0\n", true)] {
+            std::fs::write(&path, written).unwrap();
+            assert_eq!(read_bool(&path).unwrap(), read, "{written:?}");
+        }
+        std::fs::write(&path, "2\0").unwrap();
+        assert!(read_bool(&path).is_err());
+    }
 }

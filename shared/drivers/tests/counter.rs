@@ -168,3 +168,38 @@ fn missing_counter_lists_what_is_there() {
     let e = CounterDevice::at_index(tree.sys_root(), tree.dev_root(), 4).unwrap_err();
     assert!(e.to_string().contains("counter0"), "{e}");
 }
+
+/// `read = "count"` reads sysfs only and leaves `/dev/counterN` closed: the kernel lets one
+/// reader have it (issue 25). `read = "events"` needs it and names it when it is missing.
+#[test]
+fn only_an_event_reader_opens_the_counters_char_device() {
+    use dimu_core::devices::hardware::{CounterEncoderConfig, CounterRead, HardwareConfig};
+    use dimu_drivers::scenario::open_encoder;
+    let tmp = tempfile::tempdir().unwrap();
+    let tree = FakeTree::new(tmp.path()).unwrap();
+    let fake = tree.add_counter("encoder_a", 512).unwrap();
+    // Gone, as if another process held it: a count reader does not care.
+    std::fs::remove_file(&fake.char_dev).unwrap();
+    let hw = HardwareConfig {
+        sys_root: tree.sys_root().display().to_string(),
+        dev_root: tree.dev_root().display().to_string(),
+        ..Default::default()
+    };
+    let config = |read| CounterEncoderConfig {
+        name: "encoder_a".into(),
+        counts_per_revolution: 1024,
+        zero_count: 512,
+        read,
+        event: Default::default(),
+        event_channel: 0,
+    };
+    let counting = open_encoder(&hw, &config(CounterRead::Count)).expect("sysfs only");
+    assert!(counting.stream.is_none());
+    let error = open_encoder(&hw, &config(CounterRead::Events))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        error.contains(&fake.char_dev.display().to_string()),
+        "{error}"
+    );
+}

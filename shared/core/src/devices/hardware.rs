@@ -53,8 +53,26 @@ pub enum CounterRead {
     #[default]
     Count,
     /// Timestamped `struct counter_event`s from `/dev/counterN`, for a counter whose driver
-    /// pushes count events (the watches set up beforehand).
+    /// pushes an event with the count at each reading (`event`; the watch is set up at
+    /// start).
     Events,
+}
+
+/// The kernel's counter events (`COUNTER_EVENT_*`, include/uapi/linux/counter.h). None fires
+/// per count: an encoder's reading a period comes from a capture (the count latched when a
+/// capture input fires, IMU B's data-ready line wired to it), or from an event a driver
+/// raises at a rate of its own.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CounterEventKind {
+    Overflow,
+    Underflow,
+    OverflowUnderflow,
+    Threshold,
+    Index,
+    ChangeOfState,
+    #[default]
+    Capture,
 }
 
 /// An encoder on the Linux generic counter subsystem.
@@ -70,6 +88,12 @@ pub struct CounterEncoderConfig {
     pub zero_count: i64,
     #[serde(default)]
     pub read: CounterRead,
+    /// With `read = "events"`: the event that carries count 0's value.
+    #[serde(default)]
+    pub event: CounterEventKind,
+    /// With `read = "events"`: the event's channel (for a capture, the capture input).
+    #[serde(default)]
+    pub event_channel: u8,
 }
 
 /// A platform motor on the Linux PWM sysfs interface.
@@ -83,9 +107,16 @@ pub struct PwmMotorConfig {
     pub period_ns: u64,
     /// The command (platform acceleration) at full duty, rad/s^2; commands are clamped to it.
     pub max_accel_rad_s2: f64,
-    /// A GPIO `value` file for the direction, where the driver needs one (1: negative).
+    /// The GPIO `value` file of the stage's direction input (1: negative): what an
+    /// ordinary PWM+DIR stage needs.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub direction_path: Option<String>,
+    /// Instead of a direction GPIO: the sign goes to the PWM polarity (`inversed` for a
+    /// negative command), for a stage that reads an inverted waveform as reverse. Never the
+    /// default: on a PWM+DIR stage an inverted waveform is a duty of `1 - d` forward, so a
+    /// small reverse command would drive near full forward (issue 25).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub sign_by_polarity: bool,
 }
 
 /// Which devices are real, and where the kernel's trees are.
@@ -198,8 +229,66 @@ impl HardwareConfig {
                         format!("max_accel_rad_s2 {} is not positive", m.max_accel_rad_s2),
                     );
                 }
+                match (&m.direction_path, m.sign_by_polarity) {
+                    (None, false) => {
+                        return fail(
+                            field,
+                            "no direction_path: the command's sign needs the stage's \
+                             direction GPIO (`/sys/class/gpio/gpioN/value`); on a PWM+DIR \
+                             stage the polarity would turn a small reverse command into near \
+                             full forward. Set sign_by_polarity = true only for a stage that \
+                             reads an inverted waveform as reverse"
+                                .into(),
+                        );
+                    }
+                    (Some(_), true) => {
+                        return fail(
+                            field,
+                            "both direction_path and sign_by_polarity: the sign goes to one \
+                             of them"
+                                .into(),
+                        );
+                    }
+                    _ => {}
+                }
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn with_motor(direction_path: Option<&str>, sign_by_polarity: bool) -> HardwareConfig {
+        HardwareConfig {
+            motor_a: Some(PwmMotorConfig {
+                chip: 0,
+                channel: 0,
+                period_ns: 50_000,
+                max_accel_rad_s2: 20.0,
+                direction_path: direction_path.map(String::from),
+                sign_by_polarity,
+            }),
+            ..Default::default()
+        }
+    }
+
+    /// A motor's sign goes to its direction GPIO, or to the polarity only where the
+    /// scenario says the stage reads it so: never by default (issue 25).
+    #[test]
+    fn a_motor_needs_its_direction_gpio_unless_the_stage_takes_polarity_as_sign() {
+        let error = with_motor(None, false).validate().unwrap_err().to_string();
+        assert!(
+            error.contains("hardware.motor_a") && error.contains("no direction_path"),
+            "{error}"
+        );
+        let both = with_motor(Some("/sys/class/gpio/gpio17/value"), true);
+        assert!(both.validate().is_err());
+        with_motor(Some("/sys/class/gpio/gpio17/value"), false)
+            .validate()
+            .expect("PWM+DIR");
+        with_motor(None, true).validate().expect("sign by polarity");
     }
 }

@@ -109,9 +109,8 @@ impl CounterDevice {
         Ok(Count { dir, id })
     }
 
-    /// Opens the char device for `struct counter_event`s. The watches that make the kernel
-    /// queue events (`COUNTER_ADD_WATCH_IOCTL`, `COUNTER_ENABLE_EVENTS_IOCTL`) are ioctls,
-    /// outside this crate.
+    /// Opens the char device for `struct counter_event`s. The kernel queues none until a
+    /// watch is set up on it ([`super::watch::set_up_watch`]).
     pub fn open_events(&self) -> Result<EventReader<File>> {
         let file =
             File::open(&self.char_dev).map_err(|e| DriverError::io("open", &self.char_dev, e))?;

@@ -6,8 +6,10 @@ pub mod angle;
 pub mod device;
 pub mod event;
 pub mod function;
+pub mod watch;
 
 pub use angle::{EncoderReader, EncoderScale};
 pub use device::{Count, CounterDevice, counter_devices_dir};
 pub use event::{CounterComponent, CounterEvent, CounterWatch, EventReader};
 pub use function::CountFunction;
+pub use watch::{WatchSetup, count_watch, is_reading_of, set_up_watch};

@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 
 pub use counter::FakeCounter;
 pub use iio::{CharDevKind, FakeIio, FakeIioChannel, FakeIioSpec, ScaleSharing};
-pub use pwm::FakePwmChip;
+pub use pwm::{FakePwmChip, PwmCoreRules, Refused};
 
 use crate::counter::CounterEvent;
 use crate::error::{DriverError, Result};

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use crate::error::{DriverError, Result};
+use crate::pwm::state::{PwmState, PwmWrite};
 use crate::sysfs;
 
 /// `<sys>/class/pwm`.
@@ -180,5 +181,26 @@ impl PwmChannel {
     /// `enable` = 0.
     pub fn disable(&self) -> Result<()> {
         sysfs::write_attr(&self.dir.join("enable"), "0")
+    }
+
+    /// The four attributes read back.
+    pub fn state(&self) -> Result<PwmState> {
+        Ok(PwmState {
+            period_ns: self.period_ns()?,
+            duty_ns: self.duty_cycle_ns()?,
+            polarity: self.polarity()?,
+            enabled: self.is_enabled()?,
+        })
+    }
+
+    /// One attribute written.
+    pub fn write(&self, write: PwmWrite) -> Result<()> {
+        match write {
+            PwmWrite::Period(ns) => self.set_period_ns(ns),
+            PwmWrite::Duty(ns) => self.set_duty_cycle_ns(ns),
+            PwmWrite::Polarity(polarity) => self.set_polarity(polarity),
+            PwmWrite::Enable(true) => self.enable(),
+            PwmWrite::Enable(false) => self.disable(),
+        }
     }
 }

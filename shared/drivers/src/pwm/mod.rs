@@ -4,6 +4,8 @@
 
 pub mod chip;
 pub mod motor;
+pub mod state;
 
 pub use chip::{Polarity, PwmChannel, PwmChip, pwm_class_dir};
 pub use motor::{Direction, DriveOutput, MotorDrive, MotorDriveConfig, plan_drive};
+pub use state::{PwmState, PwmWrite, writes_to_rest};

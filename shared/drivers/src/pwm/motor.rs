@@ -9,6 +9,7 @@ use std::path::PathBuf;
 
 use crate::error::{DriverError, Result};
 use crate::pwm::chip::{Polarity, PwmChannel};
+use crate::pwm::state::writes_to_rest;
 use crate::sysfs;
 
 /// Where the command's sign goes.
@@ -92,8 +93,9 @@ pub struct MotorDrive {
 }
 
 impl MotorDrive {
-    /// Sets the channel up at rest and enables it: `enable` 0, `duty_cycle` 0 (so the new
-    /// period is never below it), `period`, `polarity` normal, direction `0`, `enable` 1.
+    /// Sets the channel up at rest and enables it: from the state read back, the writes of
+    /// [`writes_to_rest`] (the period first on a fresh export, which an older kernel
+    /// requires), direction `0`, `enable` 1.
     pub fn new(channel: PwmChannel, config: MotorDriveConfig) -> Result<MotorDrive> {
         validate(&config)?;
         let mut drive = MotorDrive {
@@ -108,10 +110,10 @@ impl MotorDrive {
 
     /// (Re-)enables the drive at rest, as [`MotorDrive::new`] does.
     pub fn enable(&mut self) -> Result<()> {
-        self.channel.disable()?;
-        self.channel.set_duty_cycle_ns(0)?;
-        self.channel.set_period_ns(self.config.period_ns)?;
-        self.channel.set_polarity(Polarity::Normal)?;
+        let current = self.channel.state()?;
+        for write in writes_to_rest(current, self.config.period_ns) {
+            self.channel.write(write)?;
+        }
         if let Direction::Gpio(path) = &self.config.direction {
             sysfs::write_attr(path, "0")?;
         }
