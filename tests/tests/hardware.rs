@@ -1,5 +1,6 @@
-//! The whole pipeline on Linux devices: two IIO gyros (ADIS16470-like), two generic
-//! counters and a PWM chip in a fake kernel tree (`dimu_drivers::fake`). The simulator
+//! The whole pipeline on Linux devices: two identical IIO gyros (both ADIS16470, told apart
+//! by their device-tree labels), two generic counters and a PWM chip in a fake kernel tree
+//! (`dimu_drivers::fake`). The simulator
 //! writes its readings into the fake devices as the kernel would deliver them (scans, count
 //! events), the acquisition reads them through the drivers, the motor drives the PWM
 //! channels; the truth is still known, so the estimates are checked.
@@ -43,9 +44,14 @@ fn rig(test: &str, overrides: &[&str]) -> Rig {
 fn rig_reading(test: &str, overrides: &[&str], read: CounterRead) -> Rig {
     let dir = fresh_dir(test);
     let tree = FakeTree::new(&dir.join("tree")).expect("fake tree");
-    for name in ["gyro_a", "gyro_b"] {
-        tree.add_iio(&FakeIioSpec::adis16470(name).char_dev(CharDevKind::Fifo))
-            .expect("fake gyro");
+    for (label, bus) in [("imu_a", "spi0.0"), ("imu_b", "spi1.0")] {
+        tree.add_iio(
+            &FakeIioSpec::adis16470("adis16470")
+                .label(label)
+                .on_bus(bus)
+                .char_dev(CharDevKind::Fifo),
+        )
+        .expect("fake gyro");
     }
     for name in ["encoder_a", "encoder_b"] {
         tree.add_counter(name, COUNTS_PER_REVOLUTION / 2)
@@ -59,13 +65,9 @@ fn rig_reading(test: &str, overrides: &[&str], read: CounterRead) -> Rig {
     };
     let overrides = with_test_verdict(overrides);
     let mut scenario = Scenario::load(None, &overrides).expect("scenario");
-    let imu = |name: &str| IioImuConfig {
-        name: name.into(),
-        channels: Default::default(),
-        sampling_frequency_hz: None,
-        trigger: None,
-        scale_override: None,
-        buffer_length: 128,
+    let imu = |label: &str| IioImuConfig {
+        label: Some(label.into()),
+        ..IioImuConfig::named("adis16470")
     };
     let encoder = |name: &str| CounterEncoderConfig {
         name: name.into(),
@@ -86,8 +88,9 @@ fn rig_reading(test: &str, overrides: &[&str], read: CounterRead) -> Rig {
     scenario.hardware = HardwareConfig {
         sys_root: tree.sys_root().display().to_string(),
         dev_root: tree.dev_root().display().to_string(),
-        imu_a: Some(imu("gyro_a")),
-        imu_b: Some(imu("gyro_b")),
+        config_root: tree.root().join("config").display().to_string(),
+        imu_a: Some(imu("imu_a")),
+        imu_b: Some(imu("imu_b")),
         encoder_a: Some(encoder("encoder_a")),
         encoder_b: Some(encoder("encoder_b")),
         motor_a: Some(motor(0)),
@@ -188,6 +191,29 @@ fn the_pipeline_runs_on_fake_linux_devices_and_converges() {
         String::from_utf8_lossy(&output.stderr)
     );
     assert_eq!(summary["ending"], "completed");
+    // Both gyros are `adis16470`: each was picked by its label, started on its own
+    // data-ready trigger, and read with the datasheet's scale, which the report states.
+    let devices: Vec<&str> = summary["devices"]
+        .as_array()
+        .expect("the devices' setup in summary.json")
+        .iter()
+        .filter_map(|d| d.as_str())
+        .collect();
+    for (imu, entry, label) in [
+        ("imu_a", "iio:device0", "imu_a"),
+        ("imu_b", "iio:device1", "imu_b"),
+    ] {
+        let line = devices
+            .iter()
+            .find(|d| d.starts_with(&format!("{imu}:")))
+            .unwrap_or_else(|| panic!("no setup line for {imu}: {devices:?}"));
+        assert!(
+            line.contains(&format!("({entry}, label {label})"))
+                && line.contains("parts table")
+                && line.contains("2.663161e-8"),
+            "{line}"
+        );
+    }
     assert!(most_duty > 0, "the motors' PWM never showed a command");
     assert_eq!(pwm(&rig.tree, 0, "period"), "1000000");
     assert!(

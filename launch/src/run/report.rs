@@ -229,6 +229,7 @@ pub fn report(inputs: &Inputs) -> Result<RunVerdict> {
     let dropped = flight_lost > 0 || estimates_lost || !inputs.restarts.is_empty() || injected;
     let identical = recorder_fingerprint == Some(offline.0) && estimates_recorded == offline.1;
     let warnings = warnings(inputs);
+    let devices = dimu_runtime::pipeline::setup::read_device_lines(inputs.dir);
     // The report sets the estimates against a truth only when the simulator is the source:
     // on devices there is none (on the fake tree the simulator's feed has one, which stays
     // in recorder_summary.json for the tests; the report shows what a flight can know).
@@ -268,6 +269,7 @@ pub fn report(inputs: &Inputs) -> Result<RunVerdict> {
         "steal_ms_per_core": inputs.steal_ms_per_core.iter().map(|(c, ms)| (c.to_string(), Value::from(*ms))).collect::<serde_json::Map<_, _>>(),
         "warnings": warnings,
         "process_setup": inputs.setup,
+        "devices": devices,
         "doctor": inputs.doctor,
         "files": {"dir": inputs.dir, "latency_svg": latency_svg, "estimates_svg": estimates_svg, "forensics_timeline_svg": timeline_svg},
     });
@@ -416,6 +418,12 @@ pub fn report(inputs: &Inputs) -> Result<RunVerdict> {
              inside 3 sigma):\n{}",
             super::fault_report::render(&faults)
         );
+    }
+    if !devices.is_empty() {
+        println!("\nDevices, as the acquisition set them up:");
+        for d in &devices {
+            println!("  {d}");
+        }
     }
     if !warnings.is_empty() {
         println!("\nWarnings (also in summary.json):");

@@ -13,7 +13,7 @@ use dimu_core::devices::{Device, DeviceReading};
 use dimu_core::scenario::Scenario;
 use dimu_drivers::counter::{CounterEvent, is_reading_of};
 use dimu_drivers::record_stream::Readiness;
-use dimu_drivers::scenario::{EncoderInput, GyroInput, open_encoder, open_gyro};
+use dimu_drivers::scenario::{EncoderInput, GyroInput, open_encoder, open_gyros};
 use dimu_runtime::faults::Findings;
 use dimu_runtime::graph::{self, ProcessId};
 use dimu_runtime::ipc::BoxError;
@@ -73,7 +73,7 @@ struct Inputs {
 }
 
 impl Inputs {
-    fn open(s: &Scenario) -> Result<Inputs, BoxError> {
+    fn open(s: &Scenario, run_dir: &std::path::Path) -> Result<Inputs, BoxError> {
         let hw = &s.hardware;
         let rate = |d: Device| s.devices.of(d).rate_hz(s.run.sample_rate_hz);
         let need = |what: &str| format!("[hardware.{what}] is missing");
@@ -81,11 +81,20 @@ impl Inputs {
         let imu_b = hw.imu_b.as_ref().ok_or_else(|| need("imu_b"))?;
         let enc_a = hw.encoder_a.as_ref().ok_or_else(|| need("encoder_a"))?;
         let enc_b = hw.encoder_b.as_ref().ok_or_else(|| need("encoder_b"))?;
+        let gyros = open_gyros(hw, [imu_a, imu_b], [rate(Device::ImuA), rate(Device::ImuB)])?;
+        let lines: Vec<String> = [Device::ImuA, Device::ImuB]
+            .iter()
+            .zip(&gyros)
+            .map(|(device, gyro)| format!("{}: {}", device.name(), gyro.setup))
+            .collect();
+        for line in &lines {
+            dimu_runtime::log_line!("acquisition: {line}");
+        }
+        if let Err(e) = dimu_runtime::pipeline::setup::append_device_lines(run_dir, &lines) {
+            dimu_runtime::log_line!("acquisition: warning: device setup not written: {e}");
+        }
         Ok(Inputs {
-            gyros: [
-                open_gyro(hw, imu_a, rate(Device::ImuA))?,
-                open_gyro(hw, imu_b, rate(Device::ImuB))?,
-            ],
+            gyros,
             encoders: [open_encoder(hw, enc_a)?, open_encoder(hw, enc_b)?],
             read: [enc_a.read, enc_b.read],
             counters: Device::ALL.map(|d| Counter::new(rate(d))),
@@ -208,8 +217,13 @@ pub struct DeviceAcquisition {
 
 impl DeviceAcquisition {
     /// Opens the devices `scenario.hardware` names.
-    pub fn open(scenario: &Scenario, wall_period_ns: u64) -> Result<DeviceAcquisition, BoxError> {
-        let inputs = Inputs::open(scenario)?;
+    /// Says in `run_dir/setup/devices.txt` how each gyro was set up.
+    pub fn open(
+        scenario: &Scenario,
+        wall_period_ns: u64,
+        run_dir: &std::path::Path,
+    ) -> Result<DeviceAcquisition, BoxError> {
+        let inputs = Inputs::open(scenario, run_dir)?;
         let mut aligner = Aligner::new(scenario);
         for (device, read) in [Device::EncoderA, Device::EncoderB]
             .into_iter()

@@ -27,6 +27,7 @@ pub fn run() -> ExitCode {
             Runner::device_source(devices::DeviceAcquisition::open(
                 setup.scenario,
                 setup.timing.wall_period_ns,
+                &setup.args.run_dir,
             )?)
         } else {
             Runner::stage(Acquisition::new(setup.scenario))

@@ -14,7 +14,7 @@ use dimu_core::devices::hardware::{CounterEncoderConfig, HardwareConfig, IioImuC
 
 use crate::counter::{CounterDevice, CounterEvent, CounterWatch};
 use crate::error::{DriverError, Result};
-use crate::iio::{IioDevice, ScanLayout, TIMESTAMP};
+use crate::iio::{ScanLayout, TIMESTAMP};
 use crate::scenario::{encoder_watch, roots};
 
 /// A non-blocking writer to a char device (FIFO or file).
@@ -68,8 +68,7 @@ impl GyroFeed {
     /// The gyro's enabled layout and calibration as the acquisition set them up (call after
     /// it has started the buffer).
     pub fn open(hw: &HardwareConfig, config: &IioImuConfig) -> Result<GyroFeed> {
-        let (sys, dev) = roots(hw);
-        let device = IioDevice::find(&sys, &dev, &config.name)?;
+        let device = crate::scenario::find_gyro(hw, config)?;
         let elements = device.scan_elements()?;
         let layout = ScanLayout::from_elements(&elements);
         let prefix = match config.channels {
@@ -78,7 +77,9 @@ impl GyroFeed {
         };
         let axis = |a: &str| -> Result<(String, f64, f64)> {
             let name = format!("{prefix}_{a}");
-            let c = device.calibration(&name)?;
+            // The part's true sensitivity, as the acquisition resolves it: what a real
+            // device's counts mean, not the kernel's rounded text.
+            let (c, _) = device.resolved_calibration(&name, config.scale_override_deg_per_lsb)?;
             Ok((name, c.scale, c.offset))
         };
         Ok(GyroFeed {

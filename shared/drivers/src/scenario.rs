@@ -14,7 +14,7 @@ use crate::counter::{
     CounterDevice, CounterEvent, CounterWatch, EncoderScale, count_watch, set_up_watch,
 };
 use crate::error::{DriverError, Result};
-use crate::iio::{BufferConfig, GyroChannels, GyroKind, IioDevice};
+use crate::iio::{BufferConfig, GyroChannels, GyroKind, IioDevice, IioSelector, TriggerChoice};
 use crate::pwm::{Direction, MotorDrive, MotorDriveConfig, PwmChip};
 use crate::record_stream::RecordStream;
 
@@ -32,38 +32,104 @@ pub struct GyroInput {
     pub channels: GyroChannels,
     /// Its char device, read without blocking.
     pub stream: RecordStream,
+    /// What the device was set up with, for the run's report.
+    pub setup: String,
 }
 
-/// Finds the gyro, enables its triad and timestamp, sets its rate (`rate_hz` unless the
-/// config gives one) and starts its buffer.
-pub fn open_gyro(hw: &HardwareConfig, config: &IioImuConfig, rate_hz: f64) -> Result<GyroInput> {
+/// What picks the device `config` names.
+pub fn selector(config: &IioImuConfig) -> IioSelector {
+    IioSelector {
+        name: config.name.clone(),
+        label: config.label.clone(),
+        bus_device: config.bus_device.clone(),
+        index: config.index,
+    }
+}
+
+/// The device `config` selects.
+pub fn find_gyro(hw: &HardwareConfig, config: &IioImuConfig) -> Result<IioDevice> {
     let (sys, dev) = roots(hw);
-    let mut device = IioDevice::find(&sys, &dev, &config.name)?;
+    IioDevice::select(&sys, &dev, &selector(config))
+}
+
+/// Finds both gyros (refusing one device selected twice: the kernel lets one reader open
+/// it, the second would get EBUSY), enables each one's triad and timestamp, sets its rate
+/// (`rates_hz` unless the config gives one), its trigger and its scale, and starts its
+/// buffer.
+pub fn open_gyros(
+    hw: &HardwareConfig,
+    configs: [&IioImuConfig; 2],
+    rates_hz: [f64; 2],
+) -> Result<[GyroInput; 2]> {
+    let [a, b] = configs.map(|c| find_gyro(hw, c));
+    let (a, b) = (a?, b?);
+    if a.sysfs_dir() == b.sysfs_dir() {
+        return Err(DriverError::InvalidArgument(format!(
+            "imu_a ({}) and imu_b ({}) select the same device {}: the kernel lets one reader \
+             open it. Give each a different label, bus_device or index",
+            selector(configs[0]).describe(),
+            selector(configs[1]).describe(),
+            a.sysfs_dir().display()
+        )));
+    }
+    Ok([
+        start_gyro(hw, a, configs[0], rates_hz[0])?,
+        start_gyro(hw, b, configs[1], rates_hz[1])?,
+    ])
+}
+
+fn start_gyro(
+    hw: &HardwareConfig,
+    mut device: IioDevice,
+    config: &IioImuConfig,
+    rate_hz: f64,
+) -> Result<GyroInput> {
     let buffer = BufferConfig {
         kind: match config.channels {
             IioChannels::Anglvel => GyroKind::Rate,
             IioChannels::Deltaangl => GyroKind::DeltaAngle,
         },
         sampling_frequency_hz: Some(config.sampling_frequency_hz.unwrap_or(rate_hz)),
-        trigger: config.trigger.clone(),
+        trigger: TriggerChoice::from_config(config.trigger.as_deref()),
+        config_root: PathBuf::from(&hw.config_root),
+        scale_override_deg_per_lsb: config.scale_override_deg_per_lsb,
         buffer_length: config.buffer_length,
         watermark: None,
         timestamp: true,
     };
-    let channels = device.start_buffer(&buffer)?;
-    let stream = RecordStream::open(device.char_dev_path(), channels.layout().scan_bytes())?;
+    let started = device.start_buffer(&buffer)?;
+    let stream = RecordStream::open(
+        device.char_dev_path(),
+        started.channels.layout().scan_bytes(),
+    )?;
+    let setup = format!(
+        "{} ({}{}): trigger {}, {} Hz taken, scale {}",
+        device.name(),
+        device
+            .sysfs_dir()
+            .file_name()
+            .map_or(String::new(), |n| n.to_string_lossy().into_owned()),
+        device
+            .label()
+            .map_or(String::new(), |l| format!(", label {l}")),
+        started.trigger,
+        started
+            .rate_taken_hz
+            .map_or("?".to_string(), crate::iio::device::format_hz),
+        started.scale.describe()
+    );
     Ok(GyroInput {
         device,
-        channels,
+        channels: started.channels,
         stream,
+        setup,
     })
 }
 
 /// The sysfs description of a gyro as the simulator needs it to feed a fake device: its
 /// layout and calibration, without starting anything.
 pub fn describe_gyro(hw: &HardwareConfig, config: &IioImuConfig) -> Result<(IioDevice, PathBuf)> {
-    let (sys, dev) = roots(hw);
-    let device = IioDevice::find(&sys, &dev, &config.name)?;
+    let device = find_gyro(hw, config)?;
     let path = device.char_dev_path().to_path_buf();
     Ok((device, path))
 }

@@ -112,7 +112,7 @@ fn short_scan_says_expected_and_got() {
     let (_tmp, tree) = tree();
     let fake = tree.add_iio(&FakeIioSpec::adis16470("adis16470")).unwrap();
     let mut dev = IioDevice::find(tree.sys_root(), tree.dev_root(), "adis16470").unwrap();
-    let channels = dev.start_buffer(&BufferConfig::default()).unwrap();
+    let channels = dev.start_buffer(&BufferConfig::default()).unwrap().channels;
     fake.append_scan(&[0u8; 24 + 10]).unwrap();
     let mut r = dev
         .open_reader(channels, dimu_core::devices::Device::ImuA)

@@ -109,7 +109,7 @@ fn check(file: &str) {
         sampling_frequency_hz: Some(2000.0),
         ..BufferConfig::default()
     };
-    let channels = dev.start_buffer(&config).unwrap();
+    let channels = dev.start_buffer(&config).unwrap().channels;
     assert_eq!(
         channels.layout().scan_bytes(),
         g.device.scan_bytes,

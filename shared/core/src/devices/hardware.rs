@@ -21,23 +21,62 @@ pub enum IioChannels {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct IioImuConfig {
-    /// The device's `name` in sysfs (e.g. `adis16470`, `bmi088_gyro`).
+    /// The device's `name` in sysfs: the part as its driver names it (e.g. `adis16470`,
+    /// `adis16477-1`, `bmi088_gyro`). Two identical parts share it: tell them apart by
+    /// `label`, `bus_device` or `index`.
     pub name: String,
+    /// Of the devices named `name`, the one whose `label` attribute reads this (the device
+    /// tree's `label` property): the stable choice on a board with two identical parts.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub label: Option<String>,
+    /// Of the devices named `name`, the one on this bus device: the parent of
+    /// `iio:deviceN` in `/sys/devices` (`spi0.0`, `spi1.0`, `1-0068`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bus_device: Option<String>,
+    /// The device `iio:deviceN` (N is the probe order: stable only while the board and its
+    /// device tree do not change).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub index: Option<u32>,
     #[serde(default)]
     pub channels: IioChannels,
     /// Written to the device's `sampling_frequency`; omitted: the run's rate for IMU B, the
-    /// device's `[devices]` rate for IMU A.
+    /// device's `[devices]` rate for IMU A. Read back: a device that took another rate
+    /// stops the run saying so.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sampling_frequency_hz: Option<f64>,
-    /// Written to `trigger/current_trigger` when given.
+    /// What triggers the buffer's scans (`trigger/current_trigger`): omitted, the device's
+    /// own data-ready trigger (`<name>-dev<N>`, which the ADIS16475 and bmg160 drivers
+    /// register but do not select); `"hrtimer"`, a high-resolution timer trigger created
+    /// through configfs at the device's rate; any other text, a registered trigger's name.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub trigger: Option<String>,
-    /// Replaces the driver's `_scale` (SI units per count) when given.
+    /// The datasheet's sensitivity, degrees per LSB of the scan's value ((deg/s)/LSB for
+    /// `anglvel`, deg/LSB for `deltaangl`), instead of the driver's `_scale` text (which
+    /// the kernel prints to 9 decimals: 2.4 % low for the ADIS16470's rate). Needed for a
+    /// part the drivers' parts table does not know whose `_scale` text is not exact.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub scale_override: Option<f64>,
+    pub scale_override_deg_per_lsb: Option<f64>,
     /// Scans the kernel buffer holds (`buffer/length`).
     #[serde(default = "default_buffer_length")]
     pub buffer_length: u32,
+}
+
+impl IioImuConfig {
+    /// A device found by `name` alone, its own trigger, the run's rate, the driver's scale
+    /// (or the parts table's), a 128-scan buffer.
+    pub fn named(name: &str) -> IioImuConfig {
+        IioImuConfig {
+            name: name.to_string(),
+            label: None,
+            bus_device: None,
+            index: None,
+            channels: IioChannels::default(),
+            sampling_frequency_hz: None,
+            trigger: None,
+            scale_override_deg_per_lsb: None,
+            buffer_length: default_buffer_length(),
+        }
+    }
 }
 
 fn default_buffer_length() -> u32 {
@@ -125,6 +164,9 @@ pub struct PwmMotorConfig {
 pub struct HardwareConfig {
     pub sys_root: String,
     pub dev_root: String,
+    /// Where configfs is mounted (for a gyro's `trigger = "hrtimer"`: its
+    /// `iio/triggers/hrtimer/`).
+    pub config_root: String,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub imu_a: Option<IioImuConfig>,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -147,6 +189,7 @@ impl Default for HardwareConfig {
         HardwareConfig {
             sys_root: "/sys".into(),
             dev_root: "/dev".into(),
+            config_root: "/sys/kernel/config".into(),
             imu_a: None,
             imu_b: None,
             encoder_a: None,
@@ -203,7 +246,43 @@ impl HardwareConfig {
                 if imu.buffer_length == 0 {
                     return fail(field, "buffer_length must be at least 1".into());
                 }
+                if let Some(s) = imu.scale_override_deg_per_lsb
+                    && !(s.is_finite() && s > 0.0)
+                {
+                    return fail(
+                        field,
+                        format!("scale_override_deg_per_lsb {s} is not positive"),
+                    );
+                }
+                if imu.trigger.as_deref() == Some("") {
+                    return fail(
+                        field,
+                        "trigger is empty: omit it for the device's own data-ready \
+                         trigger, or give \"hrtimer\" or a trigger's name"
+                            .into(),
+                    );
+                }
             }
+        }
+        if let (Some(a), Some(b)) = (&self.imu_a, &self.imu_b)
+            && a.name == b.name
+            && [
+                a.label.is_some() && b.label.is_some() && a.label != b.label,
+                a.bus_device.is_some() && b.bus_device.is_some() && a.bus_device != b.bus_device,
+                a.index.is_some() && b.index.is_some() && a.index != b.index,
+            ]
+            .iter()
+            .all(|told_apart| !told_apart)
+        {
+            return fail(
+                "hardware.imu_b",
+                format!(
+                    "imu_a and imu_b are both `{}` and nothing tells them apart: give each \
+                     a different label, bus_device or index (the kernel lets one reader \
+                     open a device: the second would get EBUSY)",
+                    a.name
+                ),
+            );
         }
         for (field, enc) in [
             ("hardware.encoder_a", &self.encoder_a),
@@ -290,5 +369,54 @@ mod tests {
             .validate()
             .expect("PWM+DIR");
         with_motor(None, true).validate().expect("sign by polarity");
+    }
+
+    fn two_gyros(a: IioImuConfig, b: IioImuConfig) -> HardwareConfig {
+        let encoder = || CounterEncoderConfig {
+            name: "e".into(),
+            counts_per_revolution: 4096,
+            zero_count: 0,
+            read: CounterRead::Count,
+            event: CounterEventKind::Capture,
+            event_channel: 0,
+        };
+        HardwareConfig {
+            imu_a: Some(a),
+            imu_b: Some(b),
+            encoder_a: Some(encoder()),
+            encoder_b: Some(encoder()),
+            ..Default::default()
+        }
+    }
+
+    /// Two identical parts share their driver's name: the scenario must say which is which
+    /// (issue 25), by label, bus device or index.
+    #[test]
+    fn two_gyros_of_one_part_need_something_that_tells_them_apart() {
+        let part = IioImuConfig::named("adis16470");
+        let error = two_gyros(part.clone(), part.clone())
+            .validate()
+            .unwrap_err()
+            .to_string();
+        assert!(error.contains("nothing tells them apart"), "{error}");
+        let labelled = |label: &str| IioImuConfig {
+            label: Some(label.into()),
+            ..part.clone()
+        };
+        two_gyros(labelled("imu_a"), labelled("imu_b"))
+            .validate()
+            .expect("told apart by label");
+        assert!(two_gyros(labelled("x"), labelled("x")).validate().is_err());
+        let at = |index| IioImuConfig {
+            index: Some(index),
+            ..part.clone()
+        };
+        two_gyros(at(0), at(1)).validate().expect("by index");
+        two_gyros(
+            IioImuConfig::named("adis16470"),
+            IioImuConfig::named("bmi088_gyro"),
+        )
+        .validate()
+        .expect("two parts");
     }
 }

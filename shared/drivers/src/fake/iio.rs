@@ -92,21 +92,51 @@ pub struct FakeIioSpec {
     pub sharing: ScaleSharing,
     /// What the char device is.
     pub char_dev: CharDevKind,
-    /// `sampling_frequency` text; the attribute is absent when `None`.
-    pub sampling_frequency: Option<String>,
+    /// The rate attribute's name (`sampling_frequency`, or bmg160's shared-by-type
+    /// `in_anglvel_sampling_frequency`) and text; absent when `None`.
+    pub sampling_frequency: Option<(String, String)>,
+    /// The `label` file (the device tree's `label`); absent when `None`.
+    pub label: Option<String>,
+    /// The bus device it hangs from: the device's directory is then
+    /// `<sys>/devices/platform/<bus_device>/iio:deviceN`, linked from `bus/iio/devices`.
+    pub bus_device: Option<String>,
+    /// Whether the driver registers a data-ready trigger `<name>-dev<N>` (as the ADIS and
+    /// bmg160 drivers do, without selecting it).
+    pub data_ready_trigger: bool,
 }
 
 impl FakeIioSpec {
-    /// A device with no channels, scales shared by type, a regular-file char device and
-    /// `sampling_frequency` = `2000`.
+    /// A device with no channels, scales shared by type, a regular-file char device,
+    /// `sampling_frequency` = `2000` and a data-ready trigger.
     pub fn new(name: &str) -> FakeIioSpec {
         FakeIioSpec {
             name: name.to_string(),
             channels: Vec::new(),
             sharing: ScaleSharing::SharedByType,
             char_dev: CharDevKind::RegularFile,
-            sampling_frequency: Some("2000".to_string()),
+            sampling_frequency: Some(("sampling_frequency".into(), "2000".into())),
+            label: None,
+            bus_device: None,
+            data_ready_trigger: true,
         }
+    }
+
+    /// With `label`.
+    pub fn label(mut self, label: &str) -> Self {
+        self.label = Some(label.to_string());
+        self
+    }
+
+    /// On bus device `bus_device` (e.g. `spi0.0`).
+    pub fn on_bus(mut self, bus_device: &str) -> Self {
+        self.bus_device = Some(bus_device.to_string());
+        self
+    }
+
+    /// Without a data-ready trigger (a part whose interrupt line is not wired).
+    pub fn without_trigger(mut self) -> Self {
+        self.data_ready_trigger = false;
+        self
     }
 
     /// With `channel`.
@@ -130,11 +160,12 @@ impl FakeIioSpec {
     /// The ADIS16470 as drivers/iio/imu/adis16475.c exposes it: `anglvel_{x,y,z}` 0–2 and
     /// `accel_{x,y,z}` 3–5 `be:s32/32>>0` (scales shared by type), `temp0` 6
     /// `be:s16/16>>0` (own scale), `timestamp` 7 `le:s64/64>>0`. `in_anglvel_scale` is the
-    /// kernel's `IIO_VAL_FRACTIONAL` text of 1 / IIO_RAD_TO_DEGREE(10 << 16), `0.000000026`.
+    /// kernel's `IIO_VAL_FRACTIONAL` text of 1 / IIO_RAD_TO_DEGREE(10 << 16), `0.000000026`;
+    /// `in_accel_scale` of 1 / IIO_M_S_2_TO_G(800 << 16), `0.000000187`.
     pub fn adis16470(name: &str) -> FakeIioSpec {
         FakeIioSpec::new(name)
             .axes("anglvel", 0, "be:s32/32>>0", "0.000000026")
-            .axes("accel", 3, "be:s32/32>>0", "0.000000037")
+            .axes("accel", 3, "be:s32/32>>0", "0.000000187")
             .channel(
                 FakeIioChannel::new("temp0", 6, "be:s16/16>>0")
                     .scale("100")
@@ -143,9 +174,10 @@ impl FakeIioSpec {
             .channel(FakeIioChannel::new(TIMESTAMP, 7, "le:s64/64>>0"))
     }
 
-    /// An ADIS16477-like device with delta-angle scan elements: the ADIS16470 channels,
-    /// `deltaangl_{x,y,z}` 7–9 and `deltavelocity_{x,y,z}` 10–12 `be:s32/32>>0`,
-    /// `timestamp` 13.
+    /// The ADIS16477-3 (the driver's `adis16477-3`: +-2000 deg/s, the ADIS16470's rate
+    /// scale) with delta-angle scan elements: the ADIS16470 channels, `deltaangl_{x,y,z}`
+    /// 7–9 (`IIO_VAL_FRACTIONAL_LOG2` of IIO_DEGREE_TO_RAD(2160) / 2^31, `0.000000017`) and
+    /// `deltavelocity_{x,y,z}` 10–12 `be:s32/32>>0`, `timestamp` 13.
     pub fn adis16477(name: &str) -> FakeIioSpec {
         let mut spec = FakeIioSpec::adis16470(name);
         spec.channels.retain(|c| c.name != TIMESTAMP);
@@ -154,12 +186,16 @@ impl FakeIioSpec {
             .channel(FakeIioChannel::new(TIMESTAMP, 13, "le:s64/64>>0"))
     }
 
-    /// A BMI088-gyro-like device (bmg160-style): `anglvel_{x,y,z}` 0–2 `le:s16/16>>0`,
-    /// `in_anglvel_scale` = `0.001065` (±2000 °/s), `timestamp` 3.
+    /// A BMI088 gyro as drivers/iio/gyro/bmg160_core.c exposes it: `anglvel_{x,y,z}` 0–2
+    /// `le:s16/16>>0`, `in_anglvel_scale` = `0.000266` (the +-500 deg/s range the driver
+    /// starts in), its rate in `in_anglvel_sampling_frequency` (shared by type), `timestamp`
+    /// 3.
     pub fn bmi088_gyro(name: &str) -> FakeIioSpec {
-        FakeIioSpec::new(name)
-            .axes("anglvel", 0, "le:s16/16>>0", "0.001065")
-            .channel(FakeIioChannel::new(TIMESTAMP, 3, "le:s64/64>>0"))
+        let mut spec = FakeIioSpec::new(name)
+            .axes("anglvel", 0, "le:s16/16>>0", "0.000266")
+            .channel(FakeIioChannel::new(TIMESTAMP, 3, "le:s64/64>>0"));
+        spec.sampling_frequency = Some(("in_anglvel_sampling_frequency".into(), "100".into()));
+        spec
     }
 
     /// With `<ty>_{x,y,z}` at indices `first..first + 3`, all of `type_text` and `scale`.
@@ -215,14 +251,32 @@ impl FakeTree {
         let index = next_index(&root, "iio:device")?;
         let entry = format!("iio:device{index}");
         let dir = root.join(&entry);
+        if let Some(bus) = &spec.bus_device {
+            // As the kernel lays it out: the device under its bus device, linked from the bus.
+            let real = self
+                .sys_root()
+                .join("devices/platform")
+                .join(bus)
+                .join(&entry);
+            std::fs::create_dir_all(&real).map_err(|e| DriverError::io("create", &real, e))?;
+            link(&dir, &format!("../../../devices/platform/{bus}/{entry}"))?;
+        }
+        if let Some(label) = &spec.label {
+            write_file(&dir.join("label"), &format!("{label}\n"))?;
+        }
+        if spec.data_ready_trigger {
+            self.add_iio_trigger(&crate::iio::trigger::data_ready_trigger_name(
+                &spec.name, index,
+            ))?;
+        }
         write_file(&dir.join("name"), &format!("{}\n", spec.name))?;
         write_file(&dir.join("dev"), &format!("241:{index}\n"))?;
         write_file(
             &dir.join("uevent"),
             &format!("MAJOR=241\nMINOR={index}\nDEVNAME={entry}\nDEVTYPE=iio_device\n"),
         )?;
-        if let Some(f) = &spec.sampling_frequency {
-            write_file(&dir.join("sampling_frequency"), &format!("{f}\n"))?;
+        if let Some((attr, f)) = &spec.sampling_frequency {
+            write_file(&dir.join(attr), &format!("{f}\n"))?;
         }
         write_file(&dir.join("current_timestamp_clock"), "realtime\n")?;
         write_file(&dir.join("trigger/current_trigger"), "\n")?;
@@ -263,6 +317,21 @@ impl FakeTree {
             &format!("{name}\n"),
         )?;
         Ok(index)
+    }
+
+    /// Adds what `mkdir <configfs>/iio/triggers/hrtimer/` needs (`<root>/config`, returned:
+    /// pass it as `config_root`), and, since a fake tree cannot react to the mkdir, the
+    /// trigger the kernel would then register, `name` with its `sampling_frequency`.
+    pub fn add_hrtimer_trigger(&self, name: &str) -> Result<PathBuf> {
+        let config = self.root().join("config");
+        let hrtimers = config.join("iio/triggers/hrtimer");
+        std::fs::create_dir_all(&hrtimers).map_err(|e| DriverError::io("create", &hrtimers, e))?;
+        let index = self.add_iio_trigger(name)?;
+        write_file(
+            &iio_devices_dir(self.sys_root()).join(format!("trigger{index}/sampling_frequency")),
+            "0\n",
+        )?;
+        Ok(config)
     }
 
     fn add_iio_channel(&self, dir: &Path, spec: &FakeIioSpec, c: &FakeIioChannel) -> Result<()> {

@@ -2,10 +2,12 @@
 //! `<root>/dev` laid out as the kernel lays out the real ones for the devices added, so the
 //! drivers run unchanged against it. A fake tree cannot react to writes (no `export`, no
 //! buffer filling): tests pre-create what the kernel would create and append the bytes the
-//! kernel would deliver.
+//! kernel would deliver, and check the drivers' writes against models of what the kernel
+//! refuses ([`IioCoreRules`], [`PwmCoreRules`]).
 
 mod counter;
 mod iio;
+mod iio_rules;
 mod pwm;
 
 use std::fs::{self, OpenOptions};
@@ -14,6 +16,7 @@ use std::path::{Path, PathBuf};
 
 pub use counter::FakeCounter;
 pub use iio::{CharDevKind, FakeIio, FakeIioChannel, FakeIioSpec, ScaleSharing};
+pub use iio_rules::{IioBufferState, IioCoreRules, IioRefused};
 pub use pwm::{FakePwmChip, PwmCoreRules, Refused};
 
 use crate::counter::CounterEvent;

@@ -59,6 +59,17 @@ pub fn attribute_candidates(device_dir: &Path, channel: &str, what: &str) -> Vec
     out
 }
 
+/// The `scale` attribute that holds `channel`'s scale.
+pub fn scale_path(device_dir: &Path, channel: &str) -> Result<PathBuf> {
+    let scales = attribute_candidates(device_dir, channel, "scale");
+    sysfs::first_existing(&scales)
+        .cloned()
+        .ok_or_else(|| DriverError::MissingAttribute {
+            what: format!("scale of channel `{channel}`"),
+            candidates: scales.clone(),
+        })
+}
+
 /// The scale (required) and offset (0 when absent) of `channel`.
 pub fn read_calibration(device_dir: &Path, channel: &str) -> Result<ChannelCalibration> {
     let scales = attribute_candidates(device_dir, channel, "scale");

@@ -10,9 +10,13 @@ use std::path::{Path, PathBuf};
 use dimu_core::devices::Device;
 
 use crate::error::{DriverError, Result};
+use crate::iio::buffer_plan::{AttrWrite, BufferPlanInputs, buffer_writes};
 use crate::iio::channels::{self, ChannelCalibration};
 use crate::iio::layout::{ScanElement, ScanLayout, TIMESTAMP};
+use crate::iio::parts::{ResolvedScale, resolve_scale};
 use crate::iio::reading::{GyroChannels, GyroKind, GyroReader};
+use crate::iio::select::{IioSelector, select};
+use crate::iio::trigger::{IioTrigger, TriggerChoice, remove_created, resolve_trigger};
 use crate::sysfs;
 
 /// `<sys>/bus/iio/devices`.
@@ -27,8 +31,12 @@ pub struct BufferConfig {
     pub kind: GyroKind,
     /// Written to `sampling_frequency` when given, Hz.
     pub sampling_frequency_hz: Option<f64>,
-    /// Written to `trigger/current_trigger` when given (the trigger's `name`).
-    pub trigger: Option<String>,
+    /// The trigger written to `trigger/current_trigger`.
+    pub trigger: TriggerChoice,
+    /// Where configfs is mounted (for an hrtimer trigger).
+    pub config_root: PathBuf,
+    /// The datasheet's sensitivity, deg (or deg/s) per LSB, instead of the driver's text.
+    pub scale_override_deg_per_lsb: Option<f64>,
     /// `buffer/length`, scans.
     pub buffer_length: u32,
     /// `buffer/watermark` when given, scans (a blocking read waits for this many).
@@ -42,7 +50,9 @@ impl Default for BufferConfig {
         BufferConfig {
             kind: GyroKind::Rate,
             sampling_frequency_hz: None,
-            trigger: None,
+            trigger: TriggerChoice::DataReady,
+            config_root: PathBuf::from("/sys/kernel/config"),
+            scale_override_deg_per_lsb: None,
             buffer_length: 64,
             watermark: None,
             timestamp: true,
@@ -50,50 +60,59 @@ impl Default for BufferConfig {
     }
 }
 
+/// A started buffer: the triad's layout and calibration, and what the device took.
+#[derive(Debug, Clone)]
+pub struct StartedBuffer {
+    /// The enabled triad's layout and calibration (the scale [`StartedBuffer::scale`]).
+    pub channels: GyroChannels,
+    /// The trigger set.
+    pub trigger: String,
+    /// The rate the device reads back after the write, Hz, when one was written.
+    pub rate_taken_hz: Option<f64>,
+    /// The scale used for the triad, and the kernel's text.
+    pub scale: ResolvedScale,
+}
+
 /// An IIO device found in sysfs.
 #[derive(Debug)]
 pub struct IioDevice {
     name: String,
+    label: Option<String>,
     index: u32,
+    devices_dir: PathBuf,
     sysfs_dir: PathBuf,
     char_dev: PathBuf,
     buffer_enabled: bool,
+    trigger: Option<IioTrigger>,
 }
 
 impl IioDevice {
-    /// The device whose `name` file reads `name`, among `<sys_root>/bus/iio/devices/iio:device*`;
-    /// its char device is `<dev_root>/iio:deviceN`.
+    /// The one device whose `name` file reads `name` among
+    /// `<sys_root>/bus/iio/devices/iio:device*` (two of that name are an error: select them
+    /// by [`IioDevice::select`]); its char device is `<dev_root>/iio:deviceN`.
     pub fn find(sys_root: &Path, dev_root: &Path, name: &str) -> Result<IioDevice> {
+        IioDevice::select(sys_root, dev_root, &IioSelector::by_name(name))
+    }
+
+    /// The one device `selector` matches (name, and label, bus device or index as given).
+    pub fn select(sys_root: &Path, dev_root: &Path, selector: &IioSelector) -> Result<IioDevice> {
         let root = iio_devices_dir(sys_root);
-        let entries = if root.is_dir() {
-            sysfs::list_dir(&root)?
-        } else {
-            Vec::new()
-        };
-        let mut found = Vec::new();
-        for entry in entries {
-            let Some(index) = sysfs::index_after(&entry, "iio:device") else {
-                continue;
-            };
-            let dir = root.join(&entry);
-            let this = sysfs::read_trimmed(&dir.join("name"))?;
-            if this == name {
-                return Ok(IioDevice {
-                    name: this,
-                    index,
-                    sysfs_dir: dir,
-                    char_dev: dev_root.join(&entry),
-                    buffer_enabled: false,
-                });
-            }
-            found.push(format!("{this} ({entry})"));
-        }
-        Err(DriverError::DeviceNotFound {
-            subsystem: "iio",
-            wanted: name.to_string(),
-            root,
-            found,
+        let found = select(&root, selector)?;
+        Ok(IioDevice {
+            name: found.name,
+            label: found.label,
+            index: found.index,
+            char_dev: dev_root.join(&found.entry),
+            sysfs_dir: found.dir,
+            devices_dir: root,
+            buffer_enabled: false,
+            trigger: None,
         })
+    }
+
+    /// The device's `label`, when it has one.
+    pub fn label(&self) -> Option<&str> {
+        self.label.as_deref()
     }
 
     /// The device's name.
@@ -131,21 +150,41 @@ impl IioDevice {
         channels::read_calibration(&self.sysfs_dir, channel)
     }
 
-    /// Whether `buffer/enable` reads 1.
-    pub fn buffer_is_enabled(&self) -> Result<bool> {
-        sysfs::read_bool(&self.sysfs_dir.join("buffer/enable"))
+    /// The scale of `channel` as this crate uses it ([`crate::iio::parts`]: the override,
+    /// the parts table, or the driver's text where exact) and its offset.
+    pub fn resolved_calibration(
+        &self,
+        channel: &str,
+        override_deg_per_lsb: Option<f64>,
+    ) -> Result<(ChannelCalibration, ResolvedScale)> {
+        let kernel = self.calibration(channel)?;
+        let text = sysfs::read_trimmed(&channels::scale_path(&self.sysfs_dir, channel)?)?;
+        let ty = channels::channel_type(channel);
+        let scale = resolve_scale(&self.name, ty, &text, override_deg_per_lsb).map_err(|e| {
+            DriverError::InvalidArgument(format!(
+                "{}: the driver's in_{ty}_scale `{}` is exact only to {:.0} ppm and the parts \
+                 table does not know `{}`: give the datasheet's sensitivity as \
+                 scale_override_deg_per_lsb ((deg/s)/LSB for a rate, deg/LSB for a delta \
+                 angle, of the scan's value)",
+                self.sysfs_dir.display(),
+                e.kernel_text,
+                e.uncertainty_ppm,
+                self.name
+            ))
+        })?;
+        Ok((
+            ChannelCalibration {
+                scale: scale.si_per_lsb,
+                offset: kernel.offset,
+            },
+            scale,
+        ))
     }
 
-    /// Sets up and enables the buffer: disables it if enabled (the kernel refuses scan
-    /// changes while it runs), enables the `config.kind` axes (and the timestamp) and
-    /// disables every other element, writes `sampling_frequency`,
-    /// `current_timestamp_clock` = `monotonic` (when the attribute exists: the default is
-    /// `realtime`), `trigger/current_trigger`, `buffer/length`, `buffer/watermark`, then
-    /// `buffer/enable` = 1. Returns the axes in the layout of the re-read `_en` files.
-    pub fn start_buffer(&mut self, config: &BufferConfig) -> Result<GyroChannels> {
-        if self.buffer_is_enabled()? {
-            self.disable()?;
-        }
+    /// The writes that set up and enable the buffer for `config` with `trigger`, in the
+    /// order the kernel needs them ([`crate::iio::buffer_plan`]), from the device's state
+    /// now (its buffer disabled).
+    pub fn buffer_writes(&self, config: &BufferConfig, trigger: &str) -> Result<Vec<AttrWrite>> {
         let elements = self.scan_elements()?;
         let mut wanted: Vec<String> = config.kind.axis_channels().to_vec();
         if config.timestamp {
@@ -161,42 +200,79 @@ impl IioDevice {
                 });
             }
         }
-        let dir = self.scan_elements_dir();
-        for e in &elements {
-            let on = wanted.contains(&e.name);
-            sysfs::write_attr(
-                &dir.join(format!("in_{}_en", e.name)),
-                if on { "1" } else { "0" },
-            )?;
+        let rate = match config.sampling_frequency_hz {
+            Some(hz) => Some((self.sampling_frequency_attr(config.kind)?, hz)),
+            None => None,
+        };
+        Ok(buffer_writes(&BufferPlanInputs {
+            elements: &elements,
+            wanted: &wanted,
+            rate,
+            timestamp_clock: config.timestamp
+                && self.sysfs_dir.join("current_timestamp_clock").exists(),
+            trigger,
+            buffer_length: config.buffer_length,
+            watermark: config.watermark,
+        }))
+    }
+
+    /// Whether `buffer/enable` reads 1.
+    pub fn buffer_is_enabled(&self) -> Result<bool> {
+        sysfs::read_bool(&self.sysfs_dir.join("buffer/enable"))
+    }
+
+    /// Sets up and enables the buffer: disables it if enabled (the kernel refuses scan
+    /// changes while it runs), resolves the trigger (the device's data-ready trigger unless
+    /// the config says otherwise), makes [`IioDevice::buffer_writes`] (the `config.kind`
+    /// axes and the timestamp enabled, every other element disabled, `sampling_frequency`,
+    /// `current_timestamp_clock` = `monotonic`, `trigger/current_trigger`, `buffer/length`,
+    /// `buffer/watermark`, then `buffer/enable` = 1), reads the rate back and resolves the
+    /// triad's scale. A device that took another rate than asked is an error.
+    pub fn start_buffer(&mut self, config: &BufferConfig) -> Result<StartedBuffer> {
+        if self.buffer_is_enabled()? {
+            self.disable()?;
         }
-        if let Some(hz) = config.sampling_frequency_hz {
-            self.write_sampling_frequency(config.kind, hz)?;
-        }
-        let clock = self.sysfs_dir.join("current_timestamp_clock");
-        if config.timestamp && clock.exists() {
-            sysfs::write_attr(&clock, "monotonic")?;
-        }
-        if let Some(trigger) = &config.trigger {
-            sysfs::write_attr(&self.sysfs_dir.join("trigger/current_trigger"), trigger)?;
-        }
-        sysfs::write_attr(
-            &self.sysfs_dir.join("buffer/length"),
-            &config.buffer_length.to_string(),
+        let rate_hz = config.sampling_frequency_hz.unwrap_or(0.0);
+        let trigger = resolve_trigger(
+            &self.devices_dir,
+            &config.config_root,
+            &self.name,
+            self.index,
+            &config.trigger,
+            rate_hz,
         )?;
-        if let Some(w) = config.watermark {
-            sysfs::write_attr(&self.sysfs_dir.join("buffer/watermark"), &w.to_string())?;
-        }
-        let layout = ScanLayout::from_elements(&self.scan_elements()?);
+        let trigger_name = trigger.name.clone();
+        self.trigger = Some(trigger);
+        let writes = self.buffer_writes(config, &trigger_name)?;
         let names = config.kind.axis_channels();
-        let calibration = [
-            self.calibration(&names[0])?,
-            self.calibration(&names[1])?,
-            self.calibration(&names[2])?,
+        let resolved = [
+            self.resolved_calibration(&names[0], config.scale_override_deg_per_lsb)?,
+            self.resolved_calibration(&names[1], config.scale_override_deg_per_lsb)?,
+            self.resolved_calibration(&names[2], config.scale_override_deg_per_lsb)?,
         ];
+        for w in &writes {
+            if w.is_enable() {
+                self.buffer_enabled = true;
+            }
+            sysfs::write_attr(&self.sysfs_dir.join(&w.attr), &w.value)?;
+        }
+        let rate_taken_hz = match config.sampling_frequency_hz {
+            Some(hz) => {
+                let path = self.sampling_frequency_attr(config.kind)?;
+                let taken: f64 = sysfs::read_parsed(&path, "a rate in Hz")?;
+                Some(check_rate_taken(&path, hz, taken)?)
+            }
+            None => None,
+        };
+        let layout = ScanLayout::from_elements(&self.scan_elements()?);
+        let calibration = [resolved[0].0, resolved[1].0, resolved[2].0];
         let channels = GyroChannels::new(layout, config.kind, calibration, &self.name)?;
-        sysfs::write_attr(&self.sysfs_dir.join("buffer/enable"), "1")?;
-        self.buffer_enabled = true;
-        Ok(channels)
+        Ok(StartedBuffer {
+            channels,
+            trigger: trigger_name,
+            rate_taken_hz,
+            scale: resolved[0].1.clone(),
+        })
     }
 
     /// Opens the char device (a FIFO blocks here until its writer opens) and reads
@@ -219,32 +295,51 @@ impl IioDevice {
         Ok(())
     }
 
-    /// Writes the sampling frequency to `sampling_frequency` (shared by all channels) or,
-    /// failing that, `in_<type>_sampling_frequency` (shared by type).
-    fn write_sampling_frequency(&self, kind: GyroKind, hz: f64) -> Result<()> {
-        if !(hz.is_finite() && hz > 0.0) {
-            return Err(DriverError::InvalidArgument(format!(
-                "sampling frequency {hz} Hz is not a positive number"
-            )));
-        }
+    /// The device's rate attribute: `sampling_frequency` (shared by all channels) or,
+    /// failing that, `in_<type>_sampling_frequency` (shared by type, as bmg160's).
+    fn sampling_frequency_attr(&self, kind: GyroKind) -> Result<PathBuf> {
         let candidates = [
             self.sysfs_dir.join("sampling_frequency"),
             self.sysfs_dir
                 .join(format!("in_{}_sampling_frequency", kind.channel_type())),
         ];
-        let path =
-            sysfs::first_existing(&candidates).ok_or_else(|| DriverError::MissingAttribute {
+        sysfs::first_existing(&candidates)
+            .cloned()
+            .ok_or_else(|| DriverError::MissingAttribute {
                 what: format!("sampling frequency of `{}`", self.name),
                 candidates: candidates.to_vec(),
-            })?;
-        sysfs::write_attr(path, &format_hz(hz))
+            })
+    }
+}
+
+/// The rate a device reads back, checked against the one asked: the ADIS rounds through
+/// its decimation (2000 / (dec + 1) Hz), bmg160 takes only 100, 200, 400, 1000 or 2000 Hz,
+/// and the run's timing stands on the rate being the scenario's.
+pub fn check_rate_taken(path: &Path, asked_hz: f64, taken_hz: f64) -> Result<f64> {
+    if (taken_hz - asked_hz).abs() <= 1e-6 * asked_hz.abs().max(1.0) {
+        Ok(taken_hz)
+    } else {
+        Err(DriverError::InvalidArgument(format!(
+            "{}: the device took {} Hz for the {} Hz asked: give the scenario a rate the part \
+             takes (its `sampling_frequency_hz`, or the run's rate)",
+            path.display(),
+            format_hz(taken_hz),
+            format_hz(asked_hz)
+        )))
     }
 }
 
 impl Drop for IioDevice {
+    /// Disables the buffer and removes an hrtimer trigger this crate made.
     fn drop(&mut self) {
         if self.buffer_enabled {
             let _ = self.disable();
+        }
+        if let Some(trigger) = &self.trigger
+            && trigger.created.is_some()
+        {
+            let _ = sysfs::write_attr(&self.sysfs_dir.join("trigger/current_trigger"), "");
+            remove_created(trigger);
         }
     }
 }
@@ -263,6 +358,16 @@ pub fn format_hz(hz: f64) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_rate_the_device_rounded_is_refused() {
+        let p = Path::new("sampling_frequency");
+        assert_eq!(check_rate_taken(p, 1000.0, 1000.0).unwrap(), 1000.0);
+        let e = check_rate_taken(p, 300.0, 333.333333)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("took 333.333333 Hz for the 300 Hz"), "{e}");
+    }
 
     #[test]
     fn hz_text() {

@@ -70,6 +70,37 @@ pub fn setup_dir(run_dir: &Path) -> PathBuf {
     run_dir.join("setup")
 }
 
+/// `run_dir/setup/devices.txt`: one line per device as the process that opened it set it
+/// up (which device was selected, its trigger, the rate it took, the scale used).
+pub fn devices_file(run_dir: &Path) -> PathBuf {
+    setup_dir(run_dir).join("devices.txt")
+}
+
+/// Appends `lines` to [`devices_file`] (a restarted acquisition appends its own).
+pub fn append_device_lines(run_dir: &Path, lines: &[String]) -> std::io::Result<()> {
+    std::fs::create_dir_all(setup_dir(run_dir))?;
+    let mut file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(devices_file(run_dir))?;
+    let text: String = lines.iter().map(|l| format!("{l}\n")).collect();
+    file.write_all(text.as_bytes())
+}
+
+/// The device lines of the run, each once (none without devices).
+pub fn read_device_lines(run_dir: &Path) -> Vec<String> {
+    let mut out: Vec<String> = Vec::new();
+    for line in std::fs::read_to_string(devices_file(run_dir))
+        .unwrap_or_default()
+        .lines()
+    {
+        if !line.trim().is_empty() && !out.iter().any(|l| l == line) {
+            out.push(line.to_string());
+        }
+    }
+    out
+}
+
 /// Every setup report of the run, by process file then start order; a line that does not
 /// parse is returned as a problem naming the file and line (a process killed mid-write).
 pub fn read_setup_reports(run_dir: &Path) -> (Vec<SetupReport>, Vec<String>) {
