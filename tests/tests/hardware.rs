@@ -73,6 +73,7 @@ fn rig_reading(test: &str, overrides: &[&str], read: CounterRead) -> Rig {
         name: name.into(),
         counts_per_revolution: COUNTS_PER_REVOLUTION,
         zero_count: (COUNTS_PER_REVOLUTION / 2) as i64,
+        preset_zero_at_start: true,
         read,
         event: Default::default(),
         event_channel: 0,

@@ -149,11 +149,16 @@ pub struct EncoderInput {
     pub watch: CounterWatch,
 }
 
-/// Finds the encoder's counter, enables count 0 and, to read events, opens its char device.
+/// Finds the encoder's counter, enables count 0, presets it to `zero_count` (unless the
+/// scenario says the count is absolute) and, to read events, opens its char device.
 pub fn open_encoder(hw: &HardwareConfig, config: &CounterEncoderConfig) -> Result<EncoderInput> {
     let (sys, dev) = roots(hw);
     let counter = CounterDevice::find(&sys, &dev, &config.name)?;
-    counter.count(0)?.enable()?;
+    let count = counter.count(0)?;
+    count.enable()?;
+    if config.preset_zero_at_start {
+        preset(&count, config)?;
+    }
     let scale = EncoderScale::new(config.counts_per_revolution as f64, config.zero_count)?;
     let watch = encoder_watch(config);
     let stream = match config.read {
@@ -170,6 +175,28 @@ pub fn open_encoder(hw: &HardwareConfig, config: &CounterEncoderConfig) -> Resul
         stream,
         watch,
     })
+}
+
+/// Writes `zero_count` into count 0 and reads it back: the platform is at its zero mark.
+fn preset(count: &crate::counter::Count, config: &CounterEncoderConfig) -> Result<()> {
+    let zero = u64::try_from(config.zero_count).map_err(|_| {
+        DriverError::InvalidArgument(format!("zero_count {} is negative", config.zero_count))
+    })?;
+    let refused = |why: String| {
+        DriverError::InvalidArgument(format!(
+            "encoder `{}`: cannot preset {}/count to zero_count {zero}: {why}. A driver that \
+             does not take a written count needs an absolute count: set \
+             preset_zero_at_start = false and zero_count to the count at the zero mark",
+            config.name,
+            count.dir().display()
+        ))
+    };
+    count.write(zero).map_err(|e| refused(e.to_string()))?;
+    let back = count.read()?;
+    if back != zero {
+        return Err(refused(format!("it reads back {back}")));
+    }
+    Ok(())
 }
 
 /// The watch of an encoder's readings: count 0's value on the scenario's event and channel.

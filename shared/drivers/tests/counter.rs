@@ -189,6 +189,7 @@ fn only_an_event_reader_opens_the_counters_char_device() {
         name: "encoder_a".into(),
         counts_per_revolution: 1024,
         zero_count: 512,
+        preset_zero_at_start: true,
         read,
         event: Default::default(),
         event_channel: 0,
@@ -202,4 +203,44 @@ fn only_an_event_reader_opens_the_counters_char_device() {
         error.contains(&fake.char_dev.display().to_string()),
         "{error}"
     );
+}
+
+/// A quadrature counter starts at 0 wherever the platform is (issue 25): the count is
+/// preset to `zero_count` at start, so that the start is angle 0, not -pi; an absolute
+/// count is left as it is.
+#[test]
+fn the_count_is_preset_to_its_zero_at_start_unless_it_is_absolute() {
+    use dimu_core::devices::hardware::{CounterEncoderConfig, CounterRead, HardwareConfig};
+    use dimu_drivers::scenario::open_encoder;
+    let tmp = tempfile::tempdir().unwrap();
+    let tree = FakeTree::new(tmp.path()).unwrap();
+    let fake = tree.add_counter("ti-eqep", 0).unwrap();
+    let hw = HardwareConfig {
+        sys_root: tree.sys_root().display().to_string(),
+        dev_root: tree.dev_root().display().to_string(),
+        ..Default::default()
+    };
+    let config = |preset| CounterEncoderConfig {
+        name: "ti-eqep".into(),
+        counts_per_revolution: 1 << 20,
+        zero_count: 1 << 19,
+        preset_zero_at_start: preset,
+        read: CounterRead::Count,
+        event: Default::default(),
+        event_channel: 0,
+    };
+    let absolute = open_encoder(&hw, &config(false)).unwrap();
+    let count = absolute.counter.count(0).unwrap().read().unwrap();
+    assert_eq!(count, 0);
+    assert!((absolute.scale.angle_rad(count) + std::f64::consts::PI).abs() < 1e-12);
+    let preset = open_encoder(&hw, &config(true)).unwrap();
+    assert_eq!(fake.attr("count0/count").unwrap(), "524288");
+    let count = preset.counter.count(0).unwrap().read().unwrap();
+    assert_eq!(preset.scale.angle_rad(count), 0.0);
+    // A driver whose count is read-only: the run stops saying what to set.
+    let path = fake.sysfs_dir.join("count0/count");
+    std::fs::remove_file(&path).unwrap();
+    std::fs::create_dir(&path).unwrap();
+    let error = open_encoder(&hw, &config(true)).unwrap_err().to_string();
+    assert!(error.contains("preset_zero_at_start = false"), "{error}");
 }

@@ -125,6 +125,12 @@ pub struct CounterEncoderConfig {
     /// The count at zero platform angle.
     #[serde(default)]
     pub zero_count: i64,
+    /// Write `zero_count` into `count0/count` at start, the platform being at its zero mark
+    /// then (a quadrature counter starts at 0 wherever the platform is: without the preset
+    /// a `zero_count` of half a revolution would make the start -pi). `false` for a count
+    /// that is already absolute (an index-homed or absolute encoder).
+    #[serde(default = "preset_by_default")]
+    pub preset_zero_at_start: bool,
     #[serde(default)]
     pub read: CounterRead,
     /// With `read = "events"`: the event that carries count 0's value.
@@ -133,6 +139,10 @@ pub struct CounterEncoderConfig {
     /// With `read = "events"`: the event's channel (for a capture, the capture input).
     #[serde(default)]
     pub event_channel: u8,
+}
+
+fn preset_by_default() -> bool {
+    true
 }
 
 /// A platform motor on the Linux PWM sysfs interface.
@@ -288,10 +298,20 @@ impl HardwareConfig {
             ("hardware.encoder_a", &self.encoder_a),
             ("hardware.encoder_b", &self.encoder_b),
         ] {
-            if let Some(enc) = enc
-                && enc.counts_per_revolution == 0
-            {
-                return fail(field, "counts_per_revolution must be positive".into());
+            if let Some(enc) = enc {
+                if enc.counts_per_revolution == 0 {
+                    return fail(field, "counts_per_revolution must be positive".into());
+                }
+                if enc.preset_zero_at_start && enc.zero_count < 0 {
+                    return fail(
+                        field,
+                        format!(
+                            "zero_count {} is negative: a counter's count cannot be preset \
+                             below 0",
+                            enc.zero_count
+                        ),
+                    );
+                }
             }
         }
         for (field, motor) in [
@@ -376,6 +396,7 @@ mod tests {
             name: "e".into(),
             counts_per_revolution: 4096,
             zero_count: 0,
+            preset_zero_at_start: true,
             read: CounterRead::Count,
             event: CounterEventKind::Capture,
             event_channel: 0,
