@@ -1,5 +1,6 @@
 //! `dimu`: the command-line front end of the dual rotating-IMU attitude system.
 
+mod allan;
 mod campaign;
 mod common;
 mod covariance;
@@ -56,6 +57,10 @@ enum Command {
     /// The platform's own wake-up jitter on one core (like cyclictest): the floor under
     /// every deadline.
     Jitter(jitter::JitterArgs),
+    /// Characterises the gyros before flight: the overlapping Allan deviation of every axis
+    /// at rest (the simulator's, or a static recording's with `--recording`), the angle
+    /// random walk and bias floor fitted, written as the scenario's `[gyro]` fields.
+    Allan(allan::AllanArgs),
     /// Preflight: whether this machine can run the scenario within its deadline, each
     /// check with pass / warn / fail, the value seen and the fix (exit status 1 on a fail).
     Doctor(doctor::DoctorArgs),
@@ -102,6 +107,7 @@ fn main() -> ExitCode {
             };
         }
         Command::Jitter(args) => jitter::run(args).map(|()| true),
+        Command::Allan(args) => allan::run(args).map(|()| true),
         Command::Campaign(args) => campaign::run(args),
         Command::Inject(args) => inject::run(args).map(|()| true),
         Command::Replay(args) => {

@@ -156,6 +156,69 @@ pub fn lines(
     })
 }
 
+/// Writes a log-log chart of `series` (an Allan deviation against tau), each with its
+/// points marked; non-positive values are skipped.
+pub fn log_log(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+) -> anyhow::Result<()> {
+    let data: Vec<(&str, Vec<(f64, f64)>)> = series
+        .iter()
+        .map(|s| {
+            let pts = s.x.iter().zip(s.y).map(|(&x, &y)| (x, y));
+            let kept = pts.filter(|&(x, y)| x.is_finite() && y.is_finite() && x > 0.0 && y > 0.0);
+            (s.name, kept.collect())
+        })
+        .collect();
+    let xs = data.iter().flat_map(|(_, p)| p.iter().map(|q| q.0));
+    let ys = data.iter().flat_map(|(_, p)| p.iter().map(|q| q.1));
+    let (x0, x1) = min_max(xs).unwrap_or((0.1, 10.0));
+    let (y0, y1) = min_max(ys).unwrap_or((0.1, 10.0));
+    render(path, (1000, 600), |root| {
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, (FONT, 22))
+            .margin(12)
+            .margin_right(24)
+            .x_label_area_size(50)
+            .y_label_area_size(80)
+            .build_cartesian_2d(
+                (x0 / 1.5..x1 * 1.5).log_scale(),
+                (y0 / 1.5..y1 * 1.5).log_scale(),
+            )?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc(y_label)
+            .x_label_formatter(&|v| fmt_tick(*v))
+            .y_label_formatter(&|v| fmt_tick(*v))
+            .label_style((FONT, 14))
+            .axis_desc_style((FONT, 16))
+            .light_line_style(RGBColor(235, 235, 235))
+            .bold_line_style(RGBColor(210, 210, 210))
+            .draw()?;
+        for (k, (name, pts)) in data.iter().enumerate() {
+            let colour = PALETTE[k % PALETTE.len()];
+            chart
+                .draw_series(LineSeries::new(pts.iter().copied(), colour.stroke_width(2)))?
+                .label(*name)
+                .legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 20, y)], colour.stroke_width(2))
+                });
+            chart.draw_series(pts.iter().map(|&p| Circle::new(p, 3, colour.filled())))?;
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(RGBColor(180, 180, 180))
+            .label_font((FONT, 14))
+            .draw()?;
+        Ok(())
+    })
+}
+
 /// Writes a heat map: cell `z[i][j]` (row `i` belongs to `y_values[i]`,
 /// column `j` to `x_values[j]`) is coloured on a viridis scale and labelled
 /// with its value; a colour bar titled `z_label` sits on the right. Row 0 is

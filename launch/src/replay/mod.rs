@@ -4,7 +4,7 @@
 //! table of what the change did (tuning on recorded data).
 
 mod engine;
-mod load;
+pub mod load;
 
 use crate::common::{num, table};
 use anyhow::{Context, Result};
