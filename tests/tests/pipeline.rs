@@ -523,7 +523,10 @@ fn a_restarted_recorder_closes_the_part_its_predecessor_left() {
         .iter()
         .filter(|r| matches!(r, dimu_recording::Record::Estimate(_)))
         .count();
-    assert!(estimates > 1000, "{estimates} estimates in the first part");
+    // The killed recorder's complete chunks: how many depends on where its last chunk was
+    // cut and how far its writer was behind (580 and 812 of the 3000 samples before the
+    // kill were seen here with the suite loading the machine; usually over 1000).
+    assert!(estimates > 0, "no estimates in the first part");
     // What the first recorder holds is not lost: only what neither recorded is.
     let topic = &summary["recorder"]["topics"]["estimate"];
     assert_eq!(topic["in_earlier_parts"], estimates as u64, "{topic}");
