@@ -249,6 +249,12 @@ fn without_a_data_ready_trigger_an_hrtimer_paces_the_buffer() {
     };
     let error = dev.start_buffer(&hrtimer).unwrap_err().to_string();
     assert!(error.contains("iio-trig-hrtimer"), "{error}");
+    let no_rate = BufferConfig {
+        sampling_frequency_hz: None,
+        ..hrtimer.clone()
+    };
+    let error = dev.start_buffer(&no_rate).unwrap_err().to_string();
+    assert!(error.contains("needs the rate"), "{error}");
     // What the kernel has once configfs's mkdir is done (a fake cannot react to it).
     let config = tree.add_hrtimer_trigger("dimu-hrtimer-dev0").unwrap();
     let started = dev.start_buffer(&hrtimer).unwrap();

@@ -232,7 +232,17 @@ impl IioDevice {
         if self.buffer_is_enabled()? {
             self.disable()?;
         }
-        let rate_hz = config.sampling_frequency_hz.unwrap_or(0.0);
+        let rate_hz = match (config.sampling_frequency_hz, &config.trigger) {
+            (Some(hz), _) => hz,
+            (None, TriggerChoice::Hrtimer) => {
+                return Err(DriverError::InvalidArgument(format!(
+                    "{}: an hrtimer trigger needs the rate to fire at: give the buffer a \
+                     sampling frequency",
+                    self.sysfs_dir.display()
+                )));
+            }
+            (None, _) => 0.0,
+        };
         let trigger = resolve_trigger(
             &self.devices_dir,
             &config.config_root,
