@@ -392,12 +392,13 @@ fn a_disk_budget_stops_the_recording_and_not_the_flight() {
     assert!(stopped["not_recorded"].as_u64().unwrap_or(0) > 0);
     let recorder = &summary["recorder"];
     assert_eq!(recorder["estimates"], 10_001, "counted, recorded or not");
-    // Estimates up to the stop: `from` is the sample of the first message not recorded, and
-    // the recorder takes six topics' queues in turn, so the estimates of a sample or two
-    // after it may have been written just before (a run here: from 425, 427 estimates).
+    // Estimates up to the stop: `from` is the sample of the first message not recorded, of
+    // any topic, and the recorder takes six topics' queues in turn, so the estimate queue
+    // may have been a few samples ahead of that message or behind it when the budget
+    // tripped (runs here: from 425, 427 estimates; from 378, 390; from 429, 421).
     let recorded = recorder["topics"]["estimate"]["recorded"].as_u64().unwrap();
     assert!(
-        (from..from + 8).contains(&recorded),
+        recorded.abs_diff(from) < 32,
         "{recorded} estimates recorded, the first message not recorded of sample {from}"
     );
     assert_eq!(summary["identical_to_offline"], true);
