@@ -101,12 +101,10 @@ pub fn run(args: &AllanArgs) -> Result<()> {
         bail!("the record is too short for an Allan deviation: give at least 4 samples");
     }
     let gyro_toml = gyro_section(&results, &scenario);
-    write_outputs(&dir, &results, &source, &gyro_toml)?;
+    let json = serde_json::to_string_pretty(&summary(&results, &source, &gyro_toml))?;
+    write_outputs(&dir, &results, &source, &json)?;
     if args.scenario.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&summary(&results, &source, &gyro_toml))?
-        );
+        println!("{json}");
         return Ok(());
     }
     println!(
@@ -153,11 +151,17 @@ fn at_rest(mut s: Scenario, duration_s: f64) -> Scenario {
 /// Both triads' rates from the simulator, each at its own device rate.
 fn simulated(scenario: &Scenario, quiet: bool) -> Vec<Record> {
     let mut sim = Simulator::new(scenario);
-    let bar = progress(sim.tick_count(), "allan", quiet);
-    let mut records = [Device::ImuA, Device::ImuB].map(|d| Record {
-        imu: if d == Device::ImuA { "imu_a" } else { "imu_b" },
-        dt_s: 1.0 / scenario.devices.of(d).rate_hz(scenario.run.sample_rate_hz),
-        axes: Default::default(),
+    let ticks = sim.tick_count();
+    let bar = progress(ticks, "allan", quiet);
+    let mut records = [Device::ImuA, Device::ImuB].map(|d| {
+        let rate_hz = scenario.devices.of(d).rate_hz(scenario.run.sample_rate_hz);
+        // Sized once: an hour is 3.6 million rates per axis.
+        let expected = (ticks as f64 * rate_hz / scenario.run.sample_rate_hz).ceil() as usize;
+        Record {
+            imu: if d == Device::ImuA { "imu_a" } else { "imu_b" },
+            dt_s: 1.0 / rate_hz,
+            axes: std::array::from_fn(|_| Vec::with_capacity(expected + 1)),
+        }
     });
     let mut readings = Vec::new();
     while sim.next_tick(&mut readings).is_some() {
@@ -299,7 +303,8 @@ fn summary(results: &[AxisResult], source: &str, gyro_toml: &str) -> serde_json:
     })
 }
 
-fn write_outputs(dir: &Path, results: &[AxisResult], source: &str, gyro_toml: &str) -> Result<()> {
+/// `allan.csv`, `allan.json` (the summary, `json`) and `allan.svg`.
+fn write_outputs(dir: &Path, results: &[AxisResult], source: &str, json: &str) -> Result<()> {
     let mut csv = String::from("imu,axis,tau_s,adev_deg_h,low_deg_h,high_deg_h,edf\n");
     for a in results {
         for p in &a.points {
@@ -317,10 +322,7 @@ fn write_outputs(dir: &Path, results: &[AxisResult], source: &str, gyro_toml: &s
         }
     }
     write_file(&dir.join("allan.csv"), &csv)?;
-    write_file(
-        &dir.join("allan.json"),
-        &serde_json::to_string_pretty(&summary(results, source, gyro_toml))?,
-    )?;
+    write_file(&dir.join("allan.json"), json)?;
     let names: Vec<String> = results
         .iter()
         .map(|a| format!("{} {}", a.imu, a.axis))
