@@ -5,6 +5,7 @@
 //! events), the acquisition reads them through the drivers, the motor drives the PWM
 //! channels; the truth is still known, so the estimates are checked.
 
+use dimu_core::devices::Device;
 use dimu_core::devices::hardware::{
     CounterEncoderConfig, CounterRead, HardwareConfig, IioImuConfig, PwmMotorConfig,
 };
@@ -37,14 +38,50 @@ struct Rig {
     scenario: PathBuf,
 }
 
+impl Drop for Rig {
+    /// The tree is in memory, not in the test's folder: removed with the rig.
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(self.tree.root());
+    }
+}
+
+/// Where a rig's fake kernel tree goes: in memory (`/dev/shm`) where there is one, as sysfs
+/// is. On a disk, the simulator's writes of a count file per encoder reading (for
+/// `read = "count"`) cost it about its whole 1 ms period on this machine's ext4, so that a
+/// real-time rig fell 300 to 770 ms behind the wall clock its count reads are stamped on.
+fn tree_root(dir: &Path) -> PathBuf {
+    let shm = Path::new("/dev/shm");
+    let name = dir.file_name().expect("a test folder's name");
+    if shm.is_dir() {
+        shm.join(name).with_extension("tree")
+    } else {
+        dir.join("tree")
+    }
+}
+
 fn rig(test: &str, overrides: &[&str]) -> Rig {
     rig_reading(test, overrides, CounterRead::Events)
 }
 
 fn rig_reading(test: &str, overrides: &[&str], read: CounterRead) -> Rig {
+    mixed_rig(test, overrides, read, &[])
+}
+
+/// The rig with `simulated` left out of the tree and listed in `[hardware] simulated`.
+fn mixed_rig(test: &str, overrides: &[&str], read: CounterRead, simulated: &[Device]) -> Rig {
     let dir = fresh_dir(test);
-    let tree = FakeTree::new(&dir.join("tree")).expect("fake tree");
+    let root = tree_root(&dir);
+    let _ = std::fs::remove_dir_all(&root);
+    let tree = FakeTree::new(&root).expect("fake tree");
+    let real = |d: Device| !simulated.contains(&d);
     for (label, bus) in [("imu_a", "spi0.0"), ("imu_b", "spi1.0")] {
+        if !real(if label == "imu_a" {
+            Device::ImuA
+        } else {
+            Device::ImuB
+        }) {
+            continue;
+        }
         tree.add_iio(
             &FakeIioSpec::adis16470("adis16470")
                 .label(label)
@@ -53,9 +90,14 @@ fn rig_reading(test: &str, overrides: &[&str], read: CounterRead) -> Rig {
         )
         .expect("fake gyro");
     }
-    for name in ["encoder_a", "encoder_b"] {
-        tree.add_counter(name, COUNTS_PER_REVOLUTION / 2)
-            .expect("fake counter");
+    for (name, device) in [
+        ("encoder_a", Device::EncoderA),
+        ("encoder_b", Device::EncoderB),
+    ] {
+        if real(device) {
+            tree.add_counter(name, COUNTS_PER_REVOLUTION / 2)
+                .expect("fake counter");
+        }
     }
     tree.add_pwm_chip(2, &[0, 1]).expect("fake PWM chip");
     // An ordinary PWM+DIR stage per platform: its direction GPIO.
@@ -90,13 +132,14 @@ fn rig_reading(test: &str, overrides: &[&str], read: CounterRead) -> Rig {
         sys_root: tree.sys_root().display().to_string(),
         dev_root: tree.dev_root().display().to_string(),
         config_root: tree.root().join("config").display().to_string(),
-        imu_a: Some(imu("imu_a")),
-        imu_b: Some(imu("imu_b")),
-        encoder_a: Some(encoder("encoder_a")),
-        encoder_b: Some(encoder("encoder_b")),
+        imu_a: real(Device::ImuA).then(|| imu("imu_a")),
+        imu_b: real(Device::ImuB).then(|| imu("imu_b")),
+        encoder_a: real(Device::EncoderA).then(|| encoder("encoder_a")),
+        encoder_b: real(Device::EncoderB).then(|| encoder("encoder_b")),
         motor_a: Some(motor(0)),
         motor_b: Some(motor(1)),
         simulator_feeds_devices: true,
+        simulated: simulated.to_vec(),
     };
     scenario.validate().expect("valid scenario");
     let path = dir.join("scenario.toml");
@@ -221,6 +264,12 @@ fn the_pipeline_runs_on_fake_linux_devices_and_converges() {
         drives_at_rest(&rig.tree),
         "the drives are left on after the run"
     );
+    assert_converged(&rig, &summary);
+}
+
+/// Every error state within 3 sigma of the feed's truth, nearly every sample updated, the
+/// mean NIS in its band, and each sigma within 5 % of the offline run's.
+fn assert_converged(rig: &Rig, summary: &serde_json::Value) {
     let states = summary["recorder"]["final_states"]
         .as_object()
         .expect("final states");
@@ -272,6 +321,110 @@ fn the_pipeline_runs_on_fake_linux_devices_and_converges() {
     }
 }
 
+/// Issue 25, mixed setups: the devices `simulated` names are fake devices in the run
+/// folder that the simulator feeds, the others the rig's; the acquisition reads all four
+/// through the drivers, says which are simulated, and the estimates converge as on four
+/// real devices.
+fn mixed_run_converges(test: &str, simulated: [Device; 2]) {
+    let _one = exclusive();
+    let rig = mixed_rig(
+        test,
+        &[
+            "run.duration_s=10",
+            "pipeline.time_scale=2",
+            "pipeline.lockstep=true",
+            "acquisition.alignment_delay_samples=1",
+        ],
+        CounterRead::Events,
+        &simulated,
+    );
+    let out = out_dir(&rig.dir);
+    let output = wait_with_limit(start_run(&rig.scenario, &out), LIMIT);
+    let summary = read_json(&out.join("summary.json"));
+    assert!(
+        output.status.success(),
+        "dimu run failed: {}\n{summary}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let devices: Vec<&str> = summary["devices"]
+        .as_array()
+        .expect("the devices' setup in summary.json")
+        .iter()
+        .filter_map(|d| d.as_str())
+        .collect();
+    for device in Device::ALL {
+        let line = devices
+            .iter()
+            .find(|d| d.starts_with(device.name()))
+            .unwrap_or_else(|| panic!("no setup line for {}: {devices:?}", device.name()));
+        let simulated_here = simulated.contains(&device);
+        assert_eq!(
+            line.starts_with(&format!("{} (simulated): ", device.name())),
+            simulated_here,
+            "{line}"
+        );
+        assert_eq!(
+            line.contains(&format!("simulated-{}", device.name())),
+            simulated_here,
+            "{line}"
+        );
+    }
+    assert!(
+        out.join("simulated-devices/sys").is_dir(),
+        "no simulated devices in the run folder"
+    );
+    assert_converged(&rig, &summary);
+}
+
+#[test]
+fn real_gyros_with_simulated_encoders_converge() {
+    mixed_run_converges(
+        "hardware_mixed_encoders",
+        [Device::EncoderA, Device::EncoderB],
+    );
+}
+
+#[test]
+fn real_encoders_with_simulated_gyros_converge() {
+    mixed_run_converges("hardware_mixed_gyros", [Device::ImuA, Device::ImuB]);
+}
+
+/// Issue 25: encoders read as their `count0/count` when IMU B's scan arrives, stamped at the
+/// read, in real time (lockstep runs its sample clock ahead of the wall clock the reads are
+/// stamped on). The simulator writes each tick's counts before IMU B's scan, as a real
+/// counter has counted by the time the scan wakes the reader; a count read late (the
+/// simulator behind the wall clock) would be stale by that much and fail the NIS band.
+///
+/// The fake count still lags a real one by the reader's wake-up (written at the scan, read
+/// and stamped a median 300 us later here): at the platforms' 0.8 rad/s about 0.2 mrad, of
+/// the encoder's own noise. The filter takes that in its stride; the A/B parity test, which
+/// looks for disagreements of that size, held the last 3.1 s of samples back in one of two
+/// runs. So this rig checks the count path and the filter without the spare
+/// (`filter.redundancy = false`); the spare on counts needs a counter that counts.
+#[test]
+fn counts_read_with_imu_b_scans_converge_in_real_time() {
+    let _one = exclusive();
+    let rig = rig_reading(
+        "hardware_counts",
+        &[
+            "run.duration_s=10",
+            "pipeline.time_scale=1",
+            "acquisition.alignment_delay_samples=1",
+            "filter.redundancy=false",
+        ],
+        CounterRead::Count,
+    );
+    let out = out_dir(&rig.dir);
+    let output = wait_with_limit(start_run(&rig.scenario, &out), LIMIT);
+    let summary = read_json(&out.join("summary.json"));
+    assert!(
+        output.status.success(),
+        "dimu run failed: {}\n{summary}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert_converged(&rig, &summary);
+}
+
 #[test]
 fn a_killed_motor_process_leaves_its_drives_at_rest() {
     let _one = exclusive();
@@ -314,8 +467,9 @@ fn a_killed_motor_process_leaves_its_drives_at_rest() {
 
 /// In this rig the simulator is the devices: stopping it stalls every device at once. The
 /// acquisition reports IMU B's silence, and the run goes on when the devices come back.
-/// (Encoders read as counts, `read = "count"`, are not tested here: they are stamped on the
-/// wall clock when read, which a lockstep rig does not keep in step with the sample clock.)
+/// (Encoders read as counts, `read = "count"`, are tested in real time above: they are
+/// stamped on the wall clock when read, which a lockstep rig does not keep in step with the
+/// sample clock.)
 #[test]
 fn a_stalled_device_is_reported_as_a_silent_input() {
     let _one = exclusive();

@@ -102,6 +102,22 @@ pub fn execute(scenario: &Scenario, dir: &Path, output: Output) -> Result<RunVer
     )?;
     // For iceoryx2's own tools: `cd <run> && iox2 service list`.
     write_tool_config(&names, dir).context("writing the run's iceoryx2 configuration")?;
+    // A mixed setup's simulated sensing devices, before the processes that read and feed them.
+    if let Some(roots) = dimu_drivers::simulated::lay(scenario, dir)
+        .context("laying the simulated devices of [hardware] simulated in the run folder")?
+    {
+        dimu_runtime::log_line!(
+            "launcher: simulated devices {} under {}",
+            scenario
+                .hardware
+                .simulated
+                .iter()
+                .map(|d| d.name())
+                .collect::<Vec<_>>()
+                .join(", "),
+            roots.sys.parent().unwrap_or(&roots.sys).display()
+        );
+    }
     // Dropped last: removes whatever the run left in /dev/shm, even after an error.
     let files = RunFiles::new(&names);
     let node =

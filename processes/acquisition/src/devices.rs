@@ -13,7 +13,7 @@ use dimu_core::devices::{Device, DeviceReading};
 use dimu_core::scenario::Scenario;
 use dimu_drivers::counter::{CounterEvent, is_reading_of};
 use dimu_drivers::record_stream::Readiness;
-use dimu_drivers::scenario::{EncoderInput, GyroInput, open_encoder, open_gyros};
+use dimu_drivers::scenario::{EncoderInput, GyroInput, SensingDevices, open_encoder, open_gyros};
 use dimu_runtime::faults::Findings;
 use dimu_runtime::graph::{self, ProcessId};
 use dimu_runtime::ipc::BoxError;
@@ -74,19 +74,48 @@ struct Inputs {
 
 impl Inputs {
     fn open(s: &Scenario, run_dir: &std::path::Path) -> Result<Inputs, BoxError> {
-        let hw = &s.hardware;
         let rate = |d: Device| s.devices.of(d).rate_hz(s.run.sample_rate_hz);
-        let need = |what: &str| format!("[hardware.{what}] is missing");
-        let imu_a = hw.imu_a.as_ref().ok_or_else(|| need("imu_a"))?;
-        let imu_b = hw.imu_b.as_ref().ok_or_else(|| need("imu_b"))?;
-        let enc_a = hw.encoder_a.as_ref().ok_or_else(|| need("encoder_a"))?;
-        let enc_b = hw.encoder_b.as_ref().ok_or_else(|| need("encoder_b"))?;
-        let gyros = open_gyros(hw, [imu_a, imu_b], [rate(Device::ImuA), rate(Device::ImuB)])?;
-        let lines: Vec<String> = [Device::ImuA, Device::ImuB]
+        let sensing = SensingDevices::of(s, run_dir)?
+            .ok_or("no sensing device in [hardware]: the simulator's frames are read instead")?;
+        let [imu_a, imu_b] = &sensing.imus;
+        let gyros = open_gyros([imu_a, imu_b], [rate(Device::ImuA), rate(Device::ImuB)])?;
+        let [enc_a, enc_b] = &sensing.encoders;
+        let encoders = [
+            open_encoder(&enc_a.roots, &enc_a.config)?,
+            open_encoder(&enc_b.roots, &enc_b.config)?,
+        ];
+        let simulated = |placed: bool| if placed { " (simulated)" } else { "" };
+        let mut lines: Vec<String> = [Device::ImuA, Device::ImuB]
             .iter()
             .zip(&gyros)
-            .map(|(device, gyro)| format!("{}: {}", device.name(), gyro.setup))
+            .zip(&sensing.imus)
+            .map(|((device, gyro), placed)| {
+                format!(
+                    "{}{}: {}",
+                    device.name(),
+                    simulated(placed.simulated),
+                    gyro.setup
+                )
+            })
             .collect();
+        lines.extend(
+            [Device::EncoderA, Device::EncoderB]
+                .iter()
+                .zip(&encoders)
+                .zip(&sensing.encoders)
+                .map(|((device, input), placed)| {
+                    format!(
+                        "{}{}: {}, read {}",
+                        device.name(),
+                        simulated(placed.simulated),
+                        input.describe(&placed.config),
+                        match placed.config.read {
+                            CounterRead::Count => "count",
+                            CounterRead::Events => "events",
+                        }
+                    )
+                }),
+        );
         for line in &lines {
             dimu_runtime::log_line!("acquisition: {line}");
         }
@@ -95,8 +124,8 @@ impl Inputs {
         }
         Ok(Inputs {
             gyros,
-            encoders: [open_encoder(hw, enc_a)?, open_encoder(hw, enc_b)?],
-            read: [enc_a.read, enc_b.read],
+            encoders,
+            read: [enc_a.config.read, enc_b.config.read],
             counters: Device::ALL.map(|d| Counter::new(rate(d))),
             unwatched_events: [0; 2],
         })

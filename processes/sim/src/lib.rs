@@ -2,15 +2,19 @@
 //! master) it hands over the device frame (what each device delivered by then, on its own
 //! clock, with its error models) and the truth, and drives both platforms with the motor's
 //! commands (each acts one period after the acquisition made the sample it answers).
-//! With `[hardware] simulator_feeds_devices` (a fake tree), it writes each reading into its
-//! device instead, as the kernel would deliver it, and the frame goes out empty.
+//! With devices, it writes each reading of a device it stands in for into that device
+//! instead, as the kernel would deliver it (the simulated devices of a mixed setup, or
+//! every device of a fake tree with `[hardware] simulator_feeds_devices`), and the frame
+//! goes out empty.
 
 use dimu_core::devices::Device;
 use dimu_core::devices::DeviceReading;
-use dimu_core::devices::hardware::HardwareConfig;
+use dimu_core::devices::hardware::{CounterEncoderConfig, IioImuConfig};
 use dimu_core::motor::MotorCommand;
+use dimu_core::scenario::Scenario;
 use dimu_core::simulator::{MAX_READINGS_PER_TICK, Simulator, TruthSample};
 use dimu_drivers::feed::{EncoderFeed, GyroFeed};
+use dimu_drivers::scenario::{Placed, SensingDevices};
 use dimu_recording::mcap::RecordedInput;
 use dimu_runtime::faults::Findings;
 use dimu_runtime::graph::{self, ProcessId};
@@ -39,11 +43,7 @@ pub fn run() -> ExitCode {
             sim,
             readings: Vec::with_capacity(MAX_READINGS_PER_TICK),
             feeds: None,
-            hardware: setup
-                .scenario
-                .hardware
-                .simulator_feeds_devices
-                .then(|| setup.scenario.hardware.clone()),
+            devices: FedDevices::of(setup.scenario, &setup.args.run_dir)?,
             wall_period_ns: setup.timing.wall_period_ns,
             time_scale: setup.timing.time_scale,
             lockstep: setup.scenario.pipeline.lockstep,
@@ -85,7 +85,8 @@ pub struct Sim {
     /// The devices fed instead of the frame, opened at the first tick (once the
     /// acquisition has set them up).
     feeds: Option<Feeds>,
-    hardware: Option<HardwareConfig>,
+    /// With devices: which of them the simulator feeds.
+    devices: Option<FedDevices>,
     wall_period_ns: u64,
     time_scale: f64,
     last_index: u64,
@@ -96,50 +97,75 @@ pub struct Sim {
     truth: Option<(TruthSample, u32, u64)>,
 }
 
-/// The four devices of a fake tree, fed.
+/// The sensing devices of a run with devices, and which of them the simulator feeds: the
+/// simulated ones of a mixed setup, and every one of a fake tree (`simulator_feeds_devices`).
+/// A real device it does not feed delivers its own readings; the simulator's are dropped.
+struct FedDevices {
+    sensing: SensingDevices,
+    fed: [bool; 4],
+}
+
+impl FedDevices {
+    fn of(scenario: &Scenario, run_dir: &Path) -> Result<Option<FedDevices>, BoxError> {
+        let hw = &scenario.hardware;
+        Ok(
+            SensingDevices::of(scenario, run_dir)?.map(|sensing| FedDevices {
+                sensing,
+                fed: Device::ALL.map(|d| hw.is_simulated(d) || hw.simulator_feeds_devices),
+            }),
+        )
+    }
+}
+
+/// The devices the simulator writes its readings into, by [`Device`] index.
 struct Feeds {
-    gyros: [GyroFeed; 2],
-    encoders: [EncoderFeed; 2],
+    gyros: [Option<GyroFeed>; 2],
+    encoders: [Option<EncoderFeed>; 2],
     failed: bool,
 }
 
 impl Feeds {
-    fn open(hw: &HardwareConfig) -> Result<Feeds, dimu_drivers::DriverError> {
-        let missing = |what: &str| {
-            dimu_drivers::DriverError::InvalidArgument(format!("[hardware.{what}] is missing"))
+    fn open(devices: &FedDevices) -> Result<Feeds, dimu_drivers::DriverError> {
+        let [imu_a, imu_b] = &devices.sensing.imus;
+        let [enc_a, enc_b] = &devices.sensing.encoders;
+        let fed = |d: Device| devices.fed[d as usize];
+        let gyro = |d: Device, g: &Placed<IioImuConfig>| {
+            fed(d)
+                .then(|| GyroFeed::open(&g.roots, &g.config))
+                .transpose()
         };
-        let gyro = |c: &Option<_>, what| {
-            c.as_ref()
-                .ok_or_else(|| missing(what))
-                .and_then(|c| GyroFeed::open(hw, c))
-        };
-        let encoder = |c: &Option<_>, what| {
-            c.as_ref()
-                .ok_or_else(|| missing(what))
-                .and_then(|c| EncoderFeed::open(hw, c))
+        let encoder = |d: Device, e: &Placed<CounterEncoderConfig>| {
+            fed(d)
+                .then(|| EncoderFeed::open(&e.roots, &e.config))
+                .transpose()
         };
         Ok(Feeds {
-            gyros: [gyro(&hw.imu_a, "imu_a")?, gyro(&hw.imu_b, "imu_b")?],
+            gyros: [gyro(Device::ImuA, imu_a)?, gyro(Device::ImuB, imu_b)?],
             encoders: [
-                encoder(&hw.encoder_a, "encoder_a")?,
-                encoder(&hw.encoder_b, "encoder_b")?,
+                encoder(Device::EncoderA, enc_a)?,
+                encoder(Device::EncoderB, enc_b)?,
             ],
             failed: false,
         })
     }
 
-    /// Writes every reading into its device, stamped on the machine's clock by `machine_ns`
-    /// (from its sample-time stamp).
+    /// Writes every reading of a fed device into it, stamped on the machine's clock by
+    /// `machine_ns` (from its sample-time stamp). IMU B's scans go last: they wake the
+    /// acquisition, which then reads the counts (`read = "count"`). A real counter counts
+    /// all the time; a fake one only when written, so its count must be the tick's by then,
+    /// not the last tick's.
     fn feed(&mut self, readings: &[DeviceReading], machine_ns: impl Fn(i64) -> i64) {
-        for r in readings {
+        let others = readings.iter().filter(|r| r.device != Device::ImuB);
+        let masters = readings.iter().filter(|r| r.device == Device::ImuB);
+        for r in others.chain(masters) {
             let t = machine_ns(r.timestamp_ns);
             let result = match r.device {
-                Device::ImuA => self.gyros[0].feed(r, t),
-                Device::ImuB => self.gyros[1].feed(r, t),
-                Device::EncoderA => self.encoders[0].feed(r, t),
-                Device::EncoderB => self.encoders[1].feed(r, t),
+                Device::ImuA => self.gyros[0].as_mut().map(|f| f.feed(r, t)),
+                Device::ImuB => self.gyros[1].as_mut().map(|f| f.feed(r, t)),
+                Device::EncoderA => self.encoders[0].as_mut().map(|f| f.feed(r, t)),
+                Device::EncoderB => self.encoders[1].as_mut().map(|f| f.feed(r, t)),
             };
-            if let Err(e) = result
+            if let Some(Err(e)) = result
                 && !self.failed
             {
                 self.failed = true;
@@ -220,10 +246,10 @@ impl PacedSource for Sim {
         frame.sample_index = truth.index;
         frame.time_s = truth.time_s;
         frame.flags = end;
-        if let Some(hardware) = &self.hardware {
+        if let Some(devices) = &self.devices {
             let start_ns = deadline_ns.saturating_sub(truth.index * self.wall_period_ns);
             if self.feeds.is_none() {
-                match Feeds::open(hardware) {
+                match Feeds::open(devices) {
                     Ok(feeds) => self.feeds = Some(feeds),
                     Err(e) => dimu_runtime::log_line!("sim: cannot feed the devices: {e}"),
                 }

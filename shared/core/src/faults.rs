@@ -900,12 +900,14 @@ pub fn deserialize_numbered<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<Fault
 pub fn check_scheduled(
     faults: &[Fault],
     run_duration_s: f64,
-    devices_simulated: bool,
+    simulator_makes: impl Fn(crate::devices::faults::FaultedPart) -> bool,
 ) -> Result<(), FaultError> {
     for (i, fault) in faults.iter().enumerate() {
         fault.validate().map_err(|e| e.in_table(i + 1))?;
         // The simulator strikes a device fault: real devices it does not feed have none.
-        if !devices_simulated && let Fault::Device(d) = fault {
+        if let Fault::Device(d) = fault
+            && !simulator_makes(d.device)
+        {
             return Err(FaultError::new(
                 "device",
                 format!(

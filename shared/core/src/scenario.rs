@@ -640,9 +640,9 @@ impl Scenario {
         for (name, p) in &s.pipeline.placements {
             p.validate(name)?;
         }
-        let devices_simulated =
-            !s.hardware.sensors_on_hardware() || s.hardware.simulator_feeds_devices;
-        crate::faults::check_scheduled(&s.faults, s.run.duration_s, devices_simulated)?;
+        crate::faults::check_scheduled(&s.faults, s.run.duration_s, |part| {
+            s.hardware.simulator_strikes(part)
+        })?;
         s.telemetry.validate()?;
         s.recording.validate()?;
         s.verdict.validate()?;

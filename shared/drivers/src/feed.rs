@@ -10,12 +10,12 @@ use std::os::unix::fs::OpenOptionsExt;
 use std::path::{Path, PathBuf};
 
 use dimu_core::devices::DeviceReading;
-use dimu_core::devices::hardware::{CounterEncoderConfig, HardwareConfig, IioImuConfig};
+use dimu_core::devices::hardware::{CounterEncoderConfig, CounterRead, IioImuConfig};
 
 use crate::counter::{CounterDevice, CounterEvent, CounterWatch};
 use crate::error::{DriverError, Result};
 use crate::iio::{ScanLayout, TIMESTAMP};
-use crate::scenario::{encoder_watch, roots};
+use crate::scenario::{Roots, encoder_watch};
 
 /// A non-blocking writer to a char device (FIFO or file).
 #[derive(Debug)]
@@ -67,8 +67,8 @@ pub struct GyroFeed {
 impl GyroFeed {
     /// The gyro's enabled layout and calibration as the acquisition set them up (call after
     /// it has started the buffer).
-    pub fn open(hw: &HardwareConfig, config: &IioImuConfig) -> Result<GyroFeed> {
-        let device = crate::scenario::find_gyro(hw, config)?;
+    pub fn open(roots: &Roots, config: &IioImuConfig) -> Result<GyroFeed> {
+        let device = crate::scenario::find_gyro(roots, config)?;
         let elements = device.scan_elements()?;
         let layout = ScanLayout::from_elements(&elements);
         let prefix = match config.channels {
@@ -113,7 +113,8 @@ impl GyroFeed {
     }
 }
 
-/// Feeds one encoder's counter: its count file and a counter event per reading.
+/// Feeds one encoder's counter: a counter event per reading, and its count file for a
+/// reader of counts.
 #[derive(Debug)]
 pub struct EncoderFeed {
     sink: Sink,
@@ -122,19 +123,22 @@ pub struct EncoderFeed {
     zero_count: i64,
     /// The watch the reader set up: its events carry it, as the kernel's do.
     watch: CounterWatch,
+    /// Whether the reader reads `count0/count` (`read = "count"`): only then is it written
+    /// (a file replaced per reading, at the encoder's rate).
+    count_read: bool,
 }
 
 impl EncoderFeed {
     /// The encoder's counter and event stream.
-    pub fn open(hw: &HardwareConfig, config: &CounterEncoderConfig) -> Result<EncoderFeed> {
-        let (sys, dev) = roots(hw);
-        let counter = CounterDevice::find(&sys, &dev, &config.name)?;
+    pub fn open(roots: &Roots, config: &CounterEncoderConfig) -> Result<EncoderFeed> {
+        let counter = CounterDevice::find(&roots.sys, &roots.dev, &config.name)?;
         Ok(EncoderFeed {
             sink: Sink::open(counter.char_dev_path())?,
             counter,
             rad_per_count: std::f64::consts::TAU / config.counts_per_revolution as f64,
             zero_count: config.zero_count,
             watch: encoder_watch(config),
+            count_read: config.read == CounterRead::Count,
         })
     }
 
@@ -154,6 +158,9 @@ impl EncoderFeed {
             status: 0,
         };
         self.sink.write(&event.to_bytes())?;
+        if !self.count_read {
+            return Ok(());
+        }
         // Replaced whole, as a sysfs read sees it: never a half-written file.
         let path = self.counter.count(0)?.dir().join("count");
         let staged = path.with_extension("staged");

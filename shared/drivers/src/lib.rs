@@ -10,7 +10,8 @@
 //! - [`fake`]: a fake sysfs and /dev tree for tests, here and in other crates;
 //! - [`record_stream`]: scans and events read without blocking (`poll(2)` with a timeout);
 //! - [`scenario`]: the devices a scenario's `[hardware]` section names, opened;
-//! - [`feed`]: the simulator's end of a fake device.
+//! - [`feed`]: the simulator's end of a fake device;
+//! - [`simulated`]: the fake devices a mixed setup's simulated sensing devices are.
 //!
 //! Every sysfs root and /dev root is a parameter, so nothing here assumes `/sys` or `/dev`.
 
@@ -30,6 +31,7 @@ pub mod iio;
 pub mod pwm;
 pub mod record_stream;
 pub mod scenario;
+pub mod simulated;
 mod stream;
 pub mod sysfs;
 

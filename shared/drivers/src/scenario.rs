@@ -9,6 +9,7 @@ use dimu_core::devices::Device;
 use dimu_core::devices::hardware::{
     CounterEncoderConfig, CounterRead, HardwareConfig, IioChannels, IioImuConfig, PwmMotorConfig,
 };
+use dimu_core::scenario::Scenario;
 
 use crate::counter::{
     CounterDevice, CounterEvent, CounterWatch, EncoderScale, count_watch, set_up_watch,
@@ -18,9 +19,102 @@ use crate::iio::{BufferConfig, GyroChannels, GyroKind, IioDevice, IioSelector, T
 use crate::pwm::{Direction, MotorDrive, MotorDriveConfig, PwmChip};
 use crate::record_stream::RecordStream;
 
-/// `[hardware]`'s sysfs and /dev roots.
-pub fn roots(hw: &HardwareConfig) -> (PathBuf, PathBuf) {
-    (PathBuf::from(&hw.sys_root), PathBuf::from(&hw.dev_root))
+/// Where a device's kernel trees are: sysfs, /dev and configfs. A real device's are
+/// `[hardware]`'s; a simulated one's, the run folder's fake tree ([`crate::simulated`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Roots {
+    /// The sysfs root (`/sys`).
+    pub sys: PathBuf,
+    /// The /dev root.
+    pub dev: PathBuf,
+    /// Where configfs is mounted (for an hrtimer trigger).
+    pub config: PathBuf,
+}
+
+impl Roots {
+    /// `[hardware]`'s roots: where the real devices are.
+    pub fn of(hw: &HardwareConfig) -> Roots {
+        Roots {
+            sys: PathBuf::from(&hw.sys_root),
+            dev: PathBuf::from(&hw.dev_root),
+            config: PathBuf::from(&hw.config_root),
+        }
+    }
+}
+
+/// A device's section and the roots it is found under.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Placed<C> {
+    /// The device's `[hardware.*]` section (for a simulated device, its fake's).
+    pub config: C,
+    /// Where it is.
+    pub roots: Roots,
+    /// Whether it is a simulated device beside real ones.
+    pub simulated: bool,
+}
+
+/// The four sensing devices as a run with devices reads them: the real ones from
+/// `[hardware]`, the simulated ones from the run folder's fake tree.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SensingDevices {
+    /// IMU A's and IMU B's gyros.
+    pub imus: [Placed<IioImuConfig>; 2],
+    /// Encoder A's and encoder B's counters.
+    pub encoders: [Placed<CounterEncoderConfig>; 2],
+}
+
+impl SensingDevices {
+    /// The sensing devices of `scenario`'s run in `run_dir`; `None` when none is real (the
+    /// simulator then hands its readings over without devices). An error names a sensing
+    /// device that has neither a section nor a place in `simulated`.
+    pub fn of(scenario: &Scenario, run_dir: &Path) -> Result<Option<SensingDevices>> {
+        let hw = &scenario.hardware;
+        if !hw.sensors_on_hardware() {
+            return Ok(None);
+        }
+        let real = Roots::of(hw);
+        let fake = crate::simulated::roots(run_dir);
+        let neither = |d: Device| {
+            DriverError::InvalidArgument(format!(
+                "[hardware.{0}] is missing and {0} is not in [hardware] simulated",
+                d.name()
+            ))
+        };
+        let imu = |d: Device| -> Result<Placed<IioImuConfig>> {
+            if hw.is_simulated(d) {
+                return Ok(Placed {
+                    config: crate::simulated::imu_config(scenario, d),
+                    roots: fake.clone(),
+                    simulated: true,
+                });
+            }
+            let config = gyro_config(hw, d).ok_or_else(|| neither(d))?.clone();
+            Ok(Placed {
+                config,
+                roots: real.clone(),
+                simulated: false,
+            })
+        };
+        let encoder = |d: Device| -> Result<Placed<CounterEncoderConfig>> {
+            if hw.is_simulated(d) {
+                return Ok(Placed {
+                    config: crate::simulated::encoder_config(d),
+                    roots: fake.clone(),
+                    simulated: true,
+                });
+            }
+            let config = encoder_config(hw, d).ok_or_else(|| neither(d))?.clone();
+            Ok(Placed {
+                config,
+                roots: real.clone(),
+                simulated: false,
+            })
+        };
+        Ok(Some(SensingDevices {
+            imus: [imu(Device::ImuA)?, imu(Device::ImuB)?],
+            encoders: [encoder(Device::EncoderA)?, encoder(Device::EncoderB)?],
+        }))
+    }
 }
 
 /// A gyro's buffer, started, and its char device opened for non-blocking reads.
@@ -46,23 +140,19 @@ pub fn selector(config: &IioImuConfig) -> IioSelector {
     }
 }
 
-/// The device `config` selects.
-pub fn find_gyro(hw: &HardwareConfig, config: &IioImuConfig) -> Result<IioDevice> {
-    let (sys, dev) = roots(hw);
-    IioDevice::select(&sys, &dev, &selector(config))
+/// The device `config` selects under `roots`.
+pub fn find_gyro(roots: &Roots, config: &IioImuConfig) -> Result<IioDevice> {
+    IioDevice::select(&roots.sys, &roots.dev, &selector(config))
 }
 
 /// Finds both gyros (refusing one device selected twice: the kernel lets one reader open
 /// it, the second would get EBUSY), enables each one's triad and timestamp, sets its rate
 /// (`rates_hz` unless the config gives one), its trigger and its scale, and starts its
 /// buffer.
-pub fn open_gyros(
-    hw: &HardwareConfig,
-    configs: [&IioImuConfig; 2],
-    rates_hz: [f64; 2],
-) -> Result<[GyroInput; 2]> {
-    let [a, b] = configs.map(|c| find_gyro(hw, c));
+pub fn open_gyros(gyros: [&Placed<IioImuConfig>; 2], rates_hz: [f64; 2]) -> Result<[GyroInput; 2]> {
+    let [a, b] = gyros.map(|g| find_gyro(&g.roots, &g.config));
     let (a, b) = (a?, b?);
+    let configs = gyros.map(|g| &g.config);
     if a.sysfs_dir() == b.sysfs_dir() {
         return Err(DriverError::InvalidArgument(format!(
             "imu_a ({}) and imu_b ({}) select the same device {}: the kernel lets one reader \
@@ -73,13 +163,13 @@ pub fn open_gyros(
         )));
     }
     Ok([
-        start_gyro(hw, a, configs[0], rates_hz[0])?,
-        start_gyro(hw, b, configs[1], rates_hz[1])?,
+        start_gyro(&gyros[0].roots, a, configs[0], rates_hz[0])?,
+        start_gyro(&gyros[1].roots, b, configs[1], rates_hz[1])?,
     ])
 }
 
 fn start_gyro(
-    hw: &HardwareConfig,
+    roots: &Roots,
     mut device: IioDevice,
     config: &IioImuConfig,
     rate_hz: f64,
@@ -91,7 +181,7 @@ fn start_gyro(
         },
         sampling_frequency_hz: Some(config.sampling_frequency_hz.unwrap_or(rate_hz)),
         trigger: TriggerChoice::from_config(config.trigger.as_deref()),
-        config_root: PathBuf::from(&hw.config_root),
+        config_root: roots.config.clone(),
         scale_override_deg_per_lsb: config.scale_override_deg_per_lsb,
         buffer_length: config.buffer_length,
         watermark: None,
@@ -126,14 +216,6 @@ fn start_gyro(
     })
 }
 
-/// The sysfs description of a gyro as the simulator needs it to feed a fake device: its
-/// layout and calibration, without starting anything.
-pub fn describe_gyro(hw: &HardwareConfig, config: &IioImuConfig) -> Result<(IioDevice, PathBuf)> {
-    let device = find_gyro(hw, config)?;
-    let path = device.char_dev_path().to_path_buf();
-    Ok((device, path))
-}
-
 /// An encoder's counter, enabled, its scale, and its event stream.
 #[derive(Debug)]
 pub struct EncoderInput {
@@ -149,11 +231,23 @@ pub struct EncoderInput {
     pub watch: CounterWatch,
 }
 
+impl EncoderInput {
+    /// The counter as the run's report states it: name, entry, counts per revolution.
+    pub fn describe(&self, config: &CounterEncoderConfig) -> String {
+        format!(
+            "{} (counter{}): {} counts/rev, zero at {}",
+            config.name,
+            self.counter.index(),
+            config.counts_per_revolution,
+            config.zero_count
+        )
+    }
+}
+
 /// Finds the encoder's counter, enables count 0, presets it to `zero_count` (unless the
 /// scenario says the count is absolute) and, to read events, opens its char device.
-pub fn open_encoder(hw: &HardwareConfig, config: &CounterEncoderConfig) -> Result<EncoderInput> {
-    let (sys, dev) = roots(hw);
-    let counter = CounterDevice::find(&sys, &dev, &config.name)?;
+pub fn open_encoder(roots: &Roots, config: &CounterEncoderConfig) -> Result<EncoderInput> {
+    let counter = CounterDevice::find(&roots.sys, &roots.dev, &config.name)?;
     let count = counter.count(0)?;
     count.enable()?;
     if config.preset_zero_at_start {

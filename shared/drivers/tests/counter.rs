@@ -174,7 +174,7 @@ fn missing_counter_lists_what_is_there() {
 #[test]
 fn only_an_event_reader_opens_the_counters_char_device() {
     use dimu_core::devices::hardware::{CounterEncoderConfig, CounterRead, HardwareConfig};
-    use dimu_drivers::scenario::open_encoder;
+    use dimu_drivers::scenario::{Roots, open_encoder};
     let tmp = tempfile::tempdir().unwrap();
     let tree = FakeTree::new(tmp.path()).unwrap();
     let fake = tree.add_counter("encoder_a", 512).unwrap();
@@ -194,9 +194,9 @@ fn only_an_event_reader_opens_the_counters_char_device() {
         event: Default::default(),
         event_channel: 0,
     };
-    let counting = open_encoder(&hw, &config(CounterRead::Count)).expect("sysfs only");
+    let counting = open_encoder(&Roots::of(&hw), &config(CounterRead::Count)).expect("sysfs only");
     assert!(counting.stream.is_none());
-    let error = open_encoder(&hw, &config(CounterRead::Events))
+    let error = open_encoder(&Roots::of(&hw), &config(CounterRead::Events))
         .unwrap_err()
         .to_string();
     assert!(
@@ -211,7 +211,7 @@ fn only_an_event_reader_opens_the_counters_char_device() {
 #[test]
 fn the_count_is_preset_to_its_zero_at_start_unless_it_is_absolute() {
     use dimu_core::devices::hardware::{CounterEncoderConfig, CounterRead, HardwareConfig};
-    use dimu_drivers::scenario::open_encoder;
+    use dimu_drivers::scenario::{Roots, open_encoder};
     let tmp = tempfile::tempdir().unwrap();
     let tree = FakeTree::new(tmp.path()).unwrap();
     let fake = tree.add_counter("ti-eqep", 0).unwrap();
@@ -229,11 +229,11 @@ fn the_count_is_preset_to_its_zero_at_start_unless_it_is_absolute() {
         event: Default::default(),
         event_channel: 0,
     };
-    let absolute = open_encoder(&hw, &config(false)).unwrap();
+    let absolute = open_encoder(&Roots::of(&hw), &config(false)).unwrap();
     let count = absolute.counter.count(0).unwrap().read().unwrap();
     assert_eq!(count, 0);
     assert!((absolute.scale.angle_rad(count) + std::f64::consts::PI).abs() < 1e-12);
-    let preset = open_encoder(&hw, &config(true)).unwrap();
+    let preset = open_encoder(&Roots::of(&hw), &config(true)).unwrap();
     assert_eq!(fake.attr("count0/count").unwrap(), "524288");
     let count = preset.counter.count(0).unwrap().read().unwrap();
     assert_eq!(preset.scale.angle_rad(count), 0.0);
@@ -241,6 +241,8 @@ fn the_count_is_preset_to_its_zero_at_start_unless_it_is_absolute() {
     let path = fake.sysfs_dir.join("count0/count");
     std::fs::remove_file(&path).unwrap();
     std::fs::create_dir(&path).unwrap();
-    let error = open_encoder(&hw, &config(true)).unwrap_err().to_string();
+    let error = open_encoder(&Roots::of(&hw), &config(true))
+        .unwrap_err()
+        .to_string();
     assert!(error.contains("preset_zero_at_start = false"), "{error}");
 }

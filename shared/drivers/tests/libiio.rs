@@ -11,7 +11,7 @@ use dimu_core::scenario::Scenario;
 use dimu_core::simulator::Simulator;
 use dimu_drivers::fake::{FakeIioSpec, FakeTree};
 use dimu_drivers::feed::GyroFeed;
-use dimu_drivers::scenario::{find_gyro, open_gyros};
+use dimu_drivers::scenario::{Placed, Roots, find_gyro, open_gyros};
 
 /// Whether the check can run here; where it cannot, why (CI sets
 /// `DIMU_REQUIRE_LIBIIO=1`, and then a missing tool or permission fails the test).
@@ -100,7 +100,8 @@ fn libiio_lists_the_fake_devices_and_reads_back_the_simulators_scans() {
             "{listing}"
         );
     }
-    let device = find_gyro(&hw, &imu_b).unwrap();
+    let roots = Roots::of(&hw);
+    let device = find_gyro(&roots, &imu_b).unwrap();
     for e in device.scan_elements().unwrap() {
         let line = format!(
             "{}:  (input, index: {}, format: {})",
@@ -115,19 +116,17 @@ fn libiio_lists_the_fake_devices_and_reads_back_the_simulators_scans() {
 
     // The drivers set the buffer up as the acquisition does; the simulator's IMU B readings
     // are fed as scans; libiio reads them back.
-    let [_, mut gyro] = open_gyros(
-        &hw,
-        [
-            &IioImuConfig {
-                label: Some("imu_a".into()),
-                ..imu_b.clone()
-            },
-            &imu_b,
-        ],
-        [1000.0; 2],
-    )
-    .unwrap();
-    let mut feed = GyroFeed::open(&hw, &imu_b).unwrap();
+    let placed = |config: IioImuConfig| Placed {
+        config,
+        roots: roots.clone(),
+        simulated: false,
+    };
+    let imu_a = IioImuConfig {
+        label: Some("imu_a".into()),
+        ..imu_b.clone()
+    };
+    let [_, mut gyro] = open_gyros([&placed(imu_a), &placed(imu_b.clone())], [1000.0; 2]).unwrap();
+    let mut feed = GyroFeed::open(&roots, &imu_b).unwrap();
     let mut sim = Simulator::new(&Scenario::default());
     let mut readings = Vec::new();
     let mut fed = 0;

@@ -3,6 +3,7 @@
 //! the simulator's, and where `/sys` and `/dev` are (a setting, so that tests point them at a
 //! fake tree). Absent, everything is simulated.
 
+use super::Device;
 use crate::scenario::ScenarioError;
 use serde::{Deserialize, Serialize};
 
@@ -192,6 +193,13 @@ pub struct HardwareConfig {
     /// The simulator writes its readings into these devices instead of publishing them (for
     /// a fake tree: the whole pipeline then runs through the drivers with the truth known).
     pub simulator_feeds_devices: bool,
+    /// Sensing devices the simulator stands in for beside real ones (a mixed setup: real
+    /// gyros with simulated encoders, or the reverse). Each gets a fake device in the run
+    /// folder (`simulated-devices/`) that the simulator feeds and the acquisition reads
+    /// through the same drivers as the real ones. A sensing device is either here or has its
+    /// section, never both and never neither (a forgotten section must not fly simulated).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub simulated: Vec<Device>,
 }
 
 impl Default for HardwareConfig {
@@ -207,32 +215,98 @@ impl Default for HardwareConfig {
             motor_a: None,
             motor_b: None,
             simulator_feeds_devices: false,
+            simulated: Vec::new(),
         }
     }
 }
 
 impl HardwareConfig {
-    /// Whether the sensing devices are real (all four, or none).
+    /// Whether the acquisition reads devices through the drivers: some sensing device is
+    /// real (the others then simulated ones, [`HardwareConfig::simulated`]).
     pub fn sensors_on_hardware(&self) -> bool {
-        self.imu_b.is_some()
+        Device::ALL.iter().any(|&d| self.has_section(d))
+    }
+
+    /// Whether the scenario gives `device`'s `[hardware.*]` section.
+    pub fn has_section(&self, device: Device) -> bool {
+        match device {
+            Device::ImuA => self.imu_a.is_some(),
+            Device::ImuB => self.imu_b.is_some(),
+            Device::EncoderA => self.encoder_a.is_some(),
+            Device::EncoderB => self.encoder_b.is_some(),
+        }
+    }
+
+    /// Whether `device` is a simulated device beside real ones.
+    pub fn is_simulated(&self, device: Device) -> bool {
+        self.simulated.contains(&device)
+    }
+
+    /// Whether the simulator makes `device`'s readings (so that its device faults happen):
+    /// all of them without devices, a simulated one, or any on a fake tree it feeds.
+    pub fn simulator_makes(&self, device: Device) -> bool {
+        !self.sensors_on_hardware() || self.simulator_feeds_devices || self.is_simulated(device)
+    }
+
+    /// Whether a device fault on `part` happens: the simulator makes that device's readings,
+    /// or (a motor's fault, which shows in the simulated platform's motion) some device's.
+    pub fn simulator_strikes(&self, part: super::faults::FaultedPart) -> bool {
+        match part.device() {
+            Some(device) => self.simulator_makes(device),
+            None => Device::ALL.iter().any(|&d| self.simulator_makes(d)),
+        }
     }
 
     pub fn validate(&self) -> Result<(), ScenarioError> {
         let fail =
             |field: &'static str, reason: String| Err(ScenarioError::Invalid { field, reason });
-        let sensors = [
-            self.imu_a.is_some(),
-            self.imu_b.is_some(),
-            self.encoder_a.is_some(),
-            self.encoder_b.is_some(),
-        ];
-        if sensors.iter().any(|&s| s) && !sensors.iter().all(|&s| s) {
-            return fail(
-                "hardware",
-                "give all four sensing devices (imu_a, imu_b, encoder_a, encoder_b) or none: \
-                 the acquisition reads either the devices or the simulator"
-                    .into(),
-            );
+        if !self.simulated.is_empty() {
+            for (i, d) in self.simulated.iter().enumerate() {
+                if self.simulated[..i].contains(d) {
+                    return fail(
+                        "hardware.simulated",
+                        format!("{} is listed twice", d.name()),
+                    );
+                }
+                if self.has_section(*d) {
+                    return fail(
+                        "hardware.simulated",
+                        format!(
+                            "{0} is listed as simulated and has its [hardware.{0}] section: \
+                             it is one or the other",
+                            d.name()
+                        ),
+                    );
+                }
+            }
+            if !self.sensors_on_hardware() {
+                return fail(
+                    "hardware.simulated",
+                    "every sensing device is simulated: leave out [hardware]'s sensing \
+                     sections and this list, and the simulator hands its readings over \
+                     directly"
+                        .into(),
+                );
+            }
+        }
+        if self.sensors_on_hardware() {
+            let neither: Vec<&str> = Device::ALL
+                .iter()
+                .filter(|&&d| !self.has_section(d) && !self.is_simulated(d))
+                .map(|d| d.name())
+                .collect();
+            if !neither.is_empty() {
+                return fail(
+                    "hardware",
+                    format!(
+                        "{} has no [hardware.*] section and is not in `simulated`: give each \
+                         sensing device (imu_a, imu_b, encoder_a, encoder_b) its section, or \
+                         list the ones the simulator stands in for, e.g. simulated = [\"{}\"]",
+                        neither.join(", "),
+                        neither.join("\", \"")
+                    ),
+                );
+            }
         }
         if self.simulator_feeds_devices && !self.sensors_on_hardware() {
             return fail(
@@ -408,6 +482,64 @@ mod tests {
             encoder_b: Some(encoder()),
             ..Default::default()
         }
+    }
+
+    /// Issue 25, mixed setups: each sensing device has its section or is simulated, never
+    /// both and never neither; all four simulated is the plain simulator, said so.
+    #[test]
+    fn a_mixed_setup_names_every_sensing_device_once() {
+        let gyros_only = HardwareConfig {
+            imu_a: Some(IioImuConfig::named("adis16470")),
+            imu_b: Some(IioImuConfig::named("bmi088_gyro")),
+            ..Default::default()
+        };
+        let error = gyros_only.validate().unwrap_err().to_string();
+        assert!(
+            error.contains("encoder_a, encoder_b has no [hardware.*] section")
+                && error.contains(r#"simulated = ["encoder_a", "encoder_b"]"#),
+            "{error}"
+        );
+        let mixed = HardwareConfig {
+            simulated: vec![Device::EncoderA, Device::EncoderB],
+            ..gyros_only.clone()
+        };
+        mixed.validate().expect("real gyros, simulated encoders");
+        assert!(mixed.sensors_on_hardware());
+        assert!(mixed.simulator_makes(Device::EncoderA) && !mixed.simulator_makes(Device::ImuA));
+        let both = HardwareConfig {
+            simulated: vec![Device::ImuA, Device::EncoderA, Device::EncoderB],
+            ..gyros_only.clone()
+        };
+        let error = both.validate().unwrap_err().to_string();
+        assert!(
+            error.contains("imu_a is listed as simulated and has its"),
+            "{error}"
+        );
+        let twice = HardwareConfig {
+            simulated: vec![Device::EncoderA, Device::EncoderA, Device::EncoderB],
+            ..gyros_only
+        };
+        assert!(
+            twice
+                .validate()
+                .unwrap_err()
+                .to_string()
+                .contains("listed twice")
+        );
+        let all = HardwareConfig {
+            simulated: Device::ALL.to_vec(),
+            ..Default::default()
+        };
+        let error = all.validate().unwrap_err().to_string();
+        assert!(
+            error.contains("every sensing device is simulated"),
+            "{error}"
+        );
+        // In a scenario file, by the devices' names; a motor is not a sensing device.
+        let parsed: HardwareConfig =
+            toml::from_str("simulated = [\"imu_a\", \"imu_b\"]").expect("names");
+        assert_eq!(parsed.simulated, [Device::ImuA, Device::ImuB]);
+        assert!(toml::from_str::<HardwareConfig>("simulated = [\"motor_a\"]").is_err());
     }
 
     /// Two identical parts share their driver's name: the scenario must say which is which

@@ -13,8 +13,21 @@ pub mod hardware;
 pub mod interpolate;
 pub mod transport;
 
-/// One of the four sensing devices.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Default)]
+/// One of the four sensing devices (in scenario files by its [`Device::name`]).
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    Default,
+    serde::Serialize,
+    serde::Deserialize,
+)]
+#[serde(rename_all = "snake_case")]
 pub enum Device {
     ImuA = 0,
     /// The master: its sample intervals are the filter's.

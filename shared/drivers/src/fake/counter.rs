@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use crate::counter::{CounterEvent, counter_devices_dir};
 use crate::error::Result;
-use crate::fake::{FakeTree, append_bytes, next_index, write_file};
+use crate::fake::{CharDevKind, FakeTree, append_bytes, make_fifo, next_index, write_file};
 use crate::sysfs;
 
 /// A fake counter device in a tree.
@@ -15,7 +15,7 @@ pub struct FakeCounter {
     pub index: u32,
     /// `<sys>/bus/counter/devices/counterN`.
     pub sysfs_dir: PathBuf,
-    /// `<dev>/counterN` (a regular file).
+    /// `<dev>/counterN` (a regular file or a FIFO).
     pub char_dev: PathBuf,
 }
 
@@ -43,6 +43,17 @@ impl FakeTree {
     /// `quadrature x4`, ceiling 4294967295, disabled), `signal{0,1}/{name,signal}`, and
     /// `<dev>/counterN`.
     pub fn add_counter(&self, name: &str, initial_count: u64) -> Result<FakeCounter> {
+        self.add_counter_with(name, initial_count, CharDevKind::RegularFile)
+    }
+
+    /// [`FakeTree::add_counter`] with its char device a FIFO or a regular file (a FIFO
+    /// holds what is not read yet, a file all of it).
+    pub fn add_counter_with(
+        &self,
+        name: &str,
+        initial_count: u64,
+        char_dev_kind: CharDevKind,
+    ) -> Result<FakeCounter> {
         let root = counter_devices_dir(self.sys_root());
         let index = next_index(&root, "counter")?;
         let entry = format!("counter{index}");
@@ -77,7 +88,10 @@ impl FakeTree {
             write_file(path, &format!("{text}\n"))?;
         }
         let char_dev = self.dev_root().join(&entry);
-        write_file(&char_dev, "")?;
+        match char_dev_kind {
+            CharDevKind::Fifo => make_fifo(&char_dev)?,
+            CharDevKind::RegularFile => write_file(&char_dev, "")?,
+        }
         Ok(FakeCounter {
             index,
             sysfs_dir: dir,
