@@ -8,6 +8,7 @@ mod deploy;
 mod doctor;
 mod estimates_plot;
 mod export;
+mod false_alarms;
 mod ground;
 mod inject;
 mod jitter;
@@ -37,6 +38,9 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// N runs on all cores: NEES and NIS against their 95 % bands, spread against sigma.
     Montecarlo(montecarlo::MonteCarloArgs),
+    /// Clean flights of hours on all cores: every health event the spare raises, and the
+    /// false-alarm rate per flight hour with its 95 % upper bound.
+    FalseAlarms(false_alarms::FalseAlarmsArgs),
     /// The paper's Fig. 5: end-of-run sigma of IMU A's bias and scale factor over a grid
     /// of gyro noise x encoder noise.
     Covariance(covariance::CovarianceArgs),
@@ -96,6 +100,7 @@ fn main() -> ExitCode {
         Command::Simulate(args) => simulate::run(args).map(|()| true),
         Command::Montecarlo(args) => montecarlo::run(args).map(|()| true),
         Command::Covariance(args) => covariance::run(args).map(|()| true),
+        Command::FalseAlarms(args) => false_alarms::run(args),
         Command::Run(args) => {
             // 0 completed, 1 failed, 3 degraded (dimu_core::verdict::RunVerdict::exit_status).
             return match run::run(args) {
