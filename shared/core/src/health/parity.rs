@@ -31,8 +31,10 @@
 //!   propagated through the columns of F; consecutive windows share a boundary's noise.
 //! * **Looks**: the first at [`WINDOWS`] windows from the onset, then one per window up to
 //!   [`MAX_WINDOWS`]; each hypothesis may last any number of windows from the onset (the
-//!   fault may have ended). The verdict is the first look that isolates, else "not
-//!   isolated" at the last.
+//!   fault may have ended). At each look, first the null: the windows since the onset
+//!   together within chance (chi-square at 99 %, three degrees of freedom per window) end
+//!   the test as a chance onset. Then the verdict is the first look that isolates, else
+//!   "not isolated" at the last.
 //!
 //! Early in a run the reference estimate's uncertainty is as large as the noise (50 deg/h
 //! on each bias at 8 s of the default scenario): much of one unit's step can then pass for
@@ -402,8 +404,12 @@ impl ParityMonitor {
         };
         let statistic = r.norm_squared();
         let rows = 3 * self.done_count;
-        // The first windows since the onset together within chance (99 %): a false alarm.
-        if self.done_count == WINDOWS && statistic <= chi_square_quantile(rows as f64, 0.99) {
+        // The windows since the onset together within chance (99 %): a false alarm. Asked at
+        // every look, not only the first: a chance onset (one window in a thousand, seven an
+        // hour at 0.5 s) that the next windows do not bear out is dropped once they outweigh
+        // it, instead of ending "not isolated" when both units fit the noise equally well
+        // (issue 26: 30 such alarms in 10 clean flight hours when only the first look asked).
+        if statistic <= chi_square_quantile(rows as f64, 0.99) {
             return ParityVerdict::Agree { statistic };
         }
         // Each unit's best fit over its hypotheses: a bias step or a scale step, present
