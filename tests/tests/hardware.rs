@@ -267,6 +267,19 @@ fn the_pipeline_runs_on_fake_linux_devices_and_converges() {
     assert_converged(&rig, &summary);
 }
 
+/// Runs the rig's scenario to its end; its folder and `summary.json`, the run having passed.
+fn run_to_its_end(rig: &Rig) -> (PathBuf, serde_json::Value) {
+    let out = out_dir(&rig.dir);
+    let output = wait_with_limit(start_run(&rig.scenario, &out), LIMIT);
+    let summary = read_json(&out.join("summary.json"));
+    assert!(
+        output.status.success(),
+        "dimu run failed: {}\n{summary}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    (out, summary)
+}
+
 /// Every error state within 3 sigma of the feed's truth, nearly every sample updated, the
 /// mean NIS in its band, and each sigma within 5 % of the offline run's.
 fn assert_converged(rig: &Rig, summary: &serde_json::Value) {
@@ -338,14 +351,7 @@ fn mixed_run_converges(test: &str, simulated: [Device; 2]) {
         CounterRead::Events,
         &simulated,
     );
-    let out = out_dir(&rig.dir);
-    let output = wait_with_limit(start_run(&rig.scenario, &out), LIMIT);
-    let summary = read_json(&out.join("summary.json"));
-    assert!(
-        output.status.success(),
-        "dimu run failed: {}\n{summary}",
-        String::from_utf8_lossy(&output.stderr)
-    );
+    let (out, summary) = run_to_its_end(&rig);
     let devices: Vec<&str> = summary["devices"]
         .as_array()
         .expect("the devices' setup in summary.json")
@@ -414,14 +420,7 @@ fn counts_read_with_imu_b_scans_converge_in_real_time() {
         ],
         CounterRead::Count,
     );
-    let out = out_dir(&rig.dir);
-    let output = wait_with_limit(start_run(&rig.scenario, &out), LIMIT);
-    let summary = read_json(&out.join("summary.json"));
-    assert!(
-        output.status.success(),
-        "dimu run failed: {}\n{summary}",
-        String::from_utf8_lossy(&output.stderr)
-    );
+    let (_, summary) = run_to_its_end(&rig);
     assert_converged(&rig, &summary);
 }
 

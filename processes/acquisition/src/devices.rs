@@ -8,12 +8,14 @@
 
 use crate::findings_of;
 use dimu_core::devices::align::Aligner;
-use dimu_core::devices::hardware::CounterRead;
+use dimu_core::devices::hardware::{CounterEncoderConfig, CounterRead};
 use dimu_core::devices::{Device, DeviceReading};
 use dimu_core::scenario::Scenario;
 use dimu_drivers::counter::{CounterEvent, is_reading_of};
 use dimu_drivers::record_stream::Readiness;
-use dimu_drivers::scenario::{EncoderInput, GyroInput, SensingDevices, open_encoder, open_gyros};
+use dimu_drivers::scenario::{
+    EncoderInput, GyroInput, Placed, SensingDevices, open_encoder, open_gyros,
+};
 use dimu_runtime::faults::Findings;
 use dimu_runtime::graph::{self, ProcessId};
 use dimu_runtime::ipc::BoxError;
@@ -84,38 +86,31 @@ impl Inputs {
             open_encoder(&enc_a.roots, &enc_a.config)?,
             open_encoder(&enc_b.roots, &enc_b.config)?,
         ];
-        let simulated = |placed: bool| if placed { " (simulated)" } else { "" };
-        let mut lines: Vec<String> = [Device::ImuA, Device::ImuB]
-            .iter()
-            .zip(&gyros)
-            .zip(&sensing.imus)
-            .map(|((device, gyro), placed)| {
-                format!(
-                    "{}{}: {}",
-                    device.name(),
-                    simulated(placed.simulated),
-                    gyro.setup
-                )
-            })
-            .collect();
-        lines.extend(
-            [Device::EncoderA, Device::EncoderB]
-                .iter()
-                .zip(&encoders)
-                .zip(&sensing.encoders)
-                .map(|((device, input), placed)| {
-                    format!(
-                        "{}{}: {}, read {}",
-                        device.name(),
-                        simulated(placed.simulated),
-                        input.describe(&placed.config),
-                        match placed.config.read {
-                            CounterRead::Count => "count",
-                            CounterRead::Events => "events",
-                        }
-                    )
-                }),
-        );
+        let line = |device: Device, simulated: bool, setup: String| {
+            let simulated = if simulated { " (simulated)" } else { "" };
+            format!("{}{simulated}: {setup}", device.name())
+        };
+        let counter = |input: &EncoderInput, placed: &Placed<CounterEncoderConfig>| {
+            let read = match placed.config.read {
+                CounterRead::Count => "count",
+                CounterRead::Events => "events",
+            };
+            format!("{}, read {read}", input.describe(&placed.config))
+        };
+        let lines = [
+            line(Device::ImuA, imu_a.simulated, gyros[0].setup.clone()),
+            line(Device::ImuB, imu_b.simulated, gyros[1].setup.clone()),
+            line(
+                Device::EncoderA,
+                enc_a.simulated,
+                counter(&encoders[0], enc_a),
+            ),
+            line(
+                Device::EncoderB,
+                enc_b.simulated,
+                counter(&encoders[1], enc_b),
+            ),
+        ];
         for line in &lines {
             dimu_runtime::log_line!("acquisition: {line}");
         }

@@ -72,42 +72,15 @@ impl SensingDevices {
         if !hw.sensors_on_hardware() {
             return Ok(None);
         }
-        let real = Roots::of(hw);
-        let fake = crate::simulated::roots(run_dir);
-        let neither = |d: Device| {
-            DriverError::InvalidArgument(format!(
-                "[hardware.{0}] is missing and {0} is not in [hardware] simulated",
-                d.name()
-            ))
-        };
-        let imu = |d: Device| -> Result<Placed<IioImuConfig>> {
-            if hw.is_simulated(d) {
-                return Ok(Placed {
-                    config: crate::simulated::imu_config(scenario, d),
-                    roots: fake.clone(),
-                    simulated: true,
-                });
-            }
-            let config = gyro_config(hw, d).ok_or_else(|| neither(d))?.clone();
-            Ok(Placed {
-                config,
-                roots: real.clone(),
-                simulated: false,
+        let roots = [Roots::of(hw), crate::simulated::roots(run_dir)];
+        let imu = |d: Device| {
+            place(hw, d, &roots, gyro_config(hw, d), || {
+                crate::simulated::imu_config(scenario, d)
             })
         };
-        let encoder = |d: Device| -> Result<Placed<CounterEncoderConfig>> {
-            if hw.is_simulated(d) {
-                return Ok(Placed {
-                    config: crate::simulated::encoder_config(d),
-                    roots: fake.clone(),
-                    simulated: true,
-                });
-            }
-            let config = encoder_config(hw, d).ok_or_else(|| neither(d))?.clone();
-            Ok(Placed {
-                config,
-                roots: real.clone(),
-                simulated: false,
+        let encoder = |d: Device| {
+            place(hw, d, &roots, encoder_config(hw, d), || {
+                crate::simulated::encoder_config(d)
             })
         };
         Ok(Some(SensingDevices {
@@ -115,6 +88,33 @@ impl SensingDevices {
             encoders: [encoder(Device::EncoderA)?, encoder(Device::EncoderB)?],
         }))
     }
+}
+
+/// `device` where it is: a simulated one as its fake (`fake_section`) under the run folder's
+/// roots (`roots[1]`), a real one as its `section` under `[hardware]`'s (`roots[0]`).
+fn place<C: Clone>(
+    hw: &HardwareConfig,
+    device: Device,
+    roots: &[Roots; 2],
+    section: Option<&C>,
+    fake_section: impl FnOnce() -> C,
+) -> Result<Placed<C>> {
+    let simulated = hw.is_simulated(device);
+    let config = if simulated {
+        fake_section()
+    } else {
+        section.cloned().ok_or_else(|| {
+            DriverError::InvalidArgument(format!(
+                "[hardware.{0}] is missing and {0} is not in [hardware] simulated",
+                device.name()
+            ))
+        })?
+    };
+    Ok(Placed {
+        config,
+        roots: roots[usize::from(simulated)].clone(),
+        simulated,
+    })
 }
 
 /// A gyro's buffer, started, and its char device opened for non-blocking reads.
